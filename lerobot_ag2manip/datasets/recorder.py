@@ -1,0 +1,237 @@
+"""Record scripted-expert episodes of a task as a LeRobotDataset v3, with per-frame agent masks.
+
+Layout of one recording (``output_dir``)::
+
+    meta/ data/ videos/             the LeRobotDataset (observation.images.<camera>, observation.state, action)
+    agent_masks/episode_000000.npz  per camera: bit-packed (T, H, W) masks of every agent pixel
+    goal_images/<camera>_agent.png, <camera>_agent_hidden.png
+    summary.json                    success count and one record per episode
+
+Everything is written to a sibling temporary directory and moved into place once finalized, so an
+interrupted run never leaves a half-written dataset at ``output_dir``. ``resume=True`` extends an existing
+recording to ``episodes`` in total; episode ``i`` always uses seed ``seed + i``, so a resumed recording equals
+an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from tqdm import tqdm
+
+os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video otherwise
+
+from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES, Ag2ManipEnv, parse_cameras
+from lerobot_ag2manip.sim.expert import ScriptedExpert, parse_suboptimal, run_expert_episode
+
+MASKS_DIR = "agent_masks"
+GOALS_DIR = "goal_images"
+SUMMARY = "summary.json"
+
+
+@dataclass
+class EpisodeRecord:
+    episode: int
+    seed: int
+    success: bool
+    frames: int
+    suboptimal: list[str]
+
+
+def dataset_features(cameras: Sequence[str], height: int, width: int) -> dict:
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (len(STATE_NAMES),), "names": list(STATE_NAMES)},
+        "action": {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)},
+    }
+    for cam in cameras:
+        features[f"observation.images.{cam}"] = {
+            "dtype": "video",
+            "shape": (height, width, 3),
+            "names": ["height", "width", "channels"],
+        }
+    return features
+
+
+def save_agent_masks(path: Path, masks: dict[str, np.ndarray]) -> None:
+    """masks: camera -> (T, H, W) bool."""
+    packed = {cam: np.packbits(m, axis=-1) for cam, m in masks.items()}
+    shapes = {f"{cam}__shape": np.array(m.shape) for cam, m in masks.items()}
+    np.savez_compressed(path, **packed, **shapes)
+
+
+def load_agent_masks(root: str | Path, episode: int) -> dict[str, np.ndarray]:
+    """camera -> (T, H, W) bool agent masks of one recorded episode."""
+    path = Path(root) / MASKS_DIR / f"episode_{episode:06d}.npz"
+    if not path.is_file():
+        raise FileNotFoundError(f"no agent masks for episode {episode}: expected {path}")
+    with np.load(path) as z:
+        cams = [k for k in z.files if not k.endswith("__shape")]
+        return {
+            c: np.unpackbits(z[c], axis=-1, count=int(z[f"{c}__shape"][-1])).astype(bool) for c in cams
+        }
+
+
+def render_goal_images(env: Ag2ManipEnv, output_dir: Path, seed: int) -> list[Path]:
+    """Roll the expert out until success and save every camera's view of that solved state, with the agent
+    visible and hidden. Raises if the expert does not solve the task for this seed."""
+    expert = ScriptedExpert(env)
+    if not run_expert_episode(env, expert, seed)["success"]:
+        raise RuntimeError(f"the {env.task} expert did not reach the solved state with seed {seed}")
+    output_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for cam in env.spec_task.cameras:
+        for hide, suffix in ((False, "agent"), (True, "agent_hidden")):
+            path = output_dir / f"{cam}_{suffix}.png"
+            Image.fromarray(env.renderer.rgb(env.data, cam, hide_agent=hide)).save(path)
+            written.append(path)
+    return written
+
+
+def _is_suboptimal(episode_seed: int, fraction: float) -> bool:
+    return bool(np.random.default_rng(episode_seed).uniform() < fraction)
+
+
+def record(
+    task: str,
+    episodes: int,
+    output_dir: str | Path,
+    cameras: str | Sequence[str] = ("front", "left", "right"),
+    image_height: int = 128,
+    image_width: int = 128,
+    fps: int = 20,
+    suboptimal: str | Sequence[str] | None = None,
+    suboptimal_fraction: float = 1.0,
+    seed: int = 0,
+    repo_id: str | None = None,
+    masks: bool = True,
+    resume: bool = False,
+    progress: bool = True,
+) -> dict:
+    """Record ``episodes`` expert episodes of ``task`` into ``output_dir``; returns the summary dict."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if episodes < 1:
+        raise ValueError(f"episodes={episodes}: expected at least 1")
+    if not 0.0 <= suboptimal_fraction <= 1.0:
+        raise ValueError(f"suboptimal_fraction={suboptimal_fraction}: expected a value in [0, 1]")
+    modes = parse_suboptimal(suboptimal)
+    cams = parse_cameras(cameras)
+    output_dir = Path(output_dir)
+    repo_id = repo_id or f"local/ag2manip_{task}"
+    env = Ag2ManipEnv(task, cameras=cams, image_height=image_height, image_width=image_width, control_hz=fps)
+    try:
+        previous = _check_output_dir(output_dir, resume, task, cams, image_height, image_width, fps)
+        work = output_dir.parent / f".{output_dir.name}.partial"
+        if work.exists():
+            shutil.rmtree(work)  # left by an interrupted run: nothing in it was ever moved into place
+        records = [EpisodeRecord(**r) for r in previous.get("episode_records", [])]
+        if len(records) >= episodes:
+            raise ValueError(f"--resume: {output_dir} already has {len(records)} episodes (asked for {episodes})")
+        if previous:
+            shutil.copytree(output_dir, work)
+            dataset = LeRobotDataset.resume(repo_id, root=work)
+        else:
+            work.parent.mkdir(parents=True, exist_ok=True)
+            dataset = LeRobotDataset.create(
+                repo_id, fps=fps, features=dataset_features(cams, image_height, image_width), root=work,
+                robot_type="franka_fr3",
+            )
+        expert = ScriptedExpert(env, suboptimal=modes)
+        start = time.perf_counter()
+        todo = range(len(records), episodes)
+        for ep in tqdm(todo, desc=f"record {task}", disable=not progress, unit="episode"):
+            ep_seed = seed + ep
+            ep_modes = modes if modes and _is_suboptimal(ep_seed, suboptimal_fraction) else ()
+            expert.suboptimal = ep_modes
+            records.append(_record_episode(env, expert, dataset, ep, ep_seed, work if masks else None))
+        dataset.finalize()
+        if not (work / GOALS_DIR).is_dir():
+            render_goal_images(env, work / GOALS_DIR, seed)
+        summary = {
+            "task": task,
+            "description": env.task_description,
+            "repo_id": repo_id,
+            "root": str(output_dir.resolve()),
+            "cameras": list(cams),
+            "image_height": image_height,
+            "image_width": image_width,
+            "fps": fps,
+            "episodes": episodes,
+            "successes": sum(r.success for r in records),
+            "success_rate": sum(r.success for r in records) / episodes,
+            "frames": sum(r.frames for r in records),
+            "suboptimal": list(modes),
+            "suboptimal_fraction": suboptimal_fraction,
+            "seed": seed,
+            "wall_s": previous.get("wall_s", 0.0) + time.perf_counter() - start,
+            "episode_records": [asdict(r) for r in records],
+        }
+        (work / SUMMARY).write_text(json.dumps(summary, indent=2))
+        _swap_into_place(work, output_dir)
+        return summary
+    finally:
+        env.close()
+
+
+def _record_episode(env, expert, dataset, episode: int, seed: int, mask_root: Path | None) -> EpisodeRecord:
+    obs, _ = env.reset(seed=seed)
+    expert.reset(seed)
+    masks: dict[str, list[np.ndarray]] = {cam: [] for cam in env.cameras}
+    success, frames = False, 0
+    for _ in range(env.spec_task.episode_steps):
+        action = expert.act()
+        frame = {"observation.state": obs["agent_pos"], "action": action, "task": env.task_description}
+        for cam, img in obs["pixels"].items():
+            frame[f"observation.images.{cam}"] = img
+        dataset.add_frame(frame)
+        if mask_root is not None:
+            for cam, mask in env.agent_masks().items():
+                masks[cam].append(mask)
+        frames += 1
+        obs, _, terminated, _, info = env.step(action)
+        if terminated:
+            success = True
+            break
+    dataset.save_episode()
+    if mask_root is not None:
+        (mask_root / MASKS_DIR).mkdir(exist_ok=True)
+        save_agent_masks(
+            mask_root / MASKS_DIR / f"episode_{episode:06d}.npz", {c: np.stack(m) for c, m in masks.items()}
+        )
+    return EpisodeRecord(episode, seed, success, frames, list(expert.suboptimal))
+
+
+def _check_output_dir(output_dir: Path, resume: bool, task, cams, height, width, fps) -> dict:
+    """The previous summary when resuming, {} for a fresh recording; refuses to overwrite."""
+    if not output_dir.exists() or not any(output_dir.iterdir()):
+        if resume:
+            raise FileNotFoundError(f"--resume: {output_dir} holds no recording to resume")
+        return {}
+    if not resume:
+        raise FileExistsError(f"output_dir {output_dir} exists and is not empty: pass --resume or another dir")
+    summary_path = output_dir / SUMMARY
+    if not summary_path.is_file():
+        raise FileNotFoundError(f"--resume: {output_dir} has no {SUMMARY}; it is not a finished recording")
+    previous = json.loads(summary_path.read_text())
+    expected = {"task": task, "cameras": list(cams), "image_height": height, "image_width": width, "fps": fps}
+    for key, value in expected.items():
+        if previous.get(key) != value:
+            raise ValueError(f"--resume: {output_dir} was recorded with {key}={previous.get(key)!r}, not {value!r}")
+    return previous
+
+
+def _swap_into_place(work: Path, output_dir: Path) -> None:
+    old = output_dir.parent / f".{output_dir.name}.old"
+    if output_dir.exists():
+        output_dir.rename(old)
+    work.rename(output_dir)
+    if old.exists():
+        shutil.rmtree(old)

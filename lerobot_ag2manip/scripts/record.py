@@ -1,0 +1,101 @@
+"""``ag2manip-record``: record scripted-expert episodes of one task (or all) as LeRobotDatasets.
+
+    ag2manip-record --task=PushDrawer --episodes=20 --output_dir=data/push_drawer
+    ag2manip-record --task=all --episodes=3 --output_dir=outputs/record      # one dataset per task + table
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import draccus
+
+from lerobot_ag2manip.datasets.recorder import record
+from lerobot_ag2manip.sim.tasks import task_names
+
+
+@dataclass
+class RecordConfig:
+    """Flags of ``ag2manip-record``.
+
+    Attributes:
+        task: a task name, or ``all`` for every task (each in ``output_dir/<Task>``).
+        episodes: episodes to record (in total, when resuming).
+        output_dir: dataset root; must not exist or be empty unless ``resume``.
+        cameras: comma-separated cameras recorded as ``observation.images.<camera>``.
+        image_height, image_width: image size in pixels.
+        fps: control and recording rate.
+        suboptimal: comma-separated expert degradations: detour, pause, failed_grasp, noise, or ``all``.
+        suboptimal_fraction: fraction of episodes (chosen by seed) that get the degradations.
+        seed: episode ``i`` is seeded with ``seed + i``.
+        repo_id: dataset repo id stored in its metadata (default ``local/ag2manip_<Task>``).
+        masks: also store the per-frame agent masks.
+        resume: extend an existing recording in ``output_dir``.
+    """
+
+    task: str = "PushDrawer"
+    episodes: int = 5
+    output_dir: Path = Path("outputs/record")
+    cameras: str = "front,left,right"
+    image_height: int = 128
+    image_width: int = 128
+    fps: int = 20
+    suboptimal: str | None = None
+    suboptimal_fraction: float = 1.0
+    seed: int = 0
+    repo_id: str | None = None
+    masks: bool = True
+    resume: bool = False
+
+
+def format_success_table(summaries: list[dict]) -> str:
+    lines = ["| task | episodes | successes | success rate | frames | wall s |", "|---|---|---|---|---|---|"]
+    for s in summaries:
+        lines.append(
+            f"| {s['task']} | {s['episodes']} | {s['successes']} | {100 * s['success_rate']:.0f} % "
+            f"| {s['frames']} | {s['wall_s']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def run(cfg: RecordConfig) -> list[dict]:
+    if cfg.task == "all":
+        tasks, roots = task_names(), [cfg.output_dir / name for name in task_names()]
+    else:
+        tasks, roots = [cfg.task], [cfg.output_dir]
+    summaries = []
+    for task, root in zip(tasks, roots, strict=True):
+        summaries.append(
+            record(
+                task,
+                cfg.episodes,
+                root,
+                cameras=cfg.cameras,
+                image_height=cfg.image_height,
+                image_width=cfg.image_width,
+                fps=cfg.fps,
+                suboptimal=cfg.suboptimal,
+                suboptimal_fraction=cfg.suboptimal_fraction,
+                seed=cfg.seed,
+                repo_id=cfg.repo_id if len(tasks) == 1 else None,
+                masks=cfg.masks,
+                resume=cfg.resume,
+            )
+        )
+    if cfg.task == "all":
+        table = {"tasks": [{k: s[k] for k in ("task", "episodes", "successes", "success_rate")} for s in summaries]}
+        (cfg.output_dir / "summary.json").write_text(json.dumps(table, indent=2))
+    print(format_success_table(summaries))
+    return summaries
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.WARNING)
+    run(draccus.parse(RecordConfig))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,205 @@
+"""The Franka FR3 tasks as gymnasium environments (``Ag2Manip/<Task>-v0``).
+
+Action: absolute FR3 joint position targets, 7 arm joints (rad) + gripper opening width (m, 0..0.08).
+Observation: ``pixels`` (camera name -> uint8 HWC image) and ``agent_pos`` (7 joint positions + gripper width).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
+from lerobot_ag2manip.sim.scene import (
+    AGENT_GROUP,
+    ARM_JOINTS,
+    GRIPPER_MAX_WIDTH,
+    HOME_ARM_QPOS,
+    compile_scene,
+    robot_index,
+    width_to_ctrl,
+)
+from lerobot_ag2manip.sim.tasks import (
+    apply_solved_state,
+    get_task,
+    make_success,
+    object_root_pose,
+    place_object,
+)
+
+ACTION_NAMES = (*ARM_JOINTS, "gripper_width")
+STATE_NAMES = ACTION_NAMES
+SETTLE_SUBSTEPS = 50  # free objects spawn 1 mm above the table; let them come to rest before step 0
+
+
+def parse_cameras(cameras: str | Sequence[str]) -> tuple[str, ...]:
+    names = [c.strip() for c in cameras.split(",")] if isinstance(cameras, str) else list(cameras)
+    names = [c for c in names if c]
+    if not names:
+        raise ValueError(f"cameras={cameras!r}: expected at least one camera name")
+    return tuple(names)
+
+
+class Ag2ManipEnv(gym.Env):
+    """One task of the simulated world.
+
+    Args:
+        task: task name (see ``lerobot_ag2manip.sim.tasks.task_names()``).
+        cameras: cameras rendered into ``pixels`` (comma-separated string or sequence).
+        image_height, image_width: observation image size.
+        control_hz: control rate; physics runs at the scene's timestep in between.
+        action_bounds: ``"error"`` raises on an action outside the joint/gripper limits, ``"clip"`` clips it.
+            NaN or infinite actions always raise.
+        shadows, multisamples: rendering quality (off by default: software rendering is 30-50x faster).
+        render_mode: only ``"rgb_array"``: ``render()`` returns the observation cameras side by side.
+        obs_type: ``"pixels_agent_pos"`` (images and joint state) or ``"agent_pos"`` (no rendering at all).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        task: str,
+        cameras: str | Sequence[str] = ("front",),
+        image_height: int = 128,
+        image_width: int = 128,
+        control_hz: int = 20,
+        action_bounds: str = "error",
+        shadows: bool = False,
+        multisamples: int = 0,
+        render_mode: str | None = "rgb_array",
+        obs_type: str = "pixels_agent_pos",
+    ):
+        self.spec_task = get_task(task)
+        self.cameras = parse_cameras(cameras)
+        for cam in self.cameras:
+            if cam not in self.spec_task.cameras:
+                raise ValueError(f"unknown camera {cam!r} for task {task}: expected one of {self.spec_task.cameras}")
+        if action_bounds not in ("error", "clip"):
+            raise ValueError(f"action_bounds={action_bounds!r}: expected 'error' or 'clip'")
+        if obs_type not in ("pixels_agent_pos", "agent_pos"):
+            raise ValueError(f"obs_type={obs_type!r}: expected 'pixels_agent_pos' or 'agent_pos'")
+        self.obs_type = obs_type
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r}: expected 'rgb_array' or None")
+        self.render_mode = render_mode
+        self.action_bounds = action_bounds
+        self.task = self.spec_task.name
+        self.task_description = self.spec_task.description
+
+        self.model = compile_scene(self.spec_task.scene)
+        self.data = mujoco.MjData(self.model)
+        self.robot = robot_index(self.model)
+        stray = np.setdiff1d(np.flatnonzero(self.model.geom_group == AGENT_GROUP), self.robot.agent_geoms)
+        if stray.size:
+            raise ValueError(f"scene {self.spec_task.scene}: geom group {AGENT_GROUP} is reserved for the agent")
+        control_dt = 1.0 / control_hz
+        self.n_substeps = max(1, round(control_dt / self.model.opt.timestep))
+        self.control_dt = self.n_substeps * self.model.opt.timestep
+        self.metadata = {**self.metadata, "render_fps": control_hz}
+        self._nominal_object_pose = object_root_pose(self.model, self.spec_task)
+        self.success = make_success(self.model, self.spec_task.success)
+        self.renderer = CameraRenderer(
+            self.model,
+            self.cameras,
+            RenderSettings(image_height, image_width, shadows, multisamples),
+            self.robot.agent_geoms,
+        )
+
+        low = np.append(self.robot.arm_lower, 0.0).astype(np.float32)
+        high = np.append(self.robot.arm_upper, GRIPPER_MAX_WIDTH).astype(np.float32)
+        self.action_space = gym.spaces.Box(low=low, high=high, dtype=np.float32)
+        image_space = gym.spaces.Box(0, 255, (image_height, image_width, 3), dtype=np.uint8)
+        spaces = {"agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(STATE_NAMES),), dtype=np.float32)}
+        if obs_type == "pixels_agent_pos":
+            spaces["pixels"] = gym.spaces.Dict({cam: image_space for cam in self.cameras})
+        self.observation_space = gym.spaces.Dict(spaces)
+        self._is_success = False
+
+    # -- gymnasium API -----------------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        place_object(m, d, self.spec_task, self._nominal_object_pose, self.np_random)
+        noise = self.spec_task.randomize.get("robot_joints", 0.0)
+        arm = np.clip(HOME_ARM_QPOS + self.np_random.uniform(-noise, noise, 7), self.robot.arm_lower, self.robot.arm_upper)
+        d.qpos[self.robot.arm_qpos] = arm
+        d.qpos[self.robot.finger_qpos] = GRIPPER_MAX_WIDTH / 2
+        self._set_ctrl(np.append(arm, GRIPPER_MAX_WIDTH))
+        mujoco.mj_forward(m, d)
+        mujoco.mj_step(m, d, nstep=SETTLE_SUBSTEPS)
+        self.success.reset(m, d)
+        self._is_success = False
+        return self._observation(), {"is_success": False}
+
+    def step(self, action):
+        action = self._checked_action(action)
+        self._set_ctrl(action)
+        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        self._is_success = self.success(self.model, self.data, self.control_dt)
+        reward = float(self._is_success)
+        return self._observation(), reward, self._is_success, False, {"is_success": self._is_success}
+
+    def render(self) -> np.ndarray:
+        return np.concatenate([self.renderer.rgb(self.data, cam) for cam in self.cameras], axis=1)
+
+    def close(self) -> None:
+        if getattr(self, "renderer", None) is not None:
+            self.renderer.close()
+            self.renderer = None
+
+    # -- what recording, goal images and experts need ------------------------------------------------------
+
+    @property
+    def is_success(self) -> bool:
+        return self._is_success
+
+    def agent_pos(self) -> np.ndarray:
+        d = self.data
+        width = d.qpos[self.robot.finger_qpos].sum()
+        return np.append(d.qpos[self.robot.arm_qpos], width).astype(np.float32)
+
+    def images(self, hide_agent: bool = False) -> dict[str, np.ndarray]:
+        return {cam: self.renderer.rgb(self.data, cam, hide_agent=hide_agent) for cam in self.cameras}
+
+    def agent_masks(self) -> dict[str, np.ndarray]:
+        return {cam: self.renderer.agent_mask(self.data, cam) for cam in self.cameras}
+
+    def depths(self) -> dict[str, np.ndarray]:
+        return {cam: self.renderer.depth(self.data, cam) for cam in self.cameras}
+
+    def set_solved_state(self) -> None:
+        """Put the objects in the task's solved state (the robot stays where it is)."""
+        apply_solved_state(self.model, self.data, self.spec_task)
+
+    # -- internals --------------------------------------------------------------------------------------
+
+    def _observation(self) -> dict:
+        if self.obs_type == "agent_pos":
+            return {"agent_pos": self.agent_pos()}
+        return {"pixels": self.images(), "agent_pos": self.agent_pos()}
+
+    def _set_ctrl(self, action: np.ndarray) -> None:
+        self.data.ctrl[self.robot.arm_actuators] = action[:7]
+        self.data.ctrl[self.robot.gripper_actuator] = width_to_ctrl(action[7])
+
+    def _checked_action(self, action) -> np.ndarray:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action has shape {action.shape}: expected {self.action_space.shape} {ACTION_NAMES}")
+        bad = np.flatnonzero(~np.isfinite(action))
+        if bad.size:
+            raise ValueError(f"action[{ACTION_NAMES[bad[0]]}]={action[bad[0]]}: expected a finite number")
+        low, high = self.action_space.low, self.action_space.high
+        outside = np.flatnonzero((action < low - 1e-6) | (action > high + 1e-6))
+        if outside.size and self.action_bounds == "error":
+            i = outside[0]
+            raise ValueError(
+                f"action[{ACTION_NAMES[i]}]={action[i]:.4f} is outside its limits [{low[i]:.4f}, {high[i]:.4f}]"
+            )
+        return np.clip(action, low, high)

@@ -1,0 +1,239 @@
+"""Scripted experts: a task's plan (a list of stages in its YAML spec) tracked with mink IK on the FR3.
+
+Stages, each with a ``duration`` in seconds:
+    gripper      {width}                     ramp the gripper opening (m)
+    move         {site, offset}              TCP to a site's pose, offset in the site's frame
+    shift        {offset}                    TCP by a world-frame offset
+    follow_joint {joint, target}             carry the TCP rigidly with the joint's moving body to ``target``
+    carry        {body, site, offset}        translate the TCP so the held body's centre reaches a site
+    wait         {}
+A ``move`` marked ``grasp: true`` is where a failed first grasp is staged.
+
+Suboptimal variants (for mixed-quality demonstrations): ``detour`` (a via point off the straight path),
+``pause`` (idle waits), ``failed_grasp`` (miss the first grasp, back off, retry), ``noise`` (joint-target
+noise).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import mink
+import mujoco
+import numpy as np
+
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.scene import HOME_ARM_QPOS, TCP_SITE, fr3_model
+
+SUBOPTIMAL_MODES = ("detour", "pause", "failed_grasp", "noise")
+_IK_ITERATIONS = 3
+
+
+def parse_suboptimal(modes: str | Sequence[str] | None) -> tuple[str, ...]:
+    if not modes:
+        return ()
+    names = [m.strip() for m in modes.split(",")] if isinstance(modes, str) else list(modes)
+    names = [m for m in names if m]
+    if names == ["all"]:
+        return SUBOPTIMAL_MODES
+    for m in names:
+        if m not in SUBOPTIMAL_MODES:
+            raise ValueError(f"unknown suboptimal mode {m!r}: expected any of {SUBOPTIMAL_MODES} or 'all'")
+    return tuple(names)
+
+
+def _min_jerk(s: float) -> float:
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+class ScriptedExpert:
+    """Turns the task's stage plan into absolute joint-position actions for an ``Ag2ManipEnv``.
+
+    The plan is evaluated stage by stage against the live simulation (site poses are read when a stage
+    starts), so it adapts to the randomised start state. Call ``reset()`` after ``env.reset()``.
+    """
+
+    def __init__(self, env: Ag2ManipEnv, suboptimal: str | Sequence[str] | None = None, seed: int = 0):
+        self.env = env
+        self.suboptimal = parse_suboptimal(suboptimal)
+        self.rng = np.random.default_rng(seed)
+        self.ik_model = fr3_model()
+        self.configuration = mink.Configuration(self.ik_model)
+        self.tcp_task = mink.FrameTask(TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5, lm_damping=1.0)
+        self.posture_task = mink.PostureTask(self.ik_model, cost=1e-2)
+        self.limits = [mink.ConfigurationLimit(self.ik_model)]
+        self._stages: list[dict[str, Any]] = []
+
+    # -- plan -------------------------------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> None:
+        """Plan for the env's current episode; ``seed`` re-seeds the suboptimal variants' randomness."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        env = self.env
+        q = np.zeros(self.ik_model.nq)
+        q[:7] = env.data.qpos[env.robot.arm_qpos]
+        q[7:9] = env.data.qpos[env.robot.finger_qpos]
+        self.configuration.update(q)
+        posture = q.copy()
+        posture[:7] = HOME_ARM_QPOS
+        self.posture_task.set_target(posture)
+        self._stages = self._with_variants([dict(s) for s in env.spec_task.expert])
+        self._index, self._step_in_stage = -1, 0
+        self._pose = self._tcp_pose()  # (pos, quat) the stage interpolates from
+        self._width = float(env.agent_pos()[7])
+        self._next_stage()
+
+    @property
+    def done(self) -> bool:
+        return self._index >= len(self._stages)
+
+    def _with_variants(self, stages: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        rng = self.rng
+        if "failed_grasp" in self.suboptimal:
+            for i, stage in enumerate(stages):
+                if stage.get("grasp"):
+                    direction = rng.normal(size=2)
+                    miss = np.r_[0.045 * direction / np.linalg.norm(direction), 0.0]
+                    retry = stages[i - 1] if i > 0 and stages[i - 1]["type"] == "move" else stage
+                    stages[i:i] = [
+                        {**stage, "grasp": False, "world_offset": miss.tolist()},
+                        {"type": "gripper", "width": 0.0, "duration": 0.4},
+                        {"type": "shift", "offset": [0.0, 0.0, 0.06], "duration": 0.6},
+                        {"type": "gripper", "width": "previous", "duration": 0.3},
+                        dict(retry),
+                    ]
+                    break
+        if "detour" in self.suboptimal:
+            first_move = next(i for i, s in enumerate(stages) if s["type"] == "move")
+            via = {
+                "type": "shift",
+                "offset": [rng.uniform(-0.05, 0.1), rng.choice([-1, 1]) * rng.uniform(0.08, 0.14), 0.08],
+                "duration": 1.0,
+            }
+            stages.insert(first_move, via)
+        if "pause" in self.suboptimal:
+            for _ in range(2):
+                at = int(rng.integers(1, len(stages)))
+                stages.insert(at, {"type": "wait", "duration": float(rng.uniform(0.4, 1.0))})
+        return stages
+
+    def _next_stage(self) -> None:
+        self._index += 1
+        self._step_in_stage = 0
+        if self.done:
+            return
+        stage = self._stages[self._index]
+        self._n_steps = max(1, round(stage["duration"] / self.env.control_dt))
+        self._start_pose = self._pose
+        self._start_width = self._width
+        self._target_width = self._width
+        kind = stage["type"]
+        m, d = self.env.model, self.env.data
+        pos, quat = self._start_pose
+        if kind == "gripper":
+            self._target_width = self._width_before_close if stage["width"] == "previous" else stage["width"]
+            if stage["width"] == 0.0:
+                self._width_before_close = self._width
+            self._target_pose = self._start_pose
+        elif kind == "move":
+            site = m.site(stage["site"]).id
+            site_pos, site_mat = d.site_xpos[site], d.site_xmat[site].reshape(3, 3)
+            target_pos = site_pos + site_mat @ np.asarray(stage.get("offset", [0, 0, 0]), dtype=float)
+            target_pos = target_pos + np.asarray(stage.get("world_offset", [0, 0, 0]), dtype=float)
+            target_quat = np.empty(4)
+            mujoco.mju_mat2Quat(target_quat, site_mat.flatten())
+            self._target_pose = (target_pos, target_quat)
+        elif kind == "shift":
+            self._target_pose = (pos + np.asarray(stage["offset"], dtype=float), quat)
+        elif kind == "carry":
+            body = m.body(stage["body"]).id
+            site = m.site(stage["site"]).id
+            held = pos - d.xipos[body]
+            target = d.site_xpos[site] + np.asarray(stage.get("offset", [0, 0, 0]), dtype=float)
+            self._target_pose = (np.r_[target[:2] + held[:2], pos[2] + target[2] - d.site_xpos[site][2]], quat)
+        elif kind == "follow_joint":
+            joint = m.joint(stage["joint"]).id
+            self._joint = (m.jnt_type[joint], d.xanchor[joint].copy(), d.xaxis[joint].copy())
+            self._joint_travel = stage["target"] - d.qpos[m.jnt_qposadr[joint]]
+            self._target_pose = None
+        elif kind == "wait":
+            self._target_pose = self._start_pose
+        else:
+            raise ValueError(f"unknown expert stage type {kind!r} in task {self.env.task}")
+
+    def _stage_pose(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        pos0, quat0 = self._start_pose
+        if self._target_pose is None:  # follow_joint: the part's motion applied to the TCP pose
+            jtype, anchor, axis = self._joint
+            amount = s * self._joint_travel
+            if jtype == mujoco.mjtJoint.mjJNT_SLIDE:
+                return pos0 + amount * axis, quat0
+            rot = np.empty(4)
+            mujoco.mju_axisAngle2Quat(rot, axis, amount)
+            pos = np.empty(3)
+            mujoco.mju_rotVecQuat(pos, pos0 - anchor, rot)
+            quat = np.empty(4)
+            mujoco.mju_mulQuat(quat, rot, quat0)
+            return anchor + pos, quat
+        pos1, quat1 = self._target_pose
+        return pos0 + s * (pos1 - pos0), _slerp(quat0, quat1, s)
+
+    # -- acting -----------------------------------------------------------------------------------------
+
+    def act(self) -> np.ndarray:
+        """The next action (7 joint targets + gripper width) for the env's current state."""
+        if not self.done:
+            self._step_in_stage += 1
+            s = _min_jerk(self._step_in_stage / self._n_steps)
+            self._pose = self._stage_pose(s)
+            self._width = self._start_width + s * (self._target_width - self._start_width)
+            if self._step_in_stage >= self._n_steps:
+                self._next_stage()
+        q = self._solve_ik(*self._pose)
+        action = np.append(q[:7], self._width)
+        if "noise" in self.suboptimal:
+            action[:7] += self.rng.normal(0.0, 0.01, 7)
+        env = self.env
+        return np.clip(action, env.action_space.low, env.action_space.high).astype(np.float32)
+
+    def _solve_ik(self, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+        self.tcp_task.set_target(mink.SE3(wxyz_xyz=np.r_[quat, pos]))
+        dt = self.env.control_dt
+        for _ in range(_IK_ITERATIONS):
+            vel = mink.solve_ik(
+                self.configuration, [self.tcp_task, self.posture_task], dt, "daqp", 1e-3, limits=self.limits
+            )
+            self.configuration.integrate_inplace(vel, dt)
+        return self.configuration.q
+
+    def _tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        d, site = self.env.data, self.env.robot.tcp_site
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, d.site_xmat[site])
+        return d.site_xpos[site].copy(), quat
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+    if np.dot(q0, q1) < 0:
+        q1 = -q1
+    dot = np.clip(np.dot(q0, q1), -1.0, 1.0)
+    theta = np.arccos(dot)
+    if theta < 1e-6:
+        return q0.copy()
+    return (np.sin((1 - s) * theta) * q0 + np.sin(s * theta) * q1) / np.sin(theta)
+
+
+def run_expert_episode(
+    env: Ag2ManipEnv, expert: ScriptedExpert, seed: int, max_steps: int | None = None
+) -> Mapping[str, Any]:
+    """Roll the expert out once without rendering; returns success and the number of steps."""
+    env.reset(seed=seed)
+    expert.reset(seed)
+    steps = max_steps or env.spec_task.episode_steps
+    for t in range(steps):
+        _, _, terminated, _, info = env.step(expert.act())
+        if terminated:
+            return {"success": True, "steps": t + 1}
+    return {"success": False, "steps": steps}

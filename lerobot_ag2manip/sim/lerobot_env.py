@@ -1,0 +1,95 @@
+"""The LeRobot ``EnvConfig`` for the simulated tasks: ``lerobot-eval --env.type=ag2manip --env.task=PushDrawer``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+
+from lerobot_ag2manip.sim import GYM_NAMESPACE, gym_id
+from lerobot_ag2manip.sim.env import ACTION_NAMES, parse_cameras
+from lerobot_ag2manip.sim.render import RenderSettings
+from lerobot_ag2manip.sim.tasks import get_task
+
+
+@EnvConfig.register_subclass("ag2manip")
+@dataclass
+class Ag2ManipEnvConfig(EnvConfig):
+    """One simulated Ag2Manip task with the Franka FR3.
+
+    Attributes:
+        task: PushDrawer, CloseCabinet, PickBag or MoveBasket (or any task registered from a YAML spec).
+        fps: control rate in Hz (also the rate datasets are recorded at).
+        camera: observation camera(s), comma-separated: any of front, left, right.
+        observation_height, observation_width: image size in pixels.
+        episode_length: control steps per episode; None keeps the task's own length.
+        action_bounds: ``clip`` (default here, since a learned policy's outputs can overshoot the joint
+            limits by a hair, as a real controller would clamp them) or ``error``. NaN actions always raise.
+        shadows, multisamples: rendering quality; off by default (software rendering).
+        render_mode: ``rgb_array``; ``render()`` gives the observation cameras side by side (eval videos).
+    """
+
+    task: str | None = "PushDrawer"
+    fps: int = 20
+    camera: str = "front"
+    observation_height: int = 128
+    observation_width: int = 128
+    episode_length: int | None = None
+    action_bounds: str = "clip"
+    shadows: bool = False
+    multisamples: int = 0
+    render_mode: str = "rgb_array"
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self):
+        spec = get_task(self.task)
+        cameras = parse_cameras(self.camera)
+        for cam in cameras:
+            if cam not in spec.cameras:
+                raise ValueError(f"unknown camera {cam!r} for task {self.task}: expected one of {spec.cameras}")
+        RenderSettings(self.observation_height, self.observation_width)  # validates the size
+        if self.episode_length is not None and self.episode_length < 1:
+            raise ValueError(f"episode_length={self.episode_length}: expected a positive number of steps")
+        if self.action_bounds not in ("clip", "error"):
+            raise ValueError(f"action_bounds={self.action_bounds!r}: expected 'clip' or 'error'")
+        self.features = {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(len(ACTION_NAMES),)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(len(ACTION_NAMES),)),
+        }
+        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
+        for cam in cameras:
+            key = f"pixels/{cam}"
+            self.features[key] = PolicyFeature(
+                type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
+            )
+            self.features_map[key] = f"{OBS_IMAGES}.{cam}"
+
+    @property
+    def package_name(self) -> str:
+        return "lerobot_ag2manip.sim"
+
+    @property
+    def gym_id(self) -> str:
+        return gym_id(self.task)
+
+    @property
+    def gym_kwargs(self) -> dict:
+        kwargs = {
+            "cameras": self.camera,
+            "image_height": self.observation_height,
+            "image_width": self.observation_width,
+            "control_hz": self.fps,
+            "action_bounds": self.action_bounds,
+            "shadows": self.shadows,
+            "multisamples": self.multisamples,
+            "render_mode": self.render_mode,
+        }
+        if self.episode_length is not None:
+            kwargs["max_episode_steps"] = self.episode_length
+        return kwargs
+
+
+__all__ = ["Ag2ManipEnvConfig", "GYM_NAMESPACE"]
