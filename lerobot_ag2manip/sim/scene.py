@@ -59,6 +59,9 @@ def _decimated_obj(path: Path, keep: float) -> tuple[np.ndarray, np.ndarray]:
                 faces.extend([idx[0], idx[k], idx[k + 1]] for k in range(1, len(idx) - 1))
     v, t = np.asarray(verts, dtype=np.float32), np.asarray(faces, dtype=np.int32)
     if keep < 1.0 and len(t) > 500:
+        # The OBJs repeat a vertex per face (split normals): weld them so edges can collapse.
+        v, inverse = np.unique(np.round(v, 6), axis=0, return_inverse=True)
+        t = inverse.reshape(-1)[t].astype(np.int32)
         import fast_simplification
 
         v, t = fast_simplification.simplify(v, t, target_reduction=1.0 - keep)
