@@ -1,0 +1,91 @@
+"""Recording: real LeRobotDatasets on disk that load back, agent masks, goal images, resume, no partial output."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from PIL import Image
+
+from lerobot_ag2manip.datasets.recorder import load_agent_masks, record
+from lerobot_ag2manip.scripts.record import RecordConfig, run
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rec") / "pick_bag"
+    summary = record("PickBag", 2, root, cameras="front,left", image_height=64, image_width=64, progress=False)
+    return root, summary
+
+
+def test_recording_round_trips_through_lerobot_dataset(recording):
+    root, summary = recording
+    assert summary["episodes"] == 2 and summary["successes"] == 2
+    assert json.loads((root / "summary.json").read_text())["successes"] == 2
+    ds = LeRobotDataset("local/ag2manip_PickBag", root=root)
+    assert ds.num_episodes == 2 and ds.num_frames == summary["frames"]
+    assert ds.fps == 20
+    item = ds[5]
+    assert item["observation.images.front"].shape == (3, 64, 64)
+    assert item["observation.state"].shape == (8,) and item["action"].shape == (8,)
+    assert item["task"] == "pick up the bag by its handle"
+    # Actions are joint targets the state follows: the gripper closes over the episode.
+    first = ds.meta.episodes[0]
+    widths = [ds[i]["observation.state"][7].item() for i in range(first["dataset_from_index"], first["dataset_to_index"])]
+    assert widths[0] > 0.07 and min(widths) < 0.03
+
+
+def test_agent_masks_match_frames_and_goal_images_exist(recording):
+    root, summary = recording
+    for record_ in summary["episode_records"]:
+        masks = load_agent_masks(root, record_["episode"])
+        assert set(masks) == {"front", "left"}
+        assert masks["front"].shape == (record_["frames"], 64, 64)
+        assert 0.0 < masks["left"].mean() < 0.5
+    for cam in ("front", "left", "right"):
+        visible = np.asarray(Image.open(root / "goal_images" / f"{cam}_agent.png"))
+        hidden = np.asarray(Image.open(root / "goal_images" / f"{cam}_agent_hidden.png"))
+        assert visible.shape == (64, 64, 3) and np.any(visible != hidden)
+
+
+def test_existing_output_needs_resume_and_resume_extends(recording, tmp_path):
+    root, _ = recording
+    with pytest.raises(FileExistsError, match="pass --resume"):
+        record("PickBag", 3, root, cameras="front,left", image_height=64, image_width=64, progress=False)
+    copy = tmp_path / "copy"
+    subprocess.run(["cp", "-r", str(root), str(copy)], check=True)
+    with pytest.raises(ValueError, match="image_height=64, not 96"):
+        record("PickBag", 3, copy, cameras="front,left", image_height=96, image_width=64, resume=True)
+    summary = record("PickBag", 3, copy, cameras="front,left", image_height=64, image_width=64, resume=True,
+                     progress=False)
+    assert summary["episodes"] == 3 and [r["seed"] for r in summary["episode_records"]] == [0, 1, 2]
+    assert LeRobotDataset("local/ag2manip_PickBag", root=copy).num_episodes == 3
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
+
+
+def test_failed_recording_leaves_nothing_behind(tmp_path):
+    with pytest.raises(ValueError, match="unknown camera 'top'"):
+        record("PickBag", 1, tmp_path / "out", cameras="top")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_record_all_tasks_prints_success_table(tmp_path, capsys):
+    cfg = RecordConfig(task="all", episodes=1, output_dir=tmp_path, cameras="front", image_height=48, image_width=48,
+                       masks=False)
+    summaries = run(cfg)
+    assert [s["task"] for s in summaries] == ["CloseCabinet", "MoveBasket", "PickBag", "PushDrawer"]
+    assert all(s["successes"] == 1 for s in summaries)
+    out = capsys.readouterr().out
+    assert "| PushDrawer | 1 | 1 | 100 % |" in out
+    assert json.loads((tmp_path / "summary.json").read_text())["tasks"][0]["task"] == "CloseCabinet"
+
+
+def test_cli_reports_a_bad_task_in_one_line(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "lerobot_ag2manip.scripts.record", "--task=OpenFridge", f"--output_dir={tmp_path}/x"],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode != 0
+    assert "unknown task 'OpenFridge'" in proc.stderr.strip().splitlines()[-1]

@@ -1,0 +1,145 @@
+"""The four tasks as real MuJoCo envs: predicates, env checker, rendering, masks and bad input."""
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.render import RenderSettings
+from lerobot_ag2manip.sim.tasks import get_task, register_task_file, task_names
+
+TASKS = ["PushDrawer", "CloseCabinet", "PickBag", "MoveBasket"]
+
+
+def test_builtin_tasks_are_registered():
+    assert set(TASKS) <= set(task_names())
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_success_false_at_reset_true_when_solved(task):
+    env = Ag2ManipEnv(task, obs_type="agent_pos")
+    try:
+        for seed in range(3):
+            env.reset(seed=seed)
+            assert not env.success(env.model, env.data, env.control_dt), f"{task} solved at reset (seed {seed})"
+        env.set_solved_state()
+        # Predicates with a hold time (PickBag) need the solved state to persist: keep re-applying it.
+        results = []
+        for _ in range(int(1.0 / env.control_dt)):
+            results.append(env.success(env.model, env.data, env.control_dt))
+            env.set_solved_state()
+        assert results[-1], f"{task} not successful in its solved state"
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_env_checker_passes(task):
+    env = Ag2ManipEnv(task, cameras="front,left", image_height=64, image_width=64)
+    try:
+        check_env(env, skip_render_check=False)
+    finally:
+        env.close()
+
+
+def test_randomisation_is_seeded_and_varies():
+    env = Ag2ManipEnv("PickBag", obs_type="agent_pos")
+    try:
+        a = env.reset(seed=3)[0]["agent_pos"], env.data.qpos.copy()
+        b = env.reset(seed=3)[0]["agent_pos"], env.data.qpos.copy()
+        c = env.reset(seed=4)[0]["agent_pos"], env.data.qpos.copy()
+    finally:
+        env.close()
+    np.testing.assert_array_equal(a[1], b[1])
+    assert np.abs(a[1] - c[1]).max() > 1e-3
+
+
+def test_observation_layout_and_agent_mask():
+    env = Ag2ManipEnv("PushDrawer", cameras="front,left,right", image_height=96, image_width=112)
+    try:
+        obs, info = env.reset(seed=0)
+        assert set(obs["pixels"]) == {"front", "left", "right"}
+        assert obs["pixels"]["left"].shape == (96, 112, 3) and obs["pixels"]["left"].dtype == np.uint8
+        assert obs["agent_pos"].shape == (8,)
+        assert abs(obs["agent_pos"][7] - 0.08) < 0.005  # gripper starts open
+        assert info["is_success"] is False
+        masks = env.agent_masks()
+        hidden = env.images(hide_agent=True)
+        visible = obs["pixels"]
+        for cam in ("front", "left", "right"):
+            mask = masks[cam]
+            assert mask.shape == (96, 112) and mask.dtype == bool
+            assert 0.005 < mask.mean() < 0.6, f"agent covers {mask.mean():.3f} of {cam}"
+            changed = np.any(visible[cam] != hidden[cam], axis=-1)
+            # Hiding the agent changes its pixels (not all: white links over the white drawer stay white),
+            # and nothing outside the mask.
+            assert changed[mask].mean() > 0.6
+            assert changed[~mask].mean() < 0.02
+        depth = env.depths()["front"]
+        assert depth.shape == (96, 112) and np.isfinite(depth).all() and 0.2 < depth.min() < depth.max() < 10
+    finally:
+        env.close()
+
+
+def test_actions_move_the_robot_and_render_concatenates_cameras():
+    env = Ag2ManipEnv("PushDrawer", cameras="front,left", image_height=64, image_width=64)
+    try:
+        obs, _ = env.reset(seed=0)
+        target = obs["agent_pos"].copy()
+        target[0] += 0.3
+        target[7] = 0.0
+        for _ in range(20):
+            obs, reward, terminated, truncated, info = env.step(target)
+        assert abs(obs["agent_pos"][0] - target[0]) < 0.02
+        assert obs["agent_pos"][7] < 0.01
+        assert env.render().shape == (64, 128, 3)
+    finally:
+        env.close()
+
+
+def test_bad_input_errors_name_the_input():
+    with pytest.raises(ValueError, match="unknown task 'OpenFridge'"):
+        Ag2ManipEnv("OpenFridge")
+    with pytest.raises(ValueError, match="unknown camera 'top'"):
+        Ag2ManipEnv("PushDrawer", cameras="front,top")
+    with pytest.raises(ValueError, match="image height=8"):
+        RenderSettings(height=8)
+    env = Ag2ManipEnv("PushDrawer", obs_type="agent_pos")
+    try:
+        obs, _ = env.reset(seed=0)
+        action = np.append(obs["agent_pos"][:7], 0.04)
+        with pytest.raises(ValueError, match=r"action\[fr3_joint3\]=nan"):
+            env.step(np.where(np.arange(8) == 2, np.nan, action))
+        with pytest.raises(ValueError, match=r"action\[fr3_joint4\]=0.5000 is outside"):
+            env.step(np.where(np.arange(8) == 3, 0.5, action))
+        with pytest.raises(ValueError, match="shape"):
+            env.step(action[:7])
+    finally:
+        env.close()
+    clipping = Ag2ManipEnv("PushDrawer", obs_type="agent_pos", action_bounds="clip")
+    try:
+        clipping.reset(seed=0)
+        clipping.step(np.where(np.arange(8) == 3, 0.5, action))  # clipped, no error
+    finally:
+        clipping.close()
+
+
+def test_a_new_yaml_spec_is_a_new_task_without_code(tmp_path):
+    spec = get_task("PushDrawer")
+    text = (
+        f"name: PushDrawerWide\ndescription: push the wide-open drawer closed\nscene: {spec.scene}\n"
+        "episode_steps: 50\nobject_body: cabinet\nobject_joint: drawer_slide\n"
+        "start_joints: {drawer_slide: [0.24, 0.25]}\n"
+        "success: {type: joint_within, joint: drawer_slide, target: 0.0, tolerance: 0.01}\n"
+        "solved: {joints: {drawer_slide: 0.0}}\n"
+    )
+    (tmp_path / "wide.yaml").write_text(text)
+    register_task_file(tmp_path / "wide.yaml")
+    env = Ag2ManipEnv("PushDrawerWide", obs_type="agent_pos")
+    try:
+        env.reset(seed=0)
+        q = env.data.qpos[env.model.jnt_qposadr[env.model.joint("drawer_slide").id]]
+        assert 0.235 <= q <= 0.25
+        assert env.task_description == "push the wide-open drawer closed"
+    finally:
+        env.close()
