@@ -1,4 +1,4 @@
-"""Recording: real LeRobotDatasets on disk that load back, agent masks, goal images, resume, no partial output."""
+"""Recording: real LeRobotDatasets that load back, agent masks, goal images, resume, no partial output."""
 
 import json
 import subprocess
@@ -16,7 +16,9 @@ from lerobot_ag2manip.scripts.record import RecordConfig, run
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     root = tmp_path_factory.mktemp("rec") / "pick_bag"
-    summary = record("PickBag", 2, root, cameras="front,left", image_height=64, image_width=64, progress=False)
+    summary = record(
+        "PickBag", 2, root, cameras="front,left", image_height=64, image_width=64, progress=False
+    )
     return root, summary
 
 
@@ -33,7 +35,10 @@ def test_recording_round_trips_through_lerobot_dataset(recording):
     assert item["task"] == "pick up the bag by its handle"
     # Actions are joint targets the state follows: the gripper closes over the episode.
     first = ds.meta.episodes[0]
-    widths = [ds[i]["observation.state"][7].item() for i in range(first["dataset_from_index"], first["dataset_to_index"])]
+    widths = [
+        ds[i]["observation.state"][7].item()
+        for i in range(first["dataset_from_index"], first["dataset_to_index"])
+    ]
     assert widths[0] > 0.07 and min(widths) < 0.03
 
 
@@ -58,8 +63,9 @@ def test_existing_output_needs_resume_and_resume_extends(recording, tmp_path):
     subprocess.run(["cp", "-r", str(root), str(copy)], check=True)
     with pytest.raises(ValueError, match="image_height=64, not 96"):
         record("PickBag", 3, copy, cameras="front,left", image_height=96, image_width=64, resume=True)
-    summary = record("PickBag", 3, copy, cameras="front,left", image_height=64, image_width=64, resume=True,
-                     progress=False)
+    summary = record(
+        "PickBag", 3, copy, cameras="front,left", image_height=64, image_width=64, resume=True, progress=False
+    )
     assert summary["episodes"] == 3 and [r["seed"] for r in summary["episode_records"]] == [0, 1, 2]
     assert LeRobotDataset("local/ag2manip_PickBag", root=copy).num_episodes == 3
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
@@ -72,8 +78,15 @@ def test_failed_recording_leaves_nothing_behind(tmp_path):
 
 
 def test_record_all_tasks_prints_success_table(tmp_path, capsys):
-    cfg = RecordConfig(task="all", episodes=1, output_dir=tmp_path, cameras="front", image_height=48, image_width=48,
-                       masks=False)
+    cfg = RecordConfig(
+        task="all",
+        episodes=1,
+        output_dir=tmp_path,
+        cameras="front",
+        image_height=48,
+        image_width=48,
+        masks=False,
+    )
     summaries = run(cfg)
     assert [s["task"] for s in summaries] == ["CloseCabinet", "MoveBasket", "PickBag", "PushDrawer"]
     assert all(s["successes"] == 1 for s in summaries)
@@ -84,8 +97,15 @@ def test_record_all_tasks_prints_success_table(tmp_path, capsys):
 
 def test_cli_reports_a_bad_task_in_one_line(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "lerobot_ag2manip.scripts.record", "--task=OpenFridge", f"--output_dir={tmp_path}/x"],
-        capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "lerobot_ag2manip.scripts.record",
+            "--task=OpenFridge",
+            f"--output_dir={tmp_path}/x",
+        ],
+        capture_output=True,
+        text=True,
     )
     assert proc.returncode != 0
     assert "unknown task 'OpenFridge'" in proc.stderr.strip().splitlines()[-1]

@@ -21,7 +21,9 @@ def test_success_false_at_reset_true_when_solved(task):
     try:
         for seed in range(3):
             env.reset(seed=seed)
-            assert not env.success(env.model, env.data, env.control_dt), f"{task} solved at reset (seed {seed})"
+            assert not env.success(env.model, env.data, env.control_dt), (
+                f"{task} solved at reset (seed {seed})"
+            )
         env.set_solved_state()
         # Predicates with a hold time (PickBag) need the solved state to persist: keep re-applying it.
         results = []

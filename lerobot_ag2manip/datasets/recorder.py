@@ -2,7 +2,7 @@
 
 Layout of one recording (``output_dir``)::
 
-    meta/ data/ videos/             the LeRobotDataset (observation.images.<camera>, observation.state, action)
+    meta/ data/ videos/             the LeRobotDataset (observation.images.<camera>, .state, action)
     agent_masks/episode_000000.npz  per camera: bit-packed (T, H, W) masks of every agent pixel
     goal_images/<camera>_agent.png, <camera>_agent_hidden.png
     summary.json                    success count and one record per episode
@@ -74,9 +74,7 @@ def load_agent_masks(root: str | Path, episode: int) -> dict[str, np.ndarray]:
         raise FileNotFoundError(f"no agent masks for episode {episode}: expected {path}")
     with np.load(path) as z:
         cams = [k for k in z.files if not k.endswith("__shape")]
-        return {
-            c: np.unpackbits(z[c], axis=-1, count=int(z[f"{c}__shape"][-1])).astype(bool) for c in cams
-        }
+        return {c: np.unpackbits(z[c], axis=-1, count=int(z[f"{c}__shape"][-1])).astype(bool) for c in cams}
 
 
 def render_goal_images(env: Ag2ManipEnv, output_dir: Path, seed: int) -> list[Path]:
@@ -113,6 +111,7 @@ def record(
     repo_id: str | None = None,
     masks: bool = True,
     resume: bool = False,
+    overwrite: bool = False,
     progress: bool = True,
 ) -> dict:
     """Record ``episodes`` expert episodes of ``task`` into ``output_dir``; returns the summary dict."""
@@ -128,20 +127,27 @@ def record(
     repo_id = repo_id or f"local/ag2manip_{task}"
     env = Ag2ManipEnv(task, cameras=cams, image_height=image_height, image_width=image_width, control_hz=fps)
     try:
-        previous = _check_output_dir(output_dir, resume, task, cams, image_height, image_width, fps)
+        previous = _check_output_dir(
+            output_dir, resume, overwrite, task, cams, image_height, image_width, fps
+        )
         work = output_dir.parent / f".{output_dir.name}.partial"
         if work.exists():
             shutil.rmtree(work)  # left by an interrupted run: nothing in it was ever moved into place
         records = [EpisodeRecord(**r) for r in previous.get("episode_records", [])]
         if len(records) >= episodes:
-            raise ValueError(f"--resume: {output_dir} already has {len(records)} episodes (asked for {episodes})")
+            raise ValueError(
+                f"--resume: {output_dir} already has {len(records)} episodes (asked for {episodes})"
+            )
         if previous:
             shutil.copytree(output_dir, work)
             dataset = LeRobotDataset.resume(repo_id, root=work)
         else:
             work.parent.mkdir(parents=True, exist_ok=True)
             dataset = LeRobotDataset.create(
-                repo_id, fps=fps, features=dataset_features(cams, image_height, image_width), root=work,
+                repo_id,
+                fps=fps,
+                features=dataset_features(cams, image_height, image_width),
+                root=work,
                 robot_type="franka_fr3",
             )
         expert = ScriptedExpert(env, suboptimal=modes)
@@ -209,14 +215,29 @@ def _record_episode(env, expert, dataset, episode: int, seed: int, mask_root: Pa
     return EpisodeRecord(episode, seed, success, frames, list(expert.suboptimal))
 
 
-def _check_output_dir(output_dir: Path, resume: bool, task, cams, height, width, fps) -> dict:
-    """The previous summary when resuming, {} for a fresh recording; refuses to overwrite."""
-    if not output_dir.exists() or not any(output_dir.iterdir()):
+def _check_output_dir(
+    output_dir: Path, resume: bool, overwrite: bool, task, cams, height, width, fps
+) -> dict:
+    """The previous summary when resuming, {} for a fresh recording; refuses to overwrite unless asked."""
+    if resume and overwrite:
+        raise ValueError("--resume and --overwrite contradict each other: pass one")
+    if (
+        overwrite
+        and output_dir.exists()
+        and not (output_dir / SUMMARY).is_file()
+        and any(output_dir.iterdir())
+    ):
+        raise FileExistsError(
+            f"--overwrite: {output_dir} is not a recording (no {SUMMARY}); refusing to replace it"
+        )
+    if overwrite or not output_dir.exists() or not any(output_dir.iterdir()):
         if resume:
             raise FileNotFoundError(f"--resume: {output_dir} holds no recording to resume")
         return {}
     if not resume:
-        raise FileExistsError(f"output_dir {output_dir} exists and is not empty: pass --resume or another dir")
+        raise FileExistsError(
+            f"output_dir {output_dir} exists and is not empty: pass --resume, --overwrite or another dir"
+        )
     summary_path = output_dir / SUMMARY
     if not summary_path.is_file():
         raise FileNotFoundError(f"--resume: {output_dir} has no {SUMMARY}; it is not a finished recording")
@@ -224,7 +245,9 @@ def _check_output_dir(output_dir: Path, resume: bool, task, cams, height, width,
     expected = {"task": task, "cameras": list(cams), "image_height": height, "image_width": width, "fps": fps}
     for key, value in expected.items():
         if previous.get(key) != value:
-            raise ValueError(f"--resume: {output_dir} was recorded with {key}={previous.get(key)!r}, not {value!r}")
+            raise ValueError(
+                f"--resume: {output_dir} was recorded with {key}={previous.get(key)!r}, not {value!r}"
+            )
     return previous
 
 

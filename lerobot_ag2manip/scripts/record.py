@@ -1,7 +1,7 @@
 """``ag2manip-record``: record scripted-expert episodes of one task (or all) as LeRobotDatasets.
 
-    ag2manip-record --task=PushDrawer --episodes=20 --output_dir=data/push_drawer
-    ag2manip-record --task=all --episodes=3 --output_dir=outputs/record      # one dataset per task + table
+ag2manip-record --task=PushDrawer --episodes=20 --output_dir=data/push_drawer
+ag2manip-record --task=all --episodes=3 --output_dir=outputs/record      # one dataset per task + table
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ class RecordConfig:
         repo_id: dataset repo id stored in its metadata (default ``local/ag2manip_<Task>``).
         masks: also store the per-frame agent masks.
         resume: extend an existing recording in ``output_dir``.
+        overwrite: replace an existing recording in ``output_dir`` (swapped in only once the new one is done).
     """
 
     task: str = "PushDrawer"
@@ -49,6 +50,7 @@ class RecordConfig:
     repo_id: str | None = None
     masks: bool = True
     resume: bool = False
+    overwrite: bool = False
 
 
 def format_success_table(summaries: list[dict]) -> str:
@@ -83,10 +85,13 @@ def run(cfg: RecordConfig) -> list[dict]:
                 repo_id=cfg.repo_id if len(tasks) == 1 else None,
                 masks=cfg.masks,
                 resume=cfg.resume,
+                overwrite=cfg.overwrite,
             )
         )
     if cfg.task == "all":
-        table = {"tasks": [{k: s[k] for k in ("task", "episodes", "successes", "success_rate")} for s in summaries]}
+        table = {
+            "tasks": [{k: s[k] for k in ("task", "episodes", "successes", "success_rate")} for s in summaries]
+        }
         (cfg.output_dir / "summary.json").write_text(json.dumps(table, indent=2))
     print(format_success_table(summaries))
     return summaries

@@ -1,7 +1,7 @@
 """The Franka FR3 tasks as gymnasium environments (``Ag2Manip/<Task>-v0``).
 
 Action: absolute FR3 joint position targets, 7 arm joints (rad) + gripper opening width (m, 0..0.08).
-Observation: ``pixels`` (camera name -> uint8 HWC image) and ``agent_pos`` (7 joint positions + gripper width).
+Observation: ``pixels`` (camera name -> uint8 HWC image), ``agent_pos`` (7 joint positions + gripper width).
 """
 
 from __future__ import annotations
@@ -77,7 +77,9 @@ class Ag2ManipEnv(gym.Env):
         self.cameras = parse_cameras(cameras)
         for cam in self.cameras:
             if cam not in self.spec_task.cameras:
-                raise ValueError(f"unknown camera {cam!r} for task {task}: expected one of {self.spec_task.cameras}")
+                raise ValueError(
+                    f"unknown camera {cam!r} for task {task}: expected one of {self.spec_task.cameras}"
+                )
         if action_bounds not in ("error", "clip"):
             raise ValueError(f"action_bounds={action_bounds!r}: expected 'error' or 'clip'")
         if obs_type not in ("pixels_agent_pos", "agent_pos"):
@@ -95,7 +97,9 @@ class Ag2ManipEnv(gym.Env):
         self.robot = robot_index(self.model)
         stray = np.setdiff1d(np.flatnonzero(self.model.geom_group == AGENT_GROUP), self.robot.agent_geoms)
         if stray.size:
-            raise ValueError(f"scene {self.spec_task.scene}: geom group {AGENT_GROUP} is reserved for the agent")
+            raise ValueError(
+                f"scene {self.spec_task.scene}: geom group {AGENT_GROUP} is reserved for the agent"
+            )
         control_dt = 1.0 / control_hz
         self.n_substeps = max(1, round(control_dt / self.model.opt.timestep))
         self.control_dt = self.n_substeps * self.model.opt.timestep
@@ -127,7 +131,11 @@ class Ag2ManipEnv(gym.Env):
         mujoco.mj_resetData(m, d)
         place_object(m, d, self.spec_task, self._nominal_object_pose, self.np_random)
         noise = self.spec_task.randomize.get("robot_joints", 0.0)
-        arm = np.clip(HOME_ARM_QPOS + self.np_random.uniform(-noise, noise, 7), self.robot.arm_lower, self.robot.arm_upper)
+        arm = np.clip(
+            HOME_ARM_QPOS + self.np_random.uniform(-noise, noise, 7),
+            self.robot.arm_lower,
+            self.robot.arm_upper,
+        )
         d.qpos[self.robot.arm_qpos] = arm
         d.qpos[self.robot.finger_qpos] = GRIPPER_MAX_WIDTH / 2
         self._set_ctrl(np.append(arm, GRIPPER_MAX_WIDTH))
@@ -191,7 +199,9 @@ class Ag2ManipEnv(gym.Env):
     def _checked_action(self, action) -> np.ndarray:
         action = np.asarray(action, dtype=np.float64)
         if action.shape != self.action_space.shape:
-            raise ValueError(f"action has shape {action.shape}: expected {self.action_space.shape} {ACTION_NAMES}")
+            raise ValueError(
+                f"action has shape {action.shape}: expected {self.action_space.shape} {ACTION_NAMES}"
+            )
         bad = np.flatnonzero(~np.isfinite(action))
         if bad.size:
             raise ValueError(f"action[{ACTION_NAMES[bad[0]]}]={action[bad[0]]}: expected a finite number")
@@ -200,6 +210,7 @@ class Ag2ManipEnv(gym.Env):
         if outside.size and self.action_bounds == "error":
             i = outside[0]
             raise ValueError(
-                f"action[{ACTION_NAMES[i]}]={action[i]:.4f} is outside its limits [{low[i]:.4f}, {high[i]:.4f}]"
+                f"action[{ACTION_NAMES[i]}]={action[i]:.4f} is outside its limits "
+                f"[{low[i]:.4f}, {high[i]:.4f}]"
             )
         return np.clip(action, low, high)

@@ -60,7 +60,9 @@ class ScriptedExpert:
         self.rng = np.random.default_rng(seed)
         self.ik_model = fr3_model()
         self.configuration = mink.Configuration(self.ik_model)
-        self.tcp_task = mink.FrameTask(TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5, lm_damping=1.0)
+        self.tcp_task = mink.FrameTask(
+            TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5, lm_damping=1.0
+        )
         self.posture_task = mink.PostureTask(self.ik_model, cost=1e-2)
         self.limits = [mink.ConfigurationLimit(self.ik_model)]
         self._stages: list[dict[str, Any]] = []
@@ -152,7 +154,10 @@ class ScriptedExpert:
             site = m.site(stage["site"]).id
             held = pos - d.xipos[body]
             target = d.site_xpos[site] + np.asarray(stage.get("offset", [0, 0, 0]), dtype=float)
-            self._target_pose = (np.r_[target[:2] + held[:2], pos[2] + target[2] - d.site_xpos[site][2]], quat)
+            self._target_pose = (
+                np.r_[target[:2] + held[:2], pos[2] + target[2] - d.site_xpos[site][2]],
+                quat,
+            )
         elif kind == "follow_joint":
             joint = m.joint(stage["joint"]).id
             self._joint = (m.jnt_type[joint], d.xanchor[joint].copy(), d.xaxis[joint].copy())

@@ -1,4 +1,4 @@
-"""The LeRobot ``EnvConfig`` for the simulated tasks: ``lerobot-eval --env.type=ag2manip --env.task=PushDrawer``."""
+"""The LeRobot ``EnvConfig`` of the simulated tasks: ``lerobot-eval --env.type=ag2manip --env.task=...``."""
 
 from __future__ import annotations
 
@@ -49,7 +49,9 @@ class Ag2ManipEnvConfig(EnvConfig):
         cameras = parse_cameras(self.camera)
         for cam in cameras:
             if cam not in spec.cameras:
-                raise ValueError(f"unknown camera {cam!r} for task {self.task}: expected one of {spec.cameras}")
+                raise ValueError(
+                    f"unknown camera {cam!r} for task {self.task}: expected one of {spec.cameras}"
+                )
         RenderSettings(self.observation_height, self.observation_width)  # validates the size
         if self.episode_length is not None and self.episode_length < 1:
             raise ValueError(f"episode_length={self.episode_length}: expected a positive number of steps")

@@ -1,0 +1,161 @@
+"""Benchmark of the simulated world (issue: the simulated world).
+
+Measures, in one run on this machine:
+  1. env steps/s without rendering and with 1 and 3 cameras at 96, 128 and 224 px, next to bare `mj_step`
+     (same model, same substeps) and bare `mujoco.Renderer` rates;
+  2. scripted-expert success per task over N seeds;
+  3. wall time to record 20 episodes with `ag2manip-record` (3 cameras, 128 px, masks on).
+Repeats each rate `--repeats` times and reports medians (these machines are noisy).
+
+    MUJOCO_GL=egl python benchmarks/bench_sim.py --output benchmarks/results_sim.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("SVT_LOG", "1")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from lerobot_ag2manip.datasets.recorder import record  # noqa: E402
+from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
+from lerobot_ag2manip.sim.expert import ScriptedExpert, run_expert_episode  # noqa: E402
+from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
+
+
+def _rate(fn, n: int, repeats: int) -> float:
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(n):
+            fn()
+        rates.append(n / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def bench_steps(task: str, repeats: int) -> list[dict]:
+    rows = []
+    bare = Ag2ManipEnv(task, obs_type="agent_pos")
+    bare.reset(seed=0)
+    hold = bare.agent_pos()
+    n_sub = bare.n_substeps
+    bare_step = _rate(lambda: mujoco.mj_step(bare.model, bare.data, nstep=n_sub), 300, repeats)
+    env_step = _rate(lambda: bare.step(hold), 300, repeats)
+    rows.append(
+        {
+            "task": task,
+            "cameras": 0,
+            "px": 0,
+            "env_steps_s": env_step,
+            "bare_mj_step_s": bare_step,
+            "ratio_env_vs_bare": env_step / bare_step,
+        }
+    )
+    bare.close()
+    for px in (96, 128, 224):
+        for cams in ("front", "front,left,right"):
+            env = Ag2ManipEnv(task, cameras=cams, image_height=px, image_width=px)
+            env.reset(seed=0)
+            n_cams = len(env.cameras)
+            steps = _rate(lambda env=env: env.step(hold), 60, repeats)
+            renderer = mujoco.Renderer(env.model, px, px)
+
+            def bare_render(renderer=renderer, env=env):
+                for cam in env.cameras:
+                    renderer.update_scene(env.data, camera=cam)
+                    renderer.render()
+
+            env.model.vis.quality.offsamples = 0
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            bare_rate = _rate(bare_render, 60, repeats)  # frames of all cameras per second
+            renderer.close()
+            bare_step_render = 1.0 / (1.0 / bare_step + 1.0 / bare_rate)
+            rows.append(
+                {
+                    "task": task,
+                    "cameras": n_cams,
+                    "px": px,
+                    "env_steps_s": steps,
+                    "bare_renderer_sets_s": bare_rate,
+                    "bare_step_plus_render_s": bare_step_render,
+                    "ratio_env_vs_bare": steps / bare_step_render,
+                }
+            )
+            env.close()
+    return rows
+
+
+def bench_expert(seeds: int) -> list[dict]:
+    rows = []
+    for task in task_names():
+        env = Ag2ManipEnv(task, obs_type="agent_pos")
+        expert = ScriptedExpert(env)
+        start = time.perf_counter()
+        results = [run_expert_episode(env, expert, seed) for seed in range(seeds)]
+        rows.append(
+            {
+                "task": task,
+                "seeds": seeds,
+                "successes": sum(r["success"] for r in results),
+                "median_steps": statistics.median(r["steps"] for r in results),
+                "wall_s": time.perf_counter() - start,
+            }
+        )
+        env.close()
+    return rows
+
+
+def bench_record(task: str, episodes: int) -> dict:
+    out = Path(tempfile.mkdtemp()) / "rec"
+    start = time.perf_counter()
+    summary = record(
+        task, episodes, out, cameras="front,left,right", image_height=128, image_width=128, progress=False
+    )
+    wall = time.perf_counter() - start
+    shutil.rmtree(out.parent)
+    return {
+        "task": task,
+        "episodes": episodes,
+        "frames": summary["frames"],
+        "cameras": 3,
+        "px": 128,
+        "successes": summary["successes"],
+        "wall_s": wall,
+        "frames_per_s": summary["frames"] / wall,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--task", default="PickBag")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seeds", type=int, default=30)
+    parser.add_argument("--record_episodes", type=int, default=20)
+    parser.add_argument("--output", type=Path, default=Path("benchmarks/results_sim.json"))
+    args = parser.parse_args()
+    results = {
+        "machine": {"cpus": os.cpu_count(), "mujoco": mujoco.__version__, "numpy": np.__version__},
+        "steps": bench_steps(args.task, args.repeats),
+        "expert": bench_expert(args.seeds),
+        "record": bench_record(args.task, args.record_episodes),
+    }
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(json.dumps(results, indent=2))
+    for section in ("steps", "expert"):
+        for row in results[section]:
+            print(section, {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()})
+    print("record", results["record"])
+
+
+if __name__ == "__main__":
+    main()
