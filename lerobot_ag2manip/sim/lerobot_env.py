@@ -8,7 +8,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from lerobot_ag2manip.sim import GYM_NAMESPACE, gym_id
+from lerobot_ag2manip.sim import gym_id
 from lerobot_ag2manip.sim.env import ACTION_NAMES, parse_cameras
 from lerobot_ag2manip.sim.render import RenderSettings
 from lerobot_ag2manip.sim.tasks import get_task
@@ -93,5 +93,3 @@ class Ag2ManipEnvConfig(EnvConfig):
             kwargs["max_episode_steps"] = self.episode_length
         return kwargs
 
-
-__all__ = ["Ag2ManipEnvConfig", "GYM_NAMESPACE"]
