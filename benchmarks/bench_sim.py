@@ -4,7 +4,8 @@ Measures, in one run on this machine:
   1. env steps/s without rendering and with 1 and 3 cameras at 96, 128 and 224 px, next to bare `mj_step`
      (same model, same substeps) and bare `mujoco.Renderer` rates;
   2. scripted-expert success per task over N seeds;
-  3. wall time to record 20 episodes with `ag2manip-record` (3 cameras, 128 px, masks on).
+  3. wall time to record 20 episodes with `ag2manip-record` (3 cameras, 128 px, masks on);
+  4. render rate at 128 px of the shipped settings against MuJoCo's defaults (full FR3 meshes, shadows, MSAA).
 Repeats each rate `--repeats` times and reports medians (these machines are noisy).
 
     MUJOCO_GL=egl python benchmarks/bench_sim.py --output benchmarks/results_sim.json
@@ -95,6 +96,40 @@ def bench_steps(task: str, repeats: int) -> list[dict]:
     return rows
 
 
+def bench_render_settings(task: str, repeats: int) -> list[dict]:
+    from lerobot_ag2manip.sim.scene import DEFAULT_MESH_DETAIL, HOME_ARM_QPOS, compile_scene, robot_index
+    from lerobot_ag2manip.sim.tasks import get_task
+
+    rows = []
+    for detail, shadows, samples in ((1.0, True, 4), (1.0, False, 0), (DEFAULT_MESH_DETAIL, False, 0)):
+        model = compile_scene(get_task(task).scene, mesh_detail=detail)
+        model.vis.quality.offsamples = samples
+        model.vis.quality.shadowsize = 4096 if shadows else 0
+        data = mujoco.MjData(model)
+        data.qpos[robot_index(model).arm_qpos] = HOME_ARM_QPOS
+        mujoco.mj_forward(model, data)
+        renderer = mujoco.Renderer(model, 128, 128)
+
+        def frame(renderer=renderer, data=data, shadows=shadows):
+            renderer.update_scene(data, camera="left")
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
+            renderer.render()
+
+        n = 10 if shadows else 100
+        rows.append(
+            {
+                "mesh_detail": detail,
+                "shadows": shadows,
+                "multisamples": samples,
+                "frames_s": _rate(frame, n, repeats),
+            }
+        )
+        renderer.close()
+    for row in rows:
+        row["ratio_vs_mujoco_defaults"] = row["frames_s"] / rows[0]["frames_s"]
+    return rows
+
+
 def bench_expert(seeds: int) -> list[dict]:
     rows = []
     for task in task_names():
@@ -148,10 +183,11 @@ def main() -> None:
         "steps": bench_steps(args.task, args.repeats),
         "expert": bench_expert(args.seeds),
         "record": bench_record(args.task, args.record_episodes),
+        "render_settings": bench_render_settings(args.task, args.repeats),
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(results, indent=2))
-    for section in ("steps", "expert"):
+    for section in ("steps", "expert", "render_settings"):
         for row in results[section]:
             print(section, {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()})
     print("record", results["record"])

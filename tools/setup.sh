@@ -18,8 +18,12 @@ fi
 if [ ! -x .venv/bin/python ]; then
   # LeRobot 0.6 needs Python >= 3.12; the machine's default python3 is 3.11, so look for 3.12 first.
   py=""
-  for candidate in python3.12 "$(pyenv root 2>/dev/null)/versions/3.12"*/bin/python3.12; do
-    if command -v "$candidate" >/dev/null 2>&1; then py="$(command -v "$candidate")"; break; fi
+  for candidate in "$(pyenv root 2>/dev/null)"/versions/3.12*/bin/python3.12 python3.12; do
+    # pyenv's shim answers `command -v` even when 3.12 is not selected, so try running each candidate.
+    if "$candidate" -c "import sys; assert sys.version_info[:2] == (3, 12)" >/dev/null 2>&1; then
+      py="$candidate"
+      break
+    fi
   done
   if [ -z "$py" ] && command -v pyenv >/dev/null 2>&1; then
     pyenv install -s 3.12 && py="$(pyenv root)/versions/$(pyenv latest 3.12)/bin/python3.12"
