@@ -105,6 +105,7 @@ def bench_render_settings(task: str, repeats: int) -> list[dict]:
         model = compile_scene(get_task(task).scene, mesh_detail=detail)
         model.vis.quality.offsamples = samples
         model.vis.quality.shadowsize = 4096 if shadows else 0
+        model.light_castshadow[:] = shadows  # the workspace light casts none by default
         data = mujoco.MjData(model)
         data.qpos[robot_index(model).arm_qpos] = HOME_ARM_QPOS
         mujoco.mj_forward(model, data)
@@ -177,20 +178,23 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=30)
     parser.add_argument("--record_episodes", type=int, default=20)
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_sim.json"))
+    parser.add_argument("--sections", default="steps,expert,record,render_settings")
     args = parser.parse_args()
-    results = {
-        "machine": {"cpus": os.cpu_count(), "mujoco": mujoco.__version__, "numpy": np.__version__},
-        "steps": bench_steps(args.task, args.repeats),
-        "expert": bench_expert(args.seeds),
-        "record": bench_record(args.task, args.record_episodes),
-        "render_settings": bench_render_settings(args.task, args.repeats),
+    sections = {
+        "steps": lambda: bench_steps(args.task, args.repeats),
+        "expert": lambda: bench_expert(args.seeds),
+        "record": lambda: [bench_record(args.task, args.record_episodes)],
+        "render_settings": lambda: bench_render_settings(args.task, args.repeats),
     }
+    # Sections not re-run keep their previous numbers, so one section can be refreshed alone.
+    results = json.loads(args.output.read_text()) if args.output.is_file() else {}
+    results["machine"] = {"cpus": os.cpu_count(), "mujoco": mujoco.__version__, "numpy": np.__version__}
+    for name in args.sections.split(","):
+        results[name] = sections[name]()
+        for row in results[name]:
+            print(name, {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()})
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(results, indent=2))
-    for section in ("steps", "expert", "render_settings"):
-        for row in results[section]:
-            print(section, {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()})
-    print("record", results["record"])
 
 
 if __name__ == "__main__":
