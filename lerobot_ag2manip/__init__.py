@@ -1,10 +1,12 @@
 """Ag2Manip for LeRobot.
 
 Importing the package registers its gymnasium envs (``Ag2Manip/<Task>-v0``) and its LeRobot plugins
-(``--env.type=ag2manip``). LeRobot imports it on its own through the ``lerobot_env_ag2manip`` distribution.
+(``--env.type=ag2manip``, ``--robot.type=franka_fr3``). LeRobot imports it on its own through the ``lerobot_env_ag2manip`` distribution.
 """
 
 from lerobot_ag2manip import sim  # noqa: F401
+from lerobot_ag2manip.cameras import video_file  # noqa: F401
+from lerobot_ag2manip.robots import franka_fr3  # noqa: F401
 from lerobot_ag2manip.sim import lerobot_env  # noqa: F401
 
 __version__ = "0.1.0"

@@ -110,9 +110,9 @@ def test_bad_input_errors_name_the_input():
     try:
         obs, _ = env.reset(seed=0)
         action = np.append(obs["agent_pos"][:7], 0.04)
-        with pytest.raises(ValueError, match=r"action\[fr3_joint3\]=nan"):
+        with pytest.raises(ValueError, match=r"action\[fr3_joint3.pos\]=nan"):
             env.step(np.where(np.arange(8) == 2, np.nan, action))
-        with pytest.raises(ValueError, match=r"action\[fr3_joint4\]=0.5000 is outside"):
+        with pytest.raises(ValueError, match=r"action\[fr3_joint4.pos\]=0.5000 is outside"):
             env.step(np.where(np.arange(8) == 3, 0.5, action))
         with pytest.raises(ValueError, match="shape"):
             env.step(action[:7])

@@ -30,7 +30,9 @@ from lerobot_ag2manip.sim.tasks import (
     place_object,
 )
 
-ACTION_NAMES = (*ARM_JOINTS, "gripper_width")
+# LeRobot's naming (its rollout routes only `.pos`/`.vel` scalars to policies); the gripper value is the
+# opening width in metres. Shared by the env, the recorded datasets and the real FR3 robot.
+ACTION_NAMES = (*(f"{joint}.pos" for joint in ARM_JOINTS), "gripper.pos")
 STATE_NAMES = ACTION_NAMES
 SETTLE_SUBSTEPS = 50  # free objects spawn 1 mm above the table; let them come to rest before step 0
 

@@ -68,6 +68,14 @@ def _decimated_obj(path: Path, keep: float) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(v, dtype=np.float32).ravel(), np.ascontiguousarray(t, dtype=np.int32).ravel()
 
 
+@cache
+def fr3_arm_limits() -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) joint limits of fr3_joint1..7 in rad, read from franky-sim's FR3 model."""
+    spec = mujoco.MjSpec.from_file(str(fr3_asset_paths()[0]))  # parsing only: no meshes are loaded
+    ranges = np.array([spec.joint(name).range for name in ARM_JOINTS])
+    return ranges[:, 0].copy(), ranges[:, 1].copy()
+
+
 def fr3_spec(mesh_detail: float = DEFAULT_MESH_DETAIL) -> mujoco.MjSpec:
     """The FR3 with hand as an MjSpec, with a ``tcp`` site between the fingertips and no keyframes.
 

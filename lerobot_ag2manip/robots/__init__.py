@@ -1,0 +1,1 @@
+"""Real robots as LeRobot plugins."""

@@ -1,0 +1,297 @@
+"""The Franka FR3 through franky-control: joint-target streaming with clamping, gripper, cameras."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from lerobot.cameras import make_cameras_from_configs
+from lerobot.robots import Robot
+
+from lerobot_ag2manip.robots.franka_fr3.config_franka_fr3 import FrankaFR3Config
+from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
+from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, fr3_arm_limits
+
+logger = logging.getLogger(__name__)
+
+
+class FrankaFR3Error(RuntimeError):
+    """The FR3 (or its connection) failed; the message says what and what was done about it."""
+
+
+def _with_timeout(fn, timeout_s: float, what: str):
+    """Run a blocking libfranka call with a bound: libfranka's own connect has none we can set."""
+    result: dict[str, Any] = {}
+
+    def target():
+        try:
+            result["value"] = fn()
+        except Exception as err:  # noqa: BLE001 - re-raised below in the caller's thread
+            result["error"] = err
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    if thread.is_alive():
+        raise ConnectionError(f"{what}: no answer within {timeout_s:.1f} s")
+    if "error" in result:
+        raise ConnectionError(f"{what}: {result['error']}") from result["error"]
+    return result["value"]
+
+
+class _GripperWorker:
+    """Runs gripper commands one at a time on a thread of its own, always the newest one asked for.
+
+    Gripper commands take hundreds of ms, and franky's Gripper deadlocks when a command is issued while
+    another still runs, so ``send_action`` only posts a request here and returns at once.
+    """
+
+    def __init__(self, gripper, name: str):
+        self._gripper = gripper
+        self._request: tuple | None = None
+        self._wake = threading.Condition()
+        self._closing = False
+        self.last_error: Exception | None = None
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def post(self, method: str, *args) -> None:
+        with self._wake:
+            self._request = (method, args)  # a request not yet started is superseded, not queued
+            self._wake.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                while self._request is None and not self._closing:
+                    self._wake.wait()
+                if self._request is None:
+                    return
+                method, args = self._request
+                self._request = None
+            try:
+                getattr(self._gripper, method)(*args)
+            except Exception as err:  # noqa: BLE001 - surfaced by the robot on its next action
+                self.last_error = err
+
+    def close(self, timeout_s: float) -> bool:
+        """Finish the running command (drop any pending one); False if it did not end in time."""
+        with self._wake:
+            self._request, self._closing = None, True
+            self._wake.notify()
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+
+class FrankaFR3(Robot):
+    """A Franka FR3 with the Franka hand.
+
+    ``send_action`` streams absolute joint targets: each tick the target is clamped to the joint limits and
+    to ``max_joint_step`` from the measured position, then sent as a franky ``JointMotion`` that preempts
+    the previous one (non-blocking; franky re-plans a jerk-limited trajectory from the current state).
+    """
+
+    config_class = FrankaFR3Config
+    name = "franka_fr3"
+
+    def __init__(self, config: FrankaFR3Config):
+        super().__init__(config)
+        self.config = config
+        self.cameras = make_cameras_from_configs(config.cameras)
+        lower, upper = fr3_arm_limits()
+        self.joint_lower = lower + config.joint_limit_margin
+        self.joint_upper = upper - config.joint_limit_margin
+        self._robot = None
+        self._gripper = None
+        self._gripper_closed: bool | None = None
+        self._gripper_target: float | None = None
+        self._gripper_worker: _GripperWorker | None = None
+        self._last_state_time: float | None = None
+        self._last_state_wall = 0.0
+        self.clamp_count = 0
+        self.last_clamp: dict[str, tuple[float, float]] = {}
+
+    # -- features ---------------------------------------------------------------------------------------
+
+    @cached_property
+    def observation_features(self) -> dict[str, type | tuple]:
+        cams = {name: (cfg.height, cfg.width, 3) for name, cfg in self.config.cameras.items()}
+        return {**dict.fromkeys(STATE_NAMES, float), **cams}
+
+    @cached_property
+    def action_features(self) -> dict[str, type]:
+        return dict.fromkeys(ACTION_NAMES, float)
+
+    # -- connection -------------------------------------------------------------------------------------
+
+    @property
+    def is_connected(self) -> bool:
+        return self._robot is not None and all(cam.is_connected for cam in self.cameras.values())
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True  # absolute joint encoders: nothing to calibrate
+
+    def calibrate(self) -> None:
+        pass
+
+    def configure(self) -> None:
+        self._robot.relative_dynamics_factor = self.config.relative_dynamics_factor
+
+    def connect(self, calibrate: bool = True) -> None:
+        if self._robot is not None:
+            raise FrankaFR3Error(f"{self} is already connected")
+        import franky
+
+        realtime = franky.RealtimeConfig.Enforce if self.config.realtime else franky.RealtimeConfig.Ignore
+        ip, timeout = self.config.ip, self.config.connect_timeout_s
+        robot = _with_timeout(lambda: franky.Robot(ip, realtime_config=realtime), timeout, f"FR3 at {ip}")
+        gripper = _with_timeout(lambda: franky.Gripper(ip), timeout, f"FR3 gripper at {ip}")
+        if robot.has_errors:
+            logger.warning("FR3 at %s reported errors on connect; running error recovery", ip)
+            robot.recover_from_errors()
+        self._robot, self._gripper = robot, gripper
+        self._gripper_worker = _GripperWorker(gripper, f"{self} gripper")
+        try:
+            self.configure()
+            for cam in self.cameras.values():
+                cam.connect()
+        except Exception:
+            self.disconnect()
+            raise
+        logger.info("%s connected to %s", self, ip)
+
+    def disconnect(self) -> None:
+        robot, self._robot = self._robot, None
+        self._gripper = None
+        errors = []
+        if robot is not None:
+            try:
+                # The last target is at most one tick away: let it finish, stop only if it does not.
+                if not robot.join_motion(timeout=1.0):
+                    robot.stop()
+            except Exception as err:  # noqa: BLE001 - a dead link must not keep the process from cleaning up
+                errors.append(f"stopping the arm: {err}")
+        worker, self._gripper_worker = self._gripper_worker, None
+        if worker is not None and not worker.close(self.config.connect_timeout_s):
+            errors.append(f"the running gripper command did not end within {self.config.connect_timeout_s} s")
+        for cam in self.cameras.values():
+            if cam.is_connected:
+                cam.disconnect()
+        self._gripper_closed = self._gripper_target = self._last_state_time = None
+        for error in errors:
+            logger.warning("%s disconnect: %s", self, error)
+
+    # -- observation ------------------------------------------------------------------------------------
+
+    def _require_connection(self):
+        if self._robot is None:
+            raise FrankaFR3Error(f"{self} is not connected: call connect() first")
+        return self._robot
+
+    def _joint_positions(self) -> np.ndarray:
+        """Measured joint positions; raises when the robot's state stopped updating (link lost)."""
+        robot = self._require_connection()
+        try:
+            state = robot.state
+        except Exception as err:
+            raise FrankaFR3Error(f"FR3 at {self.config.ip}: reading the state failed: {err}") from err
+        now = time.monotonic()
+        robot_time = state.time.to_sec()
+        if robot_time != self._last_state_time:
+            self._last_state_time, self._last_state_wall = robot_time, now
+        elif now - self._last_state_wall > self.config.stale_state_s:
+            raise FrankaFR3Error(
+                f"FR3 at {self.config.ip}: state has not updated for {now - self._last_state_wall:.2f} s "
+                "(connection lost?)"
+            )
+        return np.asarray(state.q, dtype=np.float64)
+
+    def get_observation(self) -> dict[str, Any]:
+        q = self._joint_positions()
+        obs: dict[str, Any] = dict(zip(ACTION_NAMES[:7], q.tolist(), strict=True))
+        obs[ACTION_NAMES[7]] = float(self._gripper.width)
+        for name, cam in self.cameras.items():
+            obs[name] = cam.read_latest()
+        return obs
+
+    # -- action -----------------------------------------------------------------------------------------
+
+    def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
+        """Send joint targets and a gripper width; returns what was actually sent (after clamping)."""
+        import franky
+
+        robot = self._require_connection()
+        missing = [name for name in ACTION_NAMES if name not in action]
+        if missing:
+            raise ValueError(f"action is missing {missing}: expected keys {list(ACTION_NAMES)}")
+        target = np.array([float(action[name]) for name in ACTION_NAMES])
+        bad = np.flatnonzero(~np.isfinite(target))
+        if bad.size:
+            raise ValueError(f"action[{ACTION_NAMES[bad[0]]}]={target[bad[0]]}: expected a finite number")
+        current = self._joint_positions()
+        sent = self._clamp(target[:7], current)
+        self._surface_motion_errors(robot)
+        try:
+            robot.move(franky.JointMotion(sent.tolist()), asynchronous=True)
+        except Exception as err:
+            raise FrankaFR3Error(f"FR3 at {self.config.ip}: sending the joint target failed: {err}") from err
+        width = float(np.clip(target[7], 0.0, GRIPPER_MAX_WIDTH))
+        self._command_gripper(width)
+        return {**dict(zip(ACTION_NAMES[:7], sent.tolist(), strict=True)), ACTION_NAMES[7]: width}
+
+    def _clamp(self, target: np.ndarray, current: np.ndarray) -> np.ndarray:
+        step = self.config.max_joint_step
+        sent = np.clip(target, self.joint_lower, self.joint_upper)
+        sent = np.clip(sent, current - step, current + step)
+        clamped = np.flatnonzero(np.abs(sent - target) > 1e-9)
+        self.last_clamp = {ACTION_NAMES[i]: (float(target[i]), float(sent[i])) for i in clamped}
+        if clamped.size:
+            self.clamp_count += 1
+            logger.warning(
+                "%s clamped %s (asked -> sent, rad): %s", self, ", ".join(self.last_clamp),
+                {k: (round(a, 4), round(b, 4)) for k, (a, b) in self.last_clamp.items()},
+            )
+        return sent
+
+    def _surface_motion_errors(self, robot) -> None:
+        """A libfranka reflex (collision, limit violation) ends the running motion with an error: recover
+        the robot so it can move again, then raise so the caller knows the command did not execute."""
+        try:
+            robot.poll_motion()
+        except Exception as err:
+            recovered = robot.recover_from_errors()
+            raise FrankaFR3Error(
+                f"FR3 at {self.config.ip}: motion aborted by libfranka ({err}); "
+                f"error recovery {'succeeded' if recovered else 'FAILED'}"
+            ) from err
+        if robot.has_errors:
+            recovered = robot.recover_from_errors()
+            raise FrankaFR3Error(
+                f"FR3 at {self.config.ip}: robot reported errors; error recovery "
+                f"{'succeeded' if recovered else 'FAILED'}"
+            )
+
+    def _command_gripper(self, width: float) -> None:
+        """Post a gripper command when the commanded state changes (each takes hundreds of ms)."""
+        cfg, worker = self.config, self._gripper_worker
+        if worker.last_error is not None:
+            error, worker.last_error = worker.last_error, None
+            raise FrankaFR3Error(f"FR3 gripper at {cfg.ip}: the last command failed: {error}")
+        if cfg.gripper_mode == "binary":
+            close = width < cfg.grasp_threshold
+            if close == self._gripper_closed:
+                return
+            self._gripper_closed = close
+            if close:
+                # Grasp anything between fully closed and fully open, with the configured force.
+                worker.post("grasp", 0.0, cfg.gripper_speed, cfg.gripper_force, 0.0, GRIPPER_MAX_WIDTH)
+            else:
+                worker.post("move", GRIPPER_MAX_WIDTH, cfg.gripper_speed)
+        elif self._gripper_target is None or abs(width - self._gripper_target) > 0.005:
+            self._gripper_target = width
+            worker.post("move", width, cfg.gripper_speed)
