@@ -1,7 +1,8 @@
 """Ag2Manip for LeRobot.
 
 Importing the package registers its gymnasium envs (``Ag2Manip/<Task>-v0``) and its LeRobot plugins
-(``--env.type=ag2manip``, ``--robot.type=franka_fr3``). LeRobot imports it on its own through the ``lerobot_env_ag2manip`` distribution.
+(``--env.type=ag2manip``, ``--robot.type=franka_fr3``, camera ``type: video_file``). LeRobot imports it on
+its own through the ``lerobot_env_ag2manip`` distribution.
 """
 
 from lerobot_ag2manip import sim  # noqa: F401

@@ -1,24 +1,13 @@
 """LeRobot's own CLIs drive the package with no extra flags: plugin discovery, lerobot-train, lerobot-eval."""
 
 import json
-import os
 import shutil
-import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from cli import run_cli, train_tiny_act
 
 from lerobot_ag2manip.datasets.recorder import record
-
-BIN = Path(sys.executable).parent
-
-
-def _run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "WANDB_MODE": "disabled"}
-    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, f"{cmd[0]} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return proc
 
 
 def test_lerobot_discovers_the_env_plugin_by_distribution_name(tmp_path):
@@ -31,7 +20,7 @@ def test_lerobot_discovers_the_env_plugin_by_distribution_name(tmp_path):
         "cfg = make_env_config('ag2manip', task='CloseCabinet', camera='front,right')\n"
         "print(sorted(cfg.features_map.values()))\n"
     )
-    out = _run([sys.executable, "-c", code], tmp_path).stdout
+    out = run_cli([sys.executable, "-c", code], tmp_path).stdout
     assert "observation.images.right" in out and "observation.state" in out
 
 
@@ -58,38 +47,11 @@ def test_env_config_builds_vector_envs():
 def test_lerobot_train_then_lerobot_eval(tmp_path):
     data = tmp_path / "data"
     record("PushDrawer", 2, data, cameras="front", image_height=64, image_width=64, progress=False)
-    train_dir = tmp_path / "train"
-    _run(
-        [
-            str(BIN / "lerobot-train"),
-            "--dataset.repo_id=local/ag2manip_PushDrawer",
-            f"--dataset.root={data}",
-            "--policy.type=act",
-            "--policy.push_to_hub=false",
-            "--policy.device=cpu",
-            "--policy.pretrained_backbone_weights=null",
-            "--policy.dim_model=64",
-            "--policy.n_heads=2",
-            "--policy.dim_feedforward=128",
-            "--policy.n_encoder_layers=1",
-            "--policy.n_decoder_layers=1",
-            "--policy.chunk_size=10",
-            "--policy.n_action_steps=10",
-            "--batch_size=4",
-            "--steps=3",
-            "--save_freq=3",
-            "--num_workers=0",
-            "--wandb.enable=false",
-            f"--output_dir={train_dir}",
-        ],
-        tmp_path,
-    )
-    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
-    assert (checkpoint / "model.safetensors").is_file()
+    checkpoint = train_tiny_act(data, "local/ag2manip_PushDrawer", tmp_path / "train", tmp_path)
     eval_dir = tmp_path / "eval"
-    _run(
+    run_cli(
         [
-            str(BIN / "lerobot-eval"),
+            "lerobot-eval",
             f"--policy.path={checkpoint}",
             "--env.type=ag2manip",
             "--env.task=PushDrawer",

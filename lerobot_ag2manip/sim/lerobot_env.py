@@ -92,4 +92,3 @@ class Ag2ManipEnvConfig(EnvConfig):
         if self.episode_length is not None:
             kwargs["max_episode_steps"] = self.episode_length
         return kwargs
-

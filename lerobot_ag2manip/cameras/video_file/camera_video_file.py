@@ -57,7 +57,8 @@ class VideoFileCamera(Camera):
                 self._index += 1
                 if self._index >= due:
                     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-                    self._frame = cv2.resize(rgb, (self.config.width, self.config.height), interpolation=cv2.INTER_AREA)
+                    size = (self.config.width, self.config.height)
+                    self._frame = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
             return self._frame.copy()
 
     def async_read(self, timeout_ms: float = 200) -> np.ndarray:

@@ -214,12 +214,30 @@ class FrankaFR3(Robot):
     def get_observation(self) -> dict[str, Any]:
         q = self._joint_positions()
         obs: dict[str, Any] = dict(zip(ACTION_NAMES[:7], q.tolist(), strict=True))
-        obs[ACTION_NAMES[7]] = float(self._gripper.width)
+        try:
+            obs[ACTION_NAMES[7]] = float(self._gripper.width)
+        except Exception as err:
+            raise FrankaFR3Error(f"FR3 gripper at {self.config.ip}: reading the width failed: {err}") from err
         for name, cam in self.cameras.items():
             obs[name] = cam.read_latest()
         return obs
 
     # -- action -----------------------------------------------------------------------------------------
+
+    def move_to(self, joint_positions, timeout_s: float = 30.0) -> None:
+        """Blocking move to 7 joint positions (within the limits) at the configured dynamics factor, e.g.
+        to a dataset's first state before replaying it. Not for the control loop."""
+        import franky
+
+        robot = self._require_connection()
+        target = np.clip(np.asarray(joint_positions, dtype=float), self.joint_lower, self.joint_upper)
+        if target.shape != (7,) or not np.isfinite(target).all():
+            raise ValueError(f"joint_positions={joint_positions!r}: expected 7 finite joint angles (rad)")
+        self._surface_motion_errors(robot)
+        robot.move(franky.JointMotion(target.tolist()), asynchronous=True)
+        if not robot.join_motion(timeout=timeout_s):
+            robot.stop()
+            raise FrankaFR3Error(f"FR3 at {self.config.ip}: move_to did not finish within {timeout_s} s")
 
     def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
         """Send joint targets and a gripper width; returns what was actually sent (after clamping)."""
@@ -253,7 +271,9 @@ class FrankaFR3(Robot):
         if clamped.size:
             self.clamp_count += 1
             logger.warning(
-                "%s clamped %s (asked -> sent, rad): %s", self, ", ".join(self.last_clamp),
+                "%s clamped %s (asked -> sent, rad): %s",
+                self,
+                ", ".join(self.last_clamp),
                 {k: (round(a, 4), round(b, 4)) for k, (a, b) in self.last_clamp.items()},
             )
         return sent

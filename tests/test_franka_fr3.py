@@ -1,0 +1,261 @@
+"""The FR3 robot plugin against franky-sim's libfranka-protocol server on loopback (no robot needed)."""
+
+import itertools
+import os
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from cli import BIN, run_cli, train_tiny_act
+
+from lerobot_ag2manip.cameras.video_file import VideoFileCamera, VideoFileCameraConfig
+from lerobot_ag2manip.datasets.recorder import dataset_features, record
+from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config, FrankaFR3Error
+from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
+
+_addresses = itertools.count(20 + os.getpid() % 100)
+
+
+def start_server() -> tuple[str, subprocess.Popen]:
+    """franky-sim on a loopback address of its own; returns once it accepts connections."""
+    ip = f"127.0.0.{next(_addresses)}"
+    proc = subprocess.Popen(
+        [str(BIN / "franky-sim"), "-s", "mujoco", "--hostname", ip],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    ready = threading.Event()
+
+    def watch():
+        for line in proc.stdout:
+            if "Connect to the server" in line:
+                ready.set()
+
+    threading.Thread(target=watch, daemon=True).start()
+    if not ready.wait(60):
+        stop_server(proc)
+        raise RuntimeError(f"franky-sim on {ip} did not start within 60 s")
+    return ip, proc
+
+
+def stop_server(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)  # by its id: the session it leads holds nothing else
+    proc.wait(10)
+
+
+@pytest.fixture(scope="module")
+def server_ip():
+    ip, proc = start_server()
+    yield ip
+    stop_server(proc)
+
+
+@pytest.fixture
+def robot(server_ip):
+    robot = FrankaFR3(FrankaFR3Config(ip=server_ip, relative_dynamics_factor=0.5))
+    robot.connect()
+    yield robot
+    robot.disconnect()
+
+
+def _action(obs: dict, **changes) -> dict:
+    action = {name: obs[name] for name in ACTION_NAMES}
+    action.update({f"{k}.pos": v for k, v in changes.items()})
+    return action
+
+
+def _tick(robot, action, hz=20.0):
+    start = time.perf_counter()
+    sent = robot.send_action(action)
+    time.sleep(max(0.0, 1.0 / hz - (time.perf_counter() - start)))
+    return sent
+
+
+def test_features_have_the_simulated_world_layout(tmp_path):
+    video = tmp_path / "cam.mp4"
+    _write_video(video, 10)
+    cfg = FrankaFR3Config(
+        ip="127.0.0.1", cameras={"front": VideoFileCameraConfig(path=video, fps=20, width=64, height=48)}
+    )
+    robot = FrankaFR3(cfg)
+    recorded = dataset_features(["front"], 48, 64)
+    assert list(robot.action_features) == recorded["action"]["names"]
+    state = [k for k, v in robot.observation_features.items() if v is float]
+    assert state == recorded["observation.state"]["names"] == list(STATE_NAMES)
+    assert robot.observation_features["front"] == recorded["observation.images.front"]["shape"]
+    assert not robot.is_connected
+
+
+@pytest.mark.parametrize(
+    "field, value", [("ip", ""), ("control_hz", 0), ("relative_dynamics_factor", 1.5), ("gripper_mode", "x")]
+)
+def test_config_rejects_bad_values(field, value):
+    with pytest.raises(ValueError, match=f"robot.{field}"):
+        FrankaFR3Config(**{"ip": "127.0.0.1", field: value})
+
+
+def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
+    obs = robot.get_observation()
+    assert set(obs) == set(STATE_NAMES)
+    assert all(np.isfinite(v) for v in obs.values())
+    start = np.array([obs[n] for n in ACTION_NAMES[:7]])
+    errors = []
+    for k in range(60):  # 3 s at 20 Hz: joint 1 and joint 4 ramp by 0.3 rad (0.1 rad/s)
+        target = start + np.r_[0.3, 0, 0, -0.3, 0, 0, 0] * min(1.0, k / 40)
+        _tick(robot, _action(obs, **dict(zip([n[:-4] for n in ACTION_NAMES[:7]], target, strict=True))))
+        measured = robot.get_observation()
+        errors.append(np.abs(np.array([measured[n] for n in ACTION_NAMES[:7]]) - target).max())
+    time.sleep(0.5)
+    final = robot.get_observation()
+    final_error = np.abs(np.array([final[n] for n in ACTION_NAMES[:7]]) - target).max()
+    print(
+        f"tracking error: median {np.median(errors):.4f} rad, max {np.max(errors):.4f}, final {final_error:.4f}"
+    )
+    assert final_error < 0.01
+    assert np.median(errors) < 0.05
+    assert robot.clamp_count == 0
+
+
+def test_out_of_limit_and_too_large_commands_are_clamped(robot):
+    obs = robot.get_observation()
+    sent = robot.send_action(_action(obs, fr3_joint4=0.5))  # FR3 joint 4 range is [-3.04, -0.15]
+    assert "fr3_joint4.pos" in robot.last_clamp
+    assert sent["fr3_joint4.pos"] <= robot.joint_upper[3] + 1e-9
+    assert sent["fr3_joint4.pos"] - obs["fr3_joint4.pos"] <= robot.config.max_joint_step + 1e-9
+    before = robot.clamp_count
+    sent = robot.send_action(_action(obs, fr3_joint1=obs["fr3_joint1.pos"] + 1.0))
+    assert robot.clamp_count == before + 1
+    assert set(robot.last_clamp) >= {"fr3_joint1.pos"}
+    assert sent["fr3_joint1.pos"] == pytest.approx(robot.get_observation()["fr3_joint1.pos"], abs=0.06)
+    with pytest.raises(ValueError, match=r"action\[fr3_joint2.pos\]=nan"):
+        robot.send_action(_action(obs, fr3_joint2=float("nan")))
+    with pytest.raises(ValueError, match="missing"):
+        robot.send_action({"fr3_joint1.pos": 0.0})
+    robot.move_to([obs[n] for n in ACTION_NAMES[:7]])
+
+
+def test_gripper_closes_and_opens(robot):
+    obs = robot.get_observation()
+
+    def width_after(command: float) -> float:
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            _tick(robot, _action(obs, gripper=command))
+            width = robot.get_observation()["gripper.pos"]
+            if (command < 0.04 and width < 0.005) or (command >= 0.04 and width > 0.075):
+                break
+        return width
+
+    assert width_after(0.0) < 0.005
+    assert width_after(0.08) > 0.075
+
+
+def test_wrong_ip_fails_fast_and_cleanly():
+    robot = FrankaFR3(FrankaFR3Config(ip="127.0.0.254", connect_timeout_s=2.0))
+    start = time.monotonic()
+    with pytest.raises(ConnectionError, match="FR3 at 127.0.0.254"):
+        robot.connect()
+    assert time.monotonic() - start < 3.0
+    assert not robot.is_connected
+    with pytest.raises(FrankaFR3Error, match="not connected"):
+        robot.get_observation()
+
+
+def test_server_that_stops_mid_motion_gives_a_clear_error():
+    ip, proc = start_server()
+    try:
+        robot = FrankaFR3(FrankaFR3Config(ip=ip, stale_state_s=0.5))
+        robot.connect()
+        obs = robot.get_observation()
+        for k in range(5):
+            _tick(robot, _action(obs, fr3_joint1=obs["fr3_joint1.pos"] + 0.03 * k))
+        stop_server(proc)
+        start = time.monotonic()
+        with pytest.raises(FrankaFR3Error, match=f"FR3 (gripper )?at {ip}"):
+            for _ in range(100):
+                _tick(robot, _action(obs, fr3_joint1=obs["fr3_joint1.pos"] + 0.15))
+                robot.get_observation()
+        assert time.monotonic() - start < 5.0
+        start = time.monotonic()
+        robot.disconnect()
+        assert time.monotonic() - start < 8.0
+        assert not robot.is_connected
+    finally:
+        stop_server(proc)
+
+
+def _write_video(path: Path, frames: int, size=(64, 48)) -> None:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 20, size)
+    for i in range(frames):
+        writer.write(np.full((size[1], size[0], 3), (i * 20) % 256, np.uint8))
+    writer.release()
+
+
+def test_video_file_camera_loops_at_its_rate(tmp_path):
+    video = tmp_path / "cam.mp4"
+    _write_video(video, 5, size=(32, 24))
+    cam = VideoFileCamera(VideoFileCameraConfig(path=video, fps=50, width=16, height=12))
+    cam.connect()
+    try:
+        frames = []
+        for _ in range(8):
+            frames.append(cam.read())
+            time.sleep(0.04)
+        assert frames[0].shape == (12, 16, 3) and frames[0].dtype == np.uint8
+        assert len({int(f.mean()) for f in frames}) >= 3  # it advances, and keeps going past the 5th frame
+    finally:
+        cam.disconnect()
+    with pytest.raises(ValueError, match="expected an existing video file"):
+        VideoFileCameraConfig(path=tmp_path / "missing.mp4", fps=20, width=16, height=12)
+
+
+@pytest.fixture(scope="module")
+def sim_recording(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fr3") / "push_drawer"
+    record("PushDrawer", 1, root, cameras="front", image_height=48, image_width=64, progress=False)
+    return root
+
+
+@pytest.mark.slow
+def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_recording, tmp_path):
+    proc = run_cli(
+        [
+            "lerobot-replay",
+            "--robot.type=franka_fr3",
+            f"--robot.ip={server_ip}",
+            "--dataset.repo_id=local/ag2manip_PushDrawer",
+            f"--dataset.root={sim_recording}",
+            "--dataset.episode=0",
+        ],
+        tmp_path,
+    )
+    assert "connected to" in proc.stderr
+
+
+@pytest.mark.slow
+def test_lerobot_rollout_runs_a_trained_policy(server_ip, sim_recording, tmp_path):
+    checkpoint = train_tiny_act(sim_recording, "local/ag2manip_PushDrawer", tmp_path / "train", tmp_path)
+    video = tmp_path / "front.mp4"
+    _write_video(video, 40)
+    proc = run_cli(
+        [
+            "lerobot-rollout",
+            "--strategy.type=base",
+            f"--policy.path={checkpoint}",
+            "--robot.type=franka_fr3",
+            f"--robot.ip={server_ip}",
+            f"--robot.cameras={{front: {{type: video_file, path: {video}, width: 64, height: 48, fps: 20}}}}",
+            "--task=push the drawer closed",
+            "--duration=2",
+        ],
+        tmp_path,
+    )
+    assert "Rollout finished" in proc.stderr
