@@ -116,9 +116,8 @@ def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
     time.sleep(0.5)
     final = robot.get_observation()
     final_error = np.abs(np.array([final[n] for n in ACTION_NAMES[:7]]) - target).max()
-    print(
-        f"tracking error: median {np.median(errors):.4f} rad, max {np.max(errors):.4f}, final {final_error:.4f}"
-    )
+    median, worst = np.median(errors), np.max(errors)
+    print(f"tracking error: median {median:.4f} rad, max {worst:.4f}, final {final_error:.4f}")
     assert final_error < 0.01
     assert np.median(errors) < 0.05
     assert robot.clamp_count == 0
