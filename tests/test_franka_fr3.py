@@ -1,61 +1,37 @@
-"""The FR3 robot plugin against franky-sim's libfranka-protocol server on loopback (no robot needed)."""
+"""The FR3 robot plugin against franky-sim's libfranka-protocol server on loopback (no robot needed).
+
+Every server a test starts is killed by its process-group id when the test (or module) ends."""
 
 import itertools
 import os
-import signal
-import subprocess
-import threading
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from cli import BIN, run_cli, train_tiny_act
+from cli import run_cli, train_tiny_act
 
 from lerobot_ag2manip.cameras.video_file import VideoFileCamera, VideoFileCameraConfig
 from lerobot_ag2manip.datasets.recorder import dataset_features, record
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config, FrankaFR3Error
+from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
 
 _addresses = itertools.count(20 + os.getpid() % 100)
 
 
-def start_server() -> tuple[str, subprocess.Popen]:
-    """franky-sim on a loopback address of its own; returns once it accepts connections."""
-    ip = f"127.0.0.{next(_addresses)}"
-    proc = subprocess.Popen(
-        [str(BIN / "franky-sim"), "-s", "mujoco", "--hostname", ip],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
-    ready = threading.Event()
-
-    def watch():
-        for line in proc.stdout:
-            if "Connect to the server" in line:
-                ready.set()
-
-    threading.Thread(target=watch, daemon=True).start()
-    if not ready.wait(60):
-        stop_server(proc)
-        raise RuntimeError(f"franky-sim on {ip} did not start within 60 s")
-    return ip, proc
-
-
-def stop_server(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGKILL)  # by its id: the session it leads holds nothing else
-    proc.wait(10)
+def start_server() -> FrankySimServer:
+    server = FrankySimServer(f"127.0.0.{next(_addresses)}")
+    server.start()
+    return server
 
 
 @pytest.fixture(scope="module")
 def server_ip():
-    ip, proc = start_server()
-    yield ip
-    stop_server(proc)
+    server = start_server()
+    yield server.ip
+    server.stop()
 
 
 @pytest.fixture
@@ -169,14 +145,15 @@ def test_wrong_ip_fails_fast_and_cleanly():
 
 
 def test_server_that_stops_mid_motion_gives_a_clear_error():
-    ip, proc = start_server()
+    server = start_server()
+    ip = server.ip
     try:
         robot = FrankaFR3(FrankaFR3Config(ip=ip, stale_state_s=0.5))
         robot.connect()
         obs = robot.get_observation()
         for k in range(5):
             _tick(robot, _action(obs, fr3_joint1=obs["fr3_joint1.pos"] + 0.03 * k))
-        stop_server(proc)
+        server.stop()
         start = time.monotonic()
         with pytest.raises(FrankaFR3Error, match=f"FR3 (gripper )?at {ip}"):
             for _ in range(100):
@@ -188,7 +165,7 @@ def test_server_that_stops_mid_motion_gives_a_clear_error():
         assert time.monotonic() - start < 8.0
         assert not robot.is_connected
     finally:
-        stop_server(proc)
+        server.stop()
 
 
 def _write_video(path: Path, frames: int, size=(64, 48)) -> None:

@@ -24,10 +24,13 @@ import mujoco
 import numpy as np
 
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.scene import HOME_ARM_QPOS, TCP_SITE, fr3_model
+from lerobot_ag2manip.sim.scene import ARM_JOINTS, HOME_ARM_QPOS, TCP_SITE, fr3_model
 
 SUBOPTIMAL_MODES = ("detour", "pause", "failed_grasp", "noise")
 _IK_ITERATIONS = 3
+# Joint speed cap of the plan (rad/s), well under the FR3's 2.62 rad/s: recorded actions must replay on the
+# real arm, where the robot plugin clamps anything faster.
+MAX_JOINT_SPEED = 1.2
 
 
 def parse_suboptimal(modes: str | Sequence[str] | None) -> tuple[str, ...]:
@@ -64,7 +67,10 @@ class ScriptedExpert:
             TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5, lm_damping=1.0
         )
         self.posture_task = mink.PostureTask(self.ik_model, cost=1e-2)
-        self.limits = [mink.ConfigurationLimit(self.ik_model)]
+        self.limits = [
+            mink.ConfigurationLimit(self.ik_model),
+            mink.VelocityLimit(self.ik_model, dict.fromkeys(ARM_JOINTS, MAX_JOINT_SPEED)),
+        ]
         self._stages: list[dict[str, Any]] = []
 
     # -- plan -------------------------------------------------------------------------------------------
@@ -205,7 +211,7 @@ class ScriptedExpert:
 
     def _solve_ik(self, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
         self.tcp_task.set_target(mink.SE3(wxyz_xyz=np.r_[quat, pos]))
-        dt = self.env.control_dt
+        dt = self.env.control_dt / _IK_ITERATIONS  # the velocity limit then bounds the whole control step
         for _ in range(_IK_ITERATIONS):
             vel = mink.solve_ik(
                 self.configuration, [self.tcp_task, self.posture_task], dt, "daqp", 1e-3, limits=self.limits

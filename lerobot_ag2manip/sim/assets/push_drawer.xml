@@ -7,8 +7,9 @@
     <material name="cab_metal" rgba="0.6 0.62 0.65 1"/>
   </asset>
   <worldbody>
-    <!-- The carcass opens toward -x; its front face is at x = 0.60. -->
-    <body name="cabinet" pos="0.75 0 0">
+    <!-- The carcass opens toward -x; its front face is at x = 0.77 (far enough that the open drawer's
+         handle is not under the robot's shoulder). -->
+    <body name="cabinet" pos="0.92 0 0">
       <geom name="cab_bottom" type="box" size="0.15 0.19 0.01" pos="0 0 0.01" material="cab_wood"/>
       <geom name="cab_top" type="box" size="0.15 0.19 0.01" pos="0 0 0.19" material="cab_wood"/>
       <geom name="cab_left" type="box" size="0.15 0.01 0.09" pos="0 0.18 0.1" material="cab_wood"/>
