@@ -118,10 +118,20 @@ def main() -> None:
     parser.add_argument("--ticks", type=int, default=100)
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--ip", default="127.0.0.3")
+    parser.add_argument(
+        "--relative_dynamics_factor", type=float, default=FrankaFR3Config.relative_dynamics_factor
+    )
+    parser.add_argument("--max_joint_speed", type=float, default=FrankaFR3Config.max_joint_speed)
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_fr3.json"))
     args = parser.parse_args()
     with FrankySimServer(args.ip) as ip:
-        robot = FrankaFR3(FrankaFR3Config(ip=ip))
+        robot = FrankaFR3(
+            FrankaFR3Config(
+                ip=ip,
+                relative_dynamics_factor=args.relative_dynamics_factor,
+                max_joint_speed=args.max_joint_speed,
+            )
+        )
         robot.connect()
         try:
             results = {

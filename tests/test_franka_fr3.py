@@ -109,7 +109,9 @@ def test_out_of_limit_and_too_large_commands_are_clamped(robot):
     sent = robot.send_action(_action(obs, fr3_joint1=obs["fr3_joint1.pos"] + 1.0))
     assert robot.clamp_count == before + 1
     assert set(robot.last_clamp) >= {"fr3_joint1.pos"}
-    assert sent["fr3_joint1.pos"] == pytest.approx(robot.get_observation()["fr3_joint1.pos"], abs=0.06)
+    assert sent["fr3_joint1.pos"] == pytest.approx(
+        obs["fr3_joint1.pos"] + robot.config.max_joint_step, abs=1e-6
+    )
     with pytest.raises(ValueError, match=r"action\[fr3_joint2.pos\]=nan"):
         robot.send_action(_action(obs, fr3_joint2=float("nan")))
     with pytest.raises(ValueError, match="missing"):

@@ -18,10 +18,14 @@ class FrankaFR3Config(RobotConfig):
         ip: the FR3's FCI address (for franky-sim on loopback, the address it prints).
         control_hz: rate ``send_action`` is expected at; sets how far one tick may move (see max_joint_speed).
         cameras: LeRobot camera configs by name (``front``, ``left``, ... as in the recorded datasets).
-        max_joint_speed: rad/s; a commanded target is clamped to ``max_joint_speed / control_hz`` per tick
-            from the measured joint positions before it is sent.
+        max_joint_speed: rad/s; a commanded target may move at most ``max_joint_speed / control_hz`` per tick
+            from the previous target sent (from the measured joints for the first one). Above the scripted
+            experts' 1.2 rad/s, so replaying our recordings does not clamp; the FR3's own limit is 2.62 rad/s
+            (joints 1-4).
+        max_lead: rad a target may run ahead of the measured joints (the arm lags its stream by 1-2 ticks).
         joint_limit_margin: rad kept inside the FR3's joint limits when clamping.
-        relative_dynamics_factor: franky's scaling (0, 1] of the FR3's maximum velocity, acceleration, jerk.
+        relative_dynamics_factor: franky's scaling (0, 1] of the FR3's maximum velocity, acceleration, jerk;
+            0.5 lets joints 1-4 reach 1.3 rad/s.
         gripper_mode: ``binary`` (a width below ``grasp_threshold`` grasps with ``gripper_force``, above it
             opens) or ``continuous`` (moves to every commanded width that differs by more than 5 mm).
         grasp_threshold: width in m that separates "close" from "open" commands in binary mode.
@@ -34,9 +38,10 @@ class FrankaFR3Config(RobotConfig):
     ip: str
     control_hz: float = 20.0
     cameras: dict[str, CameraConfig] = field(default_factory=dict)
-    max_joint_speed: float = 1.0
+    max_joint_speed: float = 1.5
+    max_lead: float = 0.25
     joint_limit_margin: float = 0.01
-    relative_dynamics_factor: float = 0.3
+    relative_dynamics_factor: float = 0.5
     gripper_mode: str = "binary"
     grasp_threshold: float = 0.04
     gripper_speed: float = 0.1
@@ -52,6 +57,7 @@ class FrankaFR3Config(RobotConfig):
         checks = {
             "control_hz": self.control_hz > 0,
             "max_joint_speed": self.max_joint_speed > 0,
+            "max_lead": self.max_lead > 0,
             "joint_limit_margin": self.joint_limit_margin >= 0,
             "relative_dynamics_factor": 0 < self.relative_dynamics_factor <= 1,
             "grasp_threshold": 0 <= self.grasp_threshold <= 0.08,

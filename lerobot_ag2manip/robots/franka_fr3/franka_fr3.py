@@ -90,9 +90,10 @@ class _GripperWorker:
 class FrankaFR3(Robot):
     """A Franka FR3 with the Franka hand.
 
-    ``send_action`` streams absolute joint targets: each tick the target is clamped to the joint limits and
-    to ``max_joint_step`` from the measured position, then sent as a franky ``JointMotion`` that preempts
-    the previous one (non-blocking; franky re-plans a jerk-limited trajectory from the current state).
+    ``send_action`` streams absolute joint targets: each tick the target is clamped to the joint limits, to
+    ``max_joint_step`` from the previous target and to ``max_lead`` from the measured joints, then sent as a
+    franky ``JointMotion`` that preempts the previous one (non-blocking; franky re-plans a jerk-limited
+    trajectory from the current state to rest at the target, which is why the arm lags by 1-2 ticks).
     """
 
     config_class = FrankaFR3Config
@@ -110,6 +111,7 @@ class FrankaFR3(Robot):
         self._gripper_closed: bool | None = None
         self._gripper_target: float | None = None
         self._gripper_worker: _GripperWorker | None = None
+        self._last_sent: np.ndarray | None = None  # the rate limit is applied to changes of this
         self._last_state_time: float | None = None
         self._last_state_wall = 0.0
         self.clamp_count = 0
@@ -182,7 +184,7 @@ class FrankaFR3(Robot):
         for cam in self.cameras.values():
             if cam.is_connected:
                 cam.disconnect()
-        self._gripper_closed = self._gripper_target = self._last_state_time = None
+        self._gripper_closed = self._gripper_target = self._last_state_time = self._last_sent = None
         for error in errors:
             logger.warning("%s disconnect: %s", self, error)
 
@@ -235,6 +237,7 @@ class FrankaFR3(Robot):
             raise ValueError(f"joint_positions={joint_positions!r}: expected 7 finite joint angles (rad)")
         self._surface_motion_errors(robot)
         robot.move(franky.JointMotion(target.tolist()), asynchronous=True)
+        self._last_sent = target
         if not robot.join_motion(timeout=timeout_s):
             robot.stop()
             raise FrankaFR3Error(f"FR3 at {self.config.ip}: move_to did not finish within {timeout_s} s")
@@ -263,9 +266,12 @@ class FrankaFR3(Robot):
         return {**dict(zip(ACTION_NAMES[:7], sent.tolist(), strict=True)), ACTION_NAMES[7]: width}
 
     def _clamp(self, target: np.ndarray, current: np.ndarray) -> np.ndarray:
-        step = self.config.max_joint_step
+        step, lead = self.config.max_joint_step, self.config.max_lead
+        reference = current if self._last_sent is None else self._last_sent
         sent = np.clip(target, self.joint_lower, self.joint_upper)
-        sent = np.clip(sent, current - step, current + step)
+        sent = np.clip(sent, reference - step, reference + step)
+        sent = np.clip(sent, current - lead, current + lead)
+        self._last_sent = sent
         clamped = np.flatnonzero(np.abs(sent - target) > 1e-9)
         self.last_clamp = {ACTION_NAMES[i]: (float(target[i]), float(sent[i])) for i in clamped}
         if clamped.size:
