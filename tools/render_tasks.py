@@ -1,0 +1,45 @@
+"""Render docs/tasks.png: each task's start state from the three cameras, and its solved state with the
+agent visible and hidden (what the goal images look like).
+
+    MUJOCO_GL=egl .venv/bin/python tools/render_tasks.py
+"""
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+from PIL import Image, ImageDraw  # noqa: E402
+
+from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
+from lerobot_ag2manip.sim.expert import ScriptedExpert, run_expert_episode  # noqa: E402
+from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
+
+SIZE = 160
+
+
+def main(output: Path = Path("docs/tasks.png")) -> None:
+    rows = []
+    for task in task_names():
+        env = Ag2ManipEnv(task, cameras="front,left,right", image_height=SIZE, image_width=SIZE)
+        env.reset(seed=0)
+        start = [env.renderer.rgb(env.data, cam) for cam in env.cameras]
+        assert run_expert_episode(env, ScriptedExpert(env), seed=0)["success"]
+        solved = [env.renderer.rgb(env.data, "left"), env.renderer.rgb(env.data, "left", hide_agent=True)]
+        env.close()
+        row = Image.fromarray(np.concatenate(start + solved, axis=1))
+        ImageDraw.Draw(row).text((4, 4), task, fill=(255, 255, 255))
+        rows.append(np.asarray(row))
+    header = Image.new("RGB", (SIZE * 5, 16), (30, 30, 30))
+    for i, label in enumerate(
+        ["start: front", "start: left", "start: right", "solved", "solved, agent hidden"]
+    ):
+        ImageDraw.Draw(header).text((SIZE * i + 4, 2), label, fill=(230, 230, 230))
+    output.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.concatenate([np.asarray(header)] + rows, axis=0)).save(output)
+    print(f"wrote {output}")
+
+
+if __name__ == "__main__":
+    main()
