@@ -91,6 +91,7 @@ class ScriptedExpert:
         self._index, self._step_in_stage = -1, 0
         self._pose = self._tcp_pose()  # (pos, quat) the stage interpolates from
         self._width = float(env.agent_pos()[7])
+        self._width_before_close = self._width  # what a "width: previous" stage reopens to
         self._next_stage()
 
     @property

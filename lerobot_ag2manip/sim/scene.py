@@ -188,7 +188,7 @@ def _is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:
         if body == root:
             return True
         body = model.body_parentid[body]
-    return root == 0
+    return False
 
 
 def width_to_ctrl(width: float | np.ndarray) -> float | np.ndarray:

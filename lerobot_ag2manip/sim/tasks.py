@@ -6,6 +6,7 @@ Spec files live in ``sim/tasks/``; ``register_task_file`` adds a user's own.
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -103,12 +104,13 @@ def get_task(name: str) -> TaskSpec:
 # Success predicates. Each is built once per env and updated every control step with the current state.
 
 
-class SuccessPredicate:
-    def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+class SuccessPredicate(abc.ABC):
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:  # noqa: B027 - optional hook
         """Record what the predicate measures relative to (start height, ...)."""
 
+    @abc.abstractmethod
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData, dt: float) -> bool:
-        raise NotImplementedError
+        """Whether the task is solved now; ``dt`` is the time since the previous call."""
 
 
 class JointWithin(SuccessPredicate):
