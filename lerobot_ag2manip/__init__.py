@@ -5,9 +5,15 @@ Importing the package registers its gymnasium envs (``Ag2Manip/<Task>-v0``) and 
 its own through the ``lerobot_env_ag2manip`` distribution.
 """
 
-from lerobot_ag2manip import sim  # noqa: F401
-from lerobot_ag2manip.cameras import video_file  # noqa: F401
-from lerobot_ag2manip.robots import franka_fr3  # noqa: F401
-from lerobot_ag2manip.sim import lerobot_env  # noqa: F401
+import os
+
+# Offscreen rendering with no display: MuJoCo picks its GL backend when it is first imported, so this must
+# come before any submodule imports mujoco.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from lerobot_ag2manip import sim  # noqa: E402, F401
+from lerobot_ag2manip.cameras import video_file  # noqa: E402, F401
+from lerobot_ag2manip.robots import franka_fr3  # noqa: E402, F401
+from lerobot_ag2manip.sim import lerobot_env  # noqa: E402, F401
 
 __version__ = "0.1.0"

@@ -1,6 +1,7 @@
 """Recording: real LeRobotDatasets that load back, agent masks, goal images, resume, no partial output."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -93,6 +94,28 @@ def test_record_all_tasks_prints_success_table(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| PushDrawer | 1 | 1 | 100 % |" in out
     assert json.loads((tmp_path / "summary.json").read_text())["tasks"][0]["task"] == "CloseCabinet"
+
+
+def test_cli_records_with_no_display_settings(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lerobot_ag2manip.scripts.record",
+            "--task=PushDrawer",
+            "--episodes=1",
+            "--cameras=front",
+            "--image_height=32",
+            "--image_width=32",
+            f"--output_dir={tmp_path}/rec",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "| PushDrawer | 1 | 1 | 100 % |" in proc.stdout
 
 
 def test_cli_reports_a_bad_task_in_one_line(tmp_path):

@@ -6,17 +6,13 @@ measured 30-50x faster than MuJoCo's defaults. Both stay configurable.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
-
-from lerobot_ag2manip.sim.scene import AGENT_GROUP  # noqa: E402
+from lerobot_ag2manip.sim.scene import AGENT_GROUP
 
 
 @dataclass
