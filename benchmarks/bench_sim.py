@@ -5,7 +5,9 @@ Measures, in one run on this machine:
      (same model, same substeps) and bare `mujoco.Renderer` rates;
   2. scripted-expert success per task over N seeds;
   3. wall time to record 20 episodes with `ag2manip-record` (3 cameras, 128 px, masks on);
-  4. render rate at 128 px of the shipped settings against MuJoCo's defaults (full FR3 meshes, shadows, MSAA).
+  4. render rate at 128 px of the shipped settings against MuJoCo's defaults (full FR3 meshes, shadows, MSAA);
+  5. reading a recording back through LeRobotDataset with each video decoder (torchcodec needs FFmpeg's
+     libraries, which tools/setup.sh installs; PyAV is LeRobot's fallback).
 Repeats each rate `--repeats` times and reports medians (these machines are noisy).
 
     MUJOCO_GL=egl python benchmarks/bench_sim.py --output benchmarks/results_sim.json
@@ -131,6 +133,31 @@ def bench_render_settings(task: str, repeats: int) -> list[dict]:
     return rows
 
 
+def bench_decode(task: str) -> list[dict]:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out = Path(tempfile.mkdtemp()) / "rec"
+    record(task, 3, out, cameras="front", image_height=128, image_width=128, progress=False)
+    rows = []
+    for backend in ("pyav", "torchcodec"):
+        try:
+            dataset = LeRobotDataset(f"local/ag2manip_{task}", root=out, video_backend=backend)
+            start = time.perf_counter()
+            for i in range(dataset.num_frames):
+                dataset[i]
+            rows.append(
+                {
+                    "backend": backend,
+                    "frames": dataset.num_frames,
+                    "frames_s": dataset.num_frames / (time.perf_counter() - start),
+                }
+            )
+        except Exception as err:  # noqa: BLE001 - torchcodec without FFmpeg: report, do not fail
+            rows.append({"backend": backend, "error": str(err)[:200]})
+    shutil.rmtree(out.parent)
+    return rows
+
+
 def bench_expert(seeds: int) -> list[dict]:
     rows = []
     for task in task_names():
@@ -178,13 +205,14 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=30)
     parser.add_argument("--record_episodes", type=int, default=20)
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_sim.json"))
-    parser.add_argument("--sections", default="steps,expert,record,render_settings")
+    parser.add_argument("--sections", default="steps,expert,record,render_settings,decode")
     args = parser.parse_args()
     sections = {
         "steps": lambda: bench_steps(args.task, args.repeats),
         "expert": lambda: bench_expert(args.seeds),
         "record": lambda: [bench_record(args.task, args.record_episodes)],
         "render_settings": lambda: bench_render_settings(args.task, args.repeats),
+        "decode": lambda: bench_decode(args.task),
     }
     # Sections not re-run keep their previous numbers, so one section can be refreshed alone.
     results = json.loads(args.output.read_text()) if args.output.is_file() else {}
