@@ -4,6 +4,8 @@ Layout of one recording (``output_dir``)::
 
     meta/ data/ videos/             the LeRobotDataset (observation.images.<camera>, .state, action)
     agent_masks/episode_000000.npz  per camera: bit-packed (T, H, W) masks of every agent pixel
+    agent_hidden/episode_000000.npz per camera: (T, H, W, 3) the same frames rendered without the agent
+                                    (``agent_hidden=True`` only: inpainting ground truth)
     goal_images/<camera>_agent.png, <camera>_agent_hidden.png
     summary.json                    success count and one record per episode
 
@@ -33,6 +35,7 @@ from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES, Ag2ManipEnv, par
 from lerobot_ag2manip.sim.expert import ScriptedExpert, parse_suboptimal, run_expert_episode
 
 MASKS_DIR = "agent_masks"
+HIDDEN_DIR = "agent_hidden"
 GOALS_DIR = "goal_images"
 SUMMARY = "summary.json"
 
@@ -60,6 +63,10 @@ def dataset_features(cameras: Sequence[str], height: int, width: int) -> dict:
     return features
 
 
+def _episode_file(root: str | Path, folder: str, episode: int) -> Path:
+    return Path(root) / folder / f"episode_{episode:06d}.npz"
+
+
 def save_agent_masks(path: Path, masks: dict[str, np.ndarray]) -> None:
     """masks: camera -> (T, H, W) bool."""
     packed = {cam: np.packbits(m, axis=-1) for cam, m in masks.items()}
@@ -67,9 +74,20 @@ def save_agent_masks(path: Path, masks: dict[str, np.ndarray]) -> None:
     np.savez_compressed(path, **packed, **shapes)
 
 
+def load_agent_hidden(root: str | Path, episode: int) -> dict[str, np.ndarray]:
+    """camera -> (T, H, W, 3) uint8 frames of one episode rendered with the agent hidden."""
+    path = _episode_file(root, HIDDEN_DIR, episode)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no agent-hidden frames for episode {episode}: expected {path} (agent_hidden=True)"
+        )
+    with np.load(path) as z:
+        return {cam: z[cam] for cam in z.files}
+
+
 def load_agent_masks(root: str | Path, episode: int) -> dict[str, np.ndarray]:
     """camera -> (T, H, W) bool agent masks of one recorded episode."""
-    path = Path(root) / MASKS_DIR / f"episode_{episode:06d}.npz"
+    path = _episode_file(root, MASKS_DIR, episode)
     if not path.is_file():
         raise FileNotFoundError(f"no agent masks for episode {episode}: expected {path}")
     with np.load(path) as z:
@@ -110,6 +128,7 @@ def record(
     seed: int = 0,
     repo_id: str | None = None,
     masks: bool = True,
+    agent_hidden: bool = False,
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = True,
@@ -157,7 +176,7 @@ def record(
             ep_seed = seed + ep
             ep_modes = modes if modes and _is_suboptimal(ep_seed, suboptimal_fraction) else ()
             expert.suboptimal = ep_modes
-            records.append(_record_episode(env, expert, dataset, ep, ep_seed, work if masks else None))
+            records.append(_record_episode(env, expert, dataset, ep, ep_seed, work, masks, agent_hidden))
         dataset.finalize()
         if not (work / GOALS_DIR).is_dir():
             render_goal_images(env, work / GOALS_DIR, seed)
@@ -187,10 +206,11 @@ def record(
         env.close()
 
 
-def _record_episode(env, expert, dataset, episode: int, seed: int, mask_root: Path | None) -> EpisodeRecord:
+def _record_episode(env, expert, dataset, episode, seed, root: Path, masks_on: bool, hidden_on: bool):
     obs, _ = env.reset(seed=seed)
     expert.reset(seed)
     masks: dict[str, list[np.ndarray]] = {cam: [] for cam in env.cameras}
+    hidden: dict[str, list[np.ndarray]] = {cam: [] for cam in env.cameras}
     success, frames = False, 0
     for _ in range(env.spec_task.episode_steps):
         action = expert.act()
@@ -198,19 +218,25 @@ def _record_episode(env, expert, dataset, episode: int, seed: int, mask_root: Pa
         for cam, img in obs["pixels"].items():
             frame[f"observation.images.{cam}"] = img
         dataset.add_frame(frame)
-        if mask_root is not None:
+        if masks_on:
             for cam, mask in env.agent_masks().items():
                 masks[cam].append(mask)
+        if hidden_on:
+            for cam, img in env.images(hide_agent=True).items():
+                hidden[cam].append(img)
         frames += 1
         obs, _, terminated, _, info = env.step(action)
         if terminated:
             success = True
             break
     dataset.save_episode()
-    if mask_root is not None:
-        (mask_root / MASKS_DIR).mkdir(exist_ok=True)
-        save_agent_masks(
-            mask_root / MASKS_DIR / f"episode_{episode:06d}.npz", {c: np.stack(m) for c, m in masks.items()}
+    if masks_on:
+        (root / MASKS_DIR).mkdir(exist_ok=True)
+        save_agent_masks(_episode_file(root, MASKS_DIR, episode), {c: np.stack(m) for c, m in masks.items()})
+    if hidden_on:
+        (root / HIDDEN_DIR).mkdir(exist_ok=True)
+        np.savez_compressed(
+            _episode_file(root, HIDDEN_DIR, episode), **{c: np.stack(f) for c, f in hidden.items()}
         )
     return EpisodeRecord(episode, seed, success, frames, list(expert.suboptimal))
 

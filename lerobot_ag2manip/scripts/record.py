@@ -33,6 +33,7 @@ class RecordConfig:
         seed: episode ``i`` is seeded with ``seed + i``.
         repo_id: dataset repo id stored in its metadata (default ``local/ag2manip_<Task>``).
         masks: also store the per-frame agent masks.
+        agent_hidden: also store every frame rendered without the agent (inpainting ground truth).
         resume: extend an existing recording in ``output_dir``.
         overwrite: replace an existing recording in ``output_dir`` (swapped in only once the new one is done).
     """
@@ -49,6 +50,7 @@ class RecordConfig:
     seed: int = 0
     repo_id: str | None = None
     masks: bool = True
+    agent_hidden: bool = False
     resume: bool = False
     overwrite: bool = False
 
@@ -84,6 +86,7 @@ def run(cfg: RecordConfig) -> list[dict]:
                 seed=cfg.seed,
                 repo_id=cfg.repo_id if len(tasks) == 1 else None,
                 masks=cfg.masks,
+                agent_hidden=cfg.agent_hidden,
                 resume=cfg.resume,
                 overwrite=cfg.overwrite,
             )

@@ -1,0 +1,99 @@
+"""Agent removal on real renders: masks dilate, the temporal fill beats the masked input and the spatial
+baseline against the renderer's agent-hidden ground truth, and bad clips are refused."""
+
+import numpy as np
+import pytest
+
+from lerobot_ag2manip.datasets.inpaint import (
+    check_clip,
+    dilate_masks,
+    inpaint_spatial,
+    inpaint_temporal,
+    psnr_in_mask,
+    ssim_in_mask,
+)
+from lerobot_ag2manip.datasets.recorder import load_agent_hidden, record
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.expert import ScriptedExpert
+
+
+@pytest.fixture(scope="module")
+def clip():
+    """60 frames of the PushDrawer expert from the left camera: frames, agent masks, agent-hidden truth."""
+    env = Ag2ManipEnv("PushDrawer", cameras="left", image_height=64, image_width=64)
+    expert = ScriptedExpert(env)
+    env.reset(seed=0)
+    expert.reset(0)
+    frames, masks, truth = [], [], []
+    try:
+        for _ in range(60):
+            frames.append(env.images()["left"])
+            masks.append(env.agent_masks()["left"])
+            truth.append(env.images(hide_agent=True)["left"])
+            env.step(expert.act())
+    finally:
+        env.close()
+    return np.stack(frames), np.stack(masks), np.stack(truth)
+
+
+def test_temporal_fill_is_closer_to_the_truth_than_the_input_and_the_spatial_baseline(clip):
+    frames, masks, truth = clip
+    grown = dilate_masks(masks, 2)
+    filled, fraction = inpaint_temporal(frames, grown)
+    spatial = inpaint_spatial(frames, grown)
+    psnr = {
+        name: psnr_in_mask(x, truth, masks)
+        for name, x in [("input", frames), ("temporal", filled), ("spatial", spatial)]
+    }
+    assert psnr["temporal"] > psnr["input"] + 10
+    assert psnr["temporal"] > psnr["spatial"]
+    assert ssim_in_mask(filled, truth, masks) > ssim_in_mask(frames, truth, masks)
+    assert 0.5 < fraction <= 1.0
+    np.testing.assert_array_equal(filled[~grown], frames[~grown])  # nothing outside the mask changes
+
+
+def test_flow_aligned_fill_also_removes_the_agent(clip):
+    frames, masks, truth = clip
+    grown = dilate_masks(masks, 2)
+    filled, _ = inpaint_temporal(frames[:20], grown[:20], static_camera=False)
+    assert (
+        psnr_in_mask(filled, truth[:20], masks[:20]) > psnr_in_mask(frames[:20], truth[:20], masks[:20]) + 10
+    )
+
+
+def test_dilation_grows_masks(clip):
+    _, masks, _ = clip
+    grown = dilate_masks(masks, 3)
+    assert (grown >= masks).all() and grown.sum() > masks.sum()
+    np.testing.assert_array_equal(dilate_masks(masks, 0), masks)
+    with pytest.raises(ValueError, match="margin_px=-1"):
+        dilate_masks(masks, -1)
+
+
+def test_bad_clips_are_refused(clip):
+    frames, masks, _ = clip
+    with pytest.raises(ValueError, match="expected the same T, H, W"):
+        check_clip(frames, masks[:, :32])
+    full = masks.copy()
+    full[4] = True
+    with pytest.raises(ValueError, match="mask of frame 4 covers the whole frame"):
+        inpaint_temporal(frames, full)
+    with pytest.raises(ValueError, match="uint8"):
+        inpaint_spatial(frames.astype(np.float32), masks)
+
+
+def test_recorder_stores_agent_hidden_ground_truth(tmp_path):
+    summary = record(
+        "PickBag",
+        1,
+        tmp_path / "rec",
+        cameras="front",
+        image_height=48,
+        image_width=48,
+        agent_hidden=True,
+        progress=False,
+    )
+    hidden = load_agent_hidden(tmp_path / "rec", 0)["front"]
+    assert hidden.shape == (summary["frames"], 48, 48, 3) and hidden.dtype == np.uint8
+    with pytest.raises(FileNotFoundError, match="agent_hidden=True"):
+        load_agent_hidden(tmp_path / "rec", 1)
