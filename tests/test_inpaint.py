@@ -1,6 +1,8 @@
 """Agent removal on real renders: masks dilate, the temporal fill beats the masked input and the spatial
 baseline against the renderer's agent-hidden ground truth, and bad clips are refused."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -97,3 +99,65 @@ def test_recorder_stores_agent_hidden_ground_truth(tmp_path):
     assert hidden.shape == (summary["frames"], 48, 48, 3) and hidden.dtype == np.uint8
     with pytest.raises(FileNotFoundError, match="agent_hidden=True"):
         load_agent_hidden(tmp_path / "rec", 1)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    root = tmp_path_factory.mktemp("mask") / "rec"
+    record("PushDrawer", 2, root, cameras="front,left", image_height=48, image_width=48, progress=False)
+    return root
+
+
+def test_mask_cli_writes_an_agent_agnostic_dataset(recording, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_ag2manip.scripts.mask import MaskConfig, run
+
+    out = tmp_path / "agnostic"
+    summary = run(MaskConfig(input_root=recording, output_dir=out, repo_id="local/ag2manip_PushDrawer"))
+    source = LeRobotDataset("local/ag2manip_PushDrawer", root=recording)
+    result = LeRobotDataset("local/ag2manip_PushDrawer_agent_agnostic", root=out)
+    assert (result.num_episodes, result.num_frames, result.fps) == (
+        source.num_episodes,
+        source.num_frames,
+        20,
+    )
+    item, original = result[30], source[30]
+    np.testing.assert_allclose(item["observation.state"], original["observation.state"])
+    np.testing.assert_allclose(item["action"], original["action"])
+    assert item["task"] == original["task"]
+    assert not np.allclose(item["observation.images.left"], original["observation.images.left"], atol=0.05)
+    metadata = json.loads((out / "ag2manip_mask.json").read_text())
+    assert (
+        metadata["masker"] == "simulation"
+        and metadata["dilation_px"] == 2
+        and metadata["inpainter"] == "temporal"
+    )
+    assert (out / "previews" / "episode_000000_left.png").is_file()
+    assert 0.0 < summary["mean_masked_fraction"] < 0.5
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
+
+
+def test_mask_refuses_bad_input(recording, tmp_path):
+    from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic
+
+    with pytest.raises(ValueError, match="no camera key 'observation.images.top'"):
+        make_agent_agnostic(recording, tmp_path / "a", repo_id="local/ag2manip_PushDrawer", cameras=["top"])
+    with pytest.raises(FileNotFoundError, match="not a LeRobotDataset"):
+        make_agent_agnostic(tmp_path, tmp_path / "b")
+    with pytest.raises(ValueError, match="masker=provided needs masks_dir"):
+        make_agent_agnostic(recording, tmp_path / "c", masker="provided")
+    with pytest.raises(FileNotFoundError, match="no agent masks for episode 0"):
+        make_agent_agnostic(
+            recording,
+            tmp_path / "d",
+            repo_id="local/ag2manip_PushDrawer",
+            masker="provided",
+            masks_dir=tmp_path,
+            progress=False,
+        )
+    assert not (tmp_path / "d").exists()
+    (tmp_path / "e").mkdir()
+    (tmp_path / "e" / "x").write_text("keep me")
+    with pytest.raises(FileExistsError, match="not empty"):
+        make_agent_agnostic(recording, tmp_path / "e", repo_id="local/ag2manip_PushDrawer")

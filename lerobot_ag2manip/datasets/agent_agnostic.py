@@ -1,0 +1,166 @@
+"""LeRobotDataset in, agent-agnostic LeRobotDataset out: mask the agent in every frame and inpaint the hole.
+
+The output keeps the input's episodes, fps, tasks, ``observation.state`` and ``action``; its camera videos
+are the inpainted frames. ``ag2manip_mask.json`` beside the data records the masker, dilation and
+inpainter; ``previews/`` holds before / mask / after pictures of a few frames. Written to a temporary
+sibling directory and moved into place when complete. (Resuming an interrupted job is not done yet: LeRobot's
+v3 writer only completes its parquet files at ``finalize``.)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from tqdm import tqdm
+
+from lerobot_ag2manip.datasets.inpaint import dilate_masks, inpaint_spatial, inpaint_temporal
+from lerobot_ag2manip.datasets.recorder import load_agent_masks
+
+METADATA = "ag2manip_mask.json"
+PREVIEWS_DIR = "previews"
+INPAINTERS = ("temporal", "flow", "spatial")
+
+
+@dataclass
+class RecordedMasks:
+    """Masks stored as ``agent_masks/episode_XXXXXX.npz`` (per camera, bit-packed (T, H, W)): written by
+    ``ag2manip-record`` in simulation ("simulation"), or by any segmenter a user runs ("provided")."""
+
+    root: Path
+
+    def __call__(self, episode: int, camera: str, frames: np.ndarray) -> np.ndarray:
+        masks = load_agent_masks(self.root, episode)
+        if camera not in masks:
+            raise ValueError(
+                f"masks of episode {episode} in {self.root} have no camera {camera!r}: {list(masks)}"
+            )
+        return masks[camera]
+
+
+def _fill(frames: np.ndarray, masks: np.ndarray, inpainter: str) -> np.ndarray:
+    if inpainter == "spatial":
+        return inpaint_spatial(frames, masks)
+    return inpaint_temporal(frames, masks, static_camera=inpainter == "temporal")[0]
+
+
+def _episode_frames(dataset, episode: int, keys: list[str]) -> tuple[list[dict], dict[str, np.ndarray]]:
+    start = dataset.meta.episodes[episode]["dataset_from_index"]
+    stop = dataset.meta.episodes[episode]["dataset_to_index"]
+    items = [dataset[i] for i in range(start, stop)]
+    frames = {
+        key: np.stack([(it[key].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8) for it in items])
+        for key in keys
+    }
+    return items, frames
+
+
+def make_agent_agnostic(
+    input_root: str | Path,
+    output_dir: str | Path,
+    repo_id: str | None = None,
+    cameras: list[str] | None = None,
+    masker: str = "simulation",
+    masks_dir: str | Path | None = None,
+    dilation_px: int = 2,
+    inpainter: str = "temporal",
+    output_repo_id: str | None = None,
+    progress: bool = True,
+) -> dict:
+    """Write the agent-agnostic copy of the dataset at ``input_root`` to ``output_dir``; returns a summary."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    input_root, output_dir = Path(input_root), Path(output_dir)
+    if inpainter not in INPAINTERS:
+        raise ValueError(f"inpainter={inpainter!r}: expected one of {INPAINTERS}")
+    if masker == "simulation":
+        get_masks = RecordedMasks(input_root)
+    elif masker == "provided":
+        if masks_dir is None:
+            raise ValueError("masker=provided needs masks_dir (a folder with agent_masks/episode_XXXXXX.npz)")
+        get_masks = RecordedMasks(Path(masks_dir))
+    else:
+        raise ValueError(f"masker={masker!r}: expected 'simulation' or 'provided'")
+    if not (input_root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(f"input {input_root} is not a LeRobotDataset (no meta/info.json)")
+    info = json.loads((input_root / "meta" / "info.json").read_text())
+    repo_id = repo_id or f"local/{input_root.name}"
+    source = LeRobotDataset(repo_id, root=input_root)
+    video_keys = [k for k, ft in info["features"].items() if ft["dtype"] in ("video", "image")]
+    keys = video_keys if cameras is None else [f"observation.images.{c}" for c in cameras]
+    for key in keys:
+        if key not in video_keys:
+            raise ValueError(f"input dataset has no camera key {key!r}: it has {video_keys}")
+    if output_dir.exists() and any(output_dir.iterdir()):
+        raise FileExistsError(f"output_dir {output_dir} exists and is not empty: choose another")
+    output_dir.parent.mkdir(parents=True, exist_ok=True)
+    if not os.access(output_dir.parent, os.W_OK):
+        raise PermissionError(f"output_dir {output_dir}: its parent folder is not writable")
+
+    work = output_dir.parent / f".{output_dir.name}.partial"
+    settings = {
+        "masker": masker,
+        "dilation_px": dilation_px,
+        "inpainter": inpainter,
+        "cameras": keys,
+        "source": str(input_root.resolve()),
+    }
+    if work.exists():
+        shutil.rmtree(work)  # left by an interrupted run: nothing in it was moved into place
+    features = {k: v for k, v in info["features"].items() if k not in _LEROBOT_DEFAULT_KEYS}
+    dataset = LeRobotDataset.create(
+        output_repo_id or repo_id + "_agent_agnostic",
+        fps=info["fps"],
+        features=features,
+        root=work,
+        robot_type=info.get("robot_type"),
+    )
+    copied = [k for k in features if k not in video_keys]
+    start, masked_fraction = time.perf_counter(), []
+    for ep in tqdm(range(source.num_episodes), desc="mask + inpaint", unit="episode", disable=not progress):
+        items, frames = _episode_frames(source, ep, keys)
+        filled = {}
+        for key in keys:
+            masks = get_masks(ep, key.removeprefix("observation.images."), frames[key])
+            grown = dilate_masks(masks, dilation_px)
+            filled[key] = _fill(frames[key], grown, inpainter)
+            masked_fraction.append(float(grown.mean()))
+            if ep == 0:
+                _write_preview(work / PREVIEWS_DIR, key, frames[key], grown, filled[key])
+        for t, item in enumerate(items):
+            frame = {k: item[k].numpy() for k in copied}
+            frame.update({k: filled[k][t] for k in keys})
+            frame["task"] = item["task"]
+            dataset.add_frame(frame)
+        dataset.save_episode()
+    dataset.finalize()
+    summary = {
+        **settings,
+        "episodes": source.num_episodes,
+        "frames": source.num_frames,
+        "wall_s": time.perf_counter() - start,
+        "mean_masked_fraction": float(np.mean(masked_fraction)) if masked_fraction else 0.0,
+    }
+    (work / METADATA).write_text(json.dumps(summary, indent=2))
+    (work / "summary.json").write_text(json.dumps(summary, indent=2))
+    work.rename(output_dir)
+    return summary
+
+
+_LEROBOT_DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+
+
+def _write_preview(folder: Path, key: str, frames: np.ndarray, masks: np.ndarray, filled: np.ndarray) -> None:
+    """Rows of before | mask | after for 4 frames spread over the episode."""
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for t in np.linspace(0, len(frames) - 1, 4).round().astype(int):
+        mask_rgb = np.repeat((masks[t] * 255).astype(np.uint8)[..., None], 3, axis=-1)
+        rows.append(np.concatenate([frames[t], mask_rgb, filled[t]], axis=1))
+    Image.fromarray(np.concatenate(rows, axis=0)).save(folder / f"episode_000000_{key.split('.')[-1]}.png")
