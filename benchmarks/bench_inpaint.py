@@ -23,6 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from lerobot_ag2manip.datasets.agent_agnostic import episode_frames  # noqa: E402
 from lerobot_ag2manip.datasets.inpaint import (  # noqa: E402
     dilate_masks,
     inpaint_spatial,
@@ -37,19 +38,12 @@ def decoded_clips(root: Path, task: str, cameras: list[str]):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     dataset = LeRobotDataset(f"local/ag2manip_{task}", root=root)
+    keys = [f"observation.images.{cam}" for cam in cameras]
     for ep in range(dataset.num_episodes):
-        start = dataset.meta.episodes[ep]["dataset_from_index"]
-        stop = dataset.meta.episodes[ep]["dataset_to_index"]
-        items = [dataset[i] for i in range(start, stop)]
+        _, frames = episode_frames(dataset, ep, keys)
         masks, truth = load_agent_masks(root, ep), load_agent_hidden(root, ep)
-        for cam in cameras:
-            frames = np.stack(
-                [
-                    (it[f"observation.images.{cam}"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-                    for it in items
-                ]
-            )
-            yield frames, masks[cam], truth[cam]
+        for cam, key in zip(cameras, keys, strict=True):
+            yield frames[key], masks[cam], truth[cam]
 
 
 def bare_cv2_inpaint(frames, masks):

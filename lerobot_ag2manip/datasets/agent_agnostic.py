@@ -50,7 +50,8 @@ def _fill(frames: np.ndarray, masks: np.ndarray, inpainter: str) -> np.ndarray:
     return inpaint_temporal(frames, masks, static_camera=inpainter == "temporal")[0]
 
 
-def _episode_frames(dataset, episode: int, keys: list[str]) -> tuple[list[dict], dict[str, np.ndarray]]:
+def episode_frames(dataset, episode: int, keys: list[str]) -> tuple[list[dict], dict[str, np.ndarray]]:
+    """The items of one episode of a LeRobotDataset and, per camera key, its frames as (T, H, W, 3) uint8."""
     start = dataset.meta.episodes[episode]["dataset_from_index"]
     stop = dataset.meta.episodes[episode]["dataset_to_index"]
     items = [dataset[i] for i in range(start, stop)]
@@ -124,7 +125,7 @@ def make_agent_agnostic(
     copied = [k for k in features if k not in video_keys]
     start, masked_fraction = time.perf_counter(), []
     for ep in tqdm(range(source.num_episodes), desc="mask + inpaint", unit="episode", disable=not progress):
-        items, frames = _episode_frames(source, ep, keys)
+        items, frames = episode_frames(source, ep, keys)
         filled = {}
         for key in keys:
             masks = get_masks(ep, key.removeprefix("observation.images."), frames[key])
