@@ -4,6 +4,7 @@ Records expert episodes with their agent-hidden renders (the ground truth), deco
 dilates the recorded agent masks by 2 px and fills them with: temporal propagation (static camera), temporal
 propagation with DIS optical-flow alignment, spatial `cv2.inpaint` per frame (our wrapper), and the bare
 `cv2.inpaint` loop, timed in the same run. Quality: PSNR / SSIM inside the agent mask against the truth.
+Also: IoU of robot-silhouette masks (rendered from the joint states alone) with the renderer's agent masks.
 
     MUJOCO_GL=egl python benchmarks/bench_inpaint.py --output benchmarks/results_inpaint.json
 """
@@ -44,6 +45,48 @@ def decoded_clips(root: Path, task: str, cameras: list[str]):
         masks, truth = load_agent_masks(root, ep), load_agent_hidden(root, ep)
         for cam, key in zip(cameras, keys, strict=True):
             yield frames[key], masks[cam], truth[cam]
+
+
+def silhouette_iou(task: str, px: int, steps: int = 60) -> list[dict]:
+    """Robot-silhouette masks (FR3 rendered from the joint states through the scene's calibrated cameras)
+    against the renderer's agent masks, per camera; rate next to a bare segmentation render of the scene."""
+    from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette, intersection_over_union
+    from lerobot_ag2manip.sim.env import Ag2ManipEnv
+    from lerobot_ag2manip.sim.expert import ScriptedExpert
+
+    env = Ag2ManipEnv(task, cameras="front,left,right", image_height=px, image_width=px)
+    expert = ScriptedExpert(env)
+    env.reset(seed=0)
+    expert.reset(0)
+    states, truth = [], {cam: [] for cam in env.cameras}
+    for _ in range(steps):
+        states.append(env.agent_pos())
+        for cam, mask in env.agent_masks().items():
+            truth[cam].append(mask)
+        env.step(expert.act())
+    rows = []
+    for cam in env.cameras:
+        silhouette = RobotSilhouette(CameraPose.from_scene(env.spec_task.scene, cam), px, px)
+        start = time.perf_counter()
+        predicted = silhouette(np.stack(states))
+        rate = steps / (time.perf_counter() - start)
+        silhouette.close()
+        start = time.perf_counter()
+        for _ in range(steps):
+            env.renderer.segmentation(env.data, cam)
+        bare = steps / (time.perf_counter() - start)
+        rows.append(
+            {
+                "task": task,
+                "camera": cam,
+                "px": px,
+                "iou": intersection_over_union(predicted, np.stack(truth[cam])),
+                "frames_s": rate,
+                "bare_scene_segmentation_frames_s": bare,
+            }
+        )
+    env.close()
+    return rows
 
 
 def bare_cv2_inpaint(frames, masks):
@@ -113,8 +156,9 @@ def main() -> None:
                 )
     finally:
         shutil.rmtree(work)
-    args.output.write_text(json.dumps(rows, indent=2))
-    for row in rows:
+    silhouettes = [row for task in args.tasks.split(",") for row in silhouette_iou(task, 128)]
+    args.output.write_text(json.dumps({"inpainting": rows, "robot_silhouette": silhouettes}, indent=2))
+    for row in rows + silhouettes:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()})
 
 

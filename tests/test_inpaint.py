@@ -161,3 +161,39 @@ def test_mask_refuses_bad_input(recording, tmp_path):
     (tmp_path / "e" / "x").write_text("keep me")
     with pytest.raises(FileExistsError, match="not empty"):
         make_agent_agnostic(recording, tmp_path / "e", repo_id="local/ag2manip_PushDrawer")
+
+
+def test_robot_silhouette_matches_the_renderer_and_drives_the_mask_cli(clip, recording, tmp_path):
+    from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette, intersection_over_union
+    from lerobot_ag2manip.scripts.mask import MaskConfig, run
+
+    env = Ag2ManipEnv("PickBag", cameras="left", image_height=64, image_width=64)
+    expert = ScriptedExpert(env)
+    env.reset(seed=1)
+    expert.reset(1)
+    states, truth = [], []
+    try:
+        for _ in range(30):
+            states.append(env.agent_pos())
+            truth.append(env.agent_masks()["left"])
+            env.step(expert.act())
+    finally:
+        env.close()
+    silhouette = RobotSilhouette(CameraPose.from_scene("pick_bag.xml", "left"), 64, 64)
+    try:
+        predicted = silhouette(np.stack(states))
+    finally:
+        silhouette.close()
+    assert intersection_over_union(predicted, np.stack(truth)) > 0.95
+    summary = run(
+        MaskConfig(
+            input_root=recording,
+            output_dir=tmp_path / "sil",
+            repo_id="local/ag2manip_PushDrawer",
+            masker="robot_silhouette",
+            scene_cameras="PushDrawer",
+        )
+    )
+    assert summary["masker"] == "robot_silhouette" and 0.0 < summary["mean_masked_fraction"] < 0.5
+    with pytest.raises(ValueError, match="needs camera_poses"):
+        run(MaskConfig(input_root=recording, output_dir=tmp_path / "x", masker="robot_silhouette"))

@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from lerobot_ag2manip.datasets.inpaint import dilate_masks, inpaint_spatial, inpaint_temporal
 from lerobot_ag2manip.datasets.recorder import load_agent_masks
+from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
 
 METADATA = "ag2manip_mask.json"
 PREVIEWS_DIR = "previews"
@@ -35,13 +36,39 @@ class RecordedMasks:
 
     root: Path
 
-    def __call__(self, episode: int, camera: str, frames: np.ndarray) -> np.ndarray:
+    def __call__(
+        self, episode: int, camera: str, frames: np.ndarray, states: np.ndarray | None
+    ) -> np.ndarray:
         masks = load_agent_masks(self.root, episode)
         if camera not in masks:
             raise ValueError(
                 f"masks of episode {episode} in {self.root} have no camera {camera!r}: {list(masks)}"
             )
         return masks[camera]
+
+
+class SilhouetteMasks:
+    """The FR3 rendered from ``observation.state`` through each camera's calibrated pose."""
+
+    def __init__(self, poses: dict[str, CameraPose]):
+        self.poses = poses
+        self._renderers: dict[tuple[str, int, int], RobotSilhouette] = {}
+
+    def __call__(
+        self, episode: int, camera: str, frames: np.ndarray, states: np.ndarray | None
+    ) -> np.ndarray:
+        if states is None:
+            raise ValueError("masker=robot_silhouette needs observation.state (7 FR3 joints + gripper width)")
+        if camera not in self.poses:
+            raise ValueError(f"no calibrated pose for camera {camera!r}: have {list(self.poses)}")
+        key = (camera, *frames.shape[1:3])
+        if key not in self._renderers:
+            self._renderers[key] = RobotSilhouette(self.poses[camera], *frames.shape[1:3])
+        return self._renderers[key](states)
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
 
 
 def _fill(frames: np.ndarray, masks: np.ndarray, inpainter: str) -> np.ndarray:
@@ -69,6 +96,7 @@ def make_agent_agnostic(
     cameras: list[str] | None = None,
     masker: str = "simulation",
     masks_dir: str | Path | None = None,
+    camera_poses: dict[str, CameraPose] | None = None,
     dilation_px: int = 2,
     inpainter: str = "temporal",
     output_repo_id: str | None = None,
@@ -86,8 +114,12 @@ def make_agent_agnostic(
         if masks_dir is None:
             raise ValueError("masker=provided needs masks_dir (a folder with agent_masks/episode_XXXXXX.npz)")
         get_masks = RecordedMasks(Path(masks_dir))
+    elif masker == "robot_silhouette":
+        if not camera_poses:
+            raise ValueError("masker=robot_silhouette needs camera_poses (camera -> CameraPose)")
+        get_masks = SilhouetteMasks(camera_poses)
     else:
-        raise ValueError(f"masker={masker!r}: expected 'simulation' or 'provided'")
+        raise ValueError(f"masker={masker!r}: expected 'simulation', 'provided' or 'robot_silhouette'")
     if not (input_root / "meta" / "info.json").is_file():
         raise FileNotFoundError(f"input {input_root} is not a LeRobotDataset (no meta/info.json)")
     info = json.loads((input_root / "meta" / "info.json").read_text())
@@ -126,9 +158,14 @@ def make_agent_agnostic(
     start, masked_fraction = time.perf_counter(), []
     for ep in tqdm(range(source.num_episodes), desc="mask + inpaint", unit="episode", disable=not progress):
         items, frames = episode_frames(source, ep, keys)
+        states = (
+            np.stack([it["observation.state"].numpy() for it in items])
+            if "observation.state" in items[0]
+            else None
+        )
         filled = {}
         for key in keys:
-            masks = get_masks(ep, key.removeprefix("observation.images."), frames[key])
+            masks = get_masks(ep, key.removeprefix("observation.images."), frames[key], states)
             grown = dilate_masks(masks, dilation_px)
             filled[key] = _fill(frames[key], grown, inpainter)
             masked_fraction.append(float(grown.mean()))
@@ -141,6 +178,8 @@ def make_agent_agnostic(
             dataset.add_frame(frame)
         dataset.save_episode()
     dataset.finalize()
+    if isinstance(get_masks, SilhouetteMasks):
+        get_masks.close()
     summary = {
         **settings,
         "episodes": source.num_episodes,

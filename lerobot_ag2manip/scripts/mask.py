@@ -13,6 +13,8 @@ from pathlib import Path
 import draccus
 
 from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic
+from lerobot_ag2manip.datasets.silhouette import CameraPose
+from lerobot_ag2manip.sim.tasks import get_task
 
 
 @dataclass
@@ -25,9 +27,12 @@ class MaskConfig:
         repo_id: the input's repo id (default ``local/<folder name>``).
         output_repo_id: the output's repo id (default ``<repo_id>_agent_agnostic``).
         cameras: comma-separated cameras to process (default: every camera of the input).
-        masker: ``simulation`` (masks recorded with the dataset) or ``provided`` (``masks_dir``, same layout:
-            ``agent_masks/episode_XXXXXX.npz``, per camera a bit-packed (T, H, W) array).
+        masker: ``simulation`` (masks recorded with the dataset), ``provided`` (``masks_dir``, same layout:
+            ``agent_masks/episode_XXXXXX.npz``, per camera a bit-packed (T, H, W) array) or
+            ``robot_silhouette`` (the FR3 rendered from observation.state through calibrated cameras).
         masks_dir: folder of provided masks.
+        camera_poses: JSON ``{camera: {pos, xyaxes, fovy}}`` in the robot base frame, for robot_silhouette.
+        scene_cameras: instead of camera_poses, take the cameras of a simulated task (e.g. ``PushDrawer``).
         dilation_px: how far masks grow before inpainting (agent edges and shadows go too).
         inpainter: ``temporal`` (static cameras), ``flow`` (moving cameras, DIS optical flow), ``spatial``.
     """
@@ -39,8 +44,19 @@ class MaskConfig:
     cameras: str | None = None
     masker: str = "simulation"
     masks_dir: Path | None = None
+    camera_poses: Path | None = None
+    scene_cameras: str | None = None
     dilation_px: int = 2
     inpainter: str = "temporal"
+
+
+def _camera_poses(cfg: MaskConfig) -> dict[str, CameraPose] | None:
+    if cfg.camera_poses is not None:
+        return CameraPose.load(cfg.camera_poses)
+    if cfg.scene_cameras is not None:
+        spec = get_task(cfg.scene_cameras)
+        return {cam: CameraPose.from_scene(spec.scene, cam) for cam in spec.cameras}
+    return None
 
 
 def run(cfg: MaskConfig) -> dict:
@@ -51,6 +67,7 @@ def run(cfg: MaskConfig) -> dict:
         cameras=[c.strip() for c in cfg.cameras.split(",")] if cfg.cameras else None,
         masker=cfg.masker,
         masks_dir=cfg.masks_dir,
+        camera_poses=_camera_poses(cfg),
         dilation_px=cfg.dilation_px,
         inpainter=cfg.inpainter,
         output_repo_id=cfg.output_repo_id,

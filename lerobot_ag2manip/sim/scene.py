@@ -122,17 +122,18 @@ def compile_scene(
         mount = spec.site("robot_mount")
         if mount is None:
             raise ValueError(f"scene {path.name} has no 'robot_mount' site to attach the FR3 to")
-        return _attach_fr3(spec, mount, mesh_detail)
+        return attach_fr3(spec, mount, mesh_detail)
     return spec.compile()
 
 
 def fr3_model() -> mujoco.MjModel:
     """The FR3 alone, based at the world origin (the kinematic model the IK solves on)."""
     spec = mujoco.MjSpec()
-    return _attach_fr3(spec, spec.worldbody.add_site(name="robot_mount"), DEFAULT_MESH_DETAIL)
+    return attach_fr3(spec, spec.worldbody.add_site(name="robot_mount"), DEFAULT_MESH_DETAIL)
 
 
-def _attach_fr3(spec: mujoco.MjSpec, mount, mesh_detail: float) -> mujoco.MjModel:
+def attach_fr3(spec: mujoco.MjSpec, mount, mesh_detail: float = DEFAULT_MESH_DETAIL) -> mujoco.MjModel:
+    """Attach the FR3 at ``mount`` (a site of ``spec``) and compile."""
     robot = fr3_spec(mesh_detail)
     robot.option.integrator = spec.option.integrator  # the scene's physics options win
     with warnings.catch_warnings():
