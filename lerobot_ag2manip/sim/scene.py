@@ -136,11 +136,29 @@ def attach_fr3(spec: mujoco.MjSpec, mount, mesh_detail: float = DEFAULT_MESH_DET
     """Attach the FR3 at ``mount`` (a site of ``spec``) and compile."""
     robot = fr3_spec(mesh_detail)
     robot.option.integrator = spec.option.integrator  # the scene's physics options win
-    with warnings.catch_warnings():
-        # An empty prefix keeps the FR3's own joint names (fr3_joint1..7), which users and datasets rely on.
-        warnings.filterwarnings("ignore", message="Attach")
-        spec.attach(robot, prefix="", site=mount)
-        return spec.compile()
+    # An empty prefix keeps the FR3's own names (fr3_joint1..7, ...), which users and datasets rely on. MuJoCo
+    # warns about it at every compile (stderr and ./MUJOCO_LOG.TXT); that one warning is dropped here.
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(_drop_empty_prefix_warning(previous))
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Attaching a spec with an empty prefix")
+            spec.attach(robot, prefix="", site=mount)
+            return spec.compile()
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def _drop_empty_prefix_warning(forward):
+    def handler(message: str) -> None:
+        if "empty prefix" in message:
+            return
+        if forward is not None:
+            forward(message)
+        else:
+            warnings.warn(f"MuJoCo: {message}", stacklevel=2)
+
+    return handler
 
 
 @dataclass(frozen=True)
