@@ -15,6 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 from lerobot_ag2manip.sim.scene import ASSETS_DIR, attach_fr3, robot_index
 
 
@@ -61,16 +62,13 @@ class RobotSilhouette:
 
     def __init__(self, pose: CameraPose, height: int, width: int):
         spec = mujoco.MjSpec()
-        spec.visual.global_.offwidth, spec.visual.global_.offheight = max(width, 640), max(height, 480)
         spec.worldbody.add_camera(name="calibrated", pos=list(pose.pos), quat=pose.quat(), fovy=pose.fovy)
         self.model = attach_fr3(spec, spec.worldbody.add_site(name="robot_mount"))
-        self.model.vis.quality.offsamples = 0
         self.data = mujoco.MjData(self.model)
         self.robot = robot_index(self.model)
-        self.renderer = mujoco.Renderer(self.model, height=height, width=width)
-        self.renderer.enable_segmentation_rendering()
-        self._is_robot = np.zeros(self.model.ngeom + 1, dtype=bool)
-        self._is_robot[self.robot.agent_geoms] = True
+        self.renderer = CameraRenderer(
+            self.model, ["calibrated"], RenderSettings(height, width), self.robot.agent_geoms
+        )
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         states = np.asarray(states, dtype=np.float64)
@@ -84,10 +82,7 @@ class RobotSilhouette:
             self.data.qpos[self.robot.finger_qpos] = state[7] / 2
             mujoco.mj_kinematics(self.model, self.data)
             mujoco.mj_camlight(self.model, self.data)  # camera poses are not part of mj_kinematics
-            self.renderer.update_scene(self.data, camera="calibrated")
-            seg = self.renderer.render()
-            ids = np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
-            masks.append(self._is_robot[ids])
+            masks.append(self.renderer.agent_mask(self.data, "calibrated"))
         return np.stack(masks)
 
     def close(self) -> None:
