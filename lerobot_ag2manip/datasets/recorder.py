@@ -1,4 +1,5 @@
-"""Record scripted-expert episodes of a task as a LeRobotDataset v3, with per-frame agent masks.
+"""Record scripted episodes of a task as a LeRobotDataset v3, with per-frame agent masks: the FR3 expert
+(``embodiment="fr3"``) or the floating human hand (``embodiment="hand"``, the stand-in for human videos).
 
 Layout of one recording (``output_dir``)::
 
@@ -32,7 +33,7 @@ from tqdm import tqdm
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video otherwise
 
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES, Ag2ManipEnv, parse_cameras
-from lerobot_ag2manip.sim.expert import ScriptedExpert, parse_suboptimal, run_expert_episode
+from lerobot_ag2manip.sim.expert import parse_suboptimal, run_expert_episode, scripted_agent
 
 MASKS_DIR = "agent_masks"
 HIDDEN_DIR = "agent_hidden"
@@ -49,10 +50,16 @@ class EpisodeRecord:
     suboptimal: list[str]
 
 
-def dataset_features(cameras: Sequence[str], height: int, width: int) -> dict:
+def dataset_features(
+    cameras: Sequence[str],
+    height: int,
+    width: int,
+    state_names: Sequence[str] = STATE_NAMES,
+    action_names: Sequence[str] = ACTION_NAMES,
+) -> dict:
     features = {
-        "observation.state": {"dtype": "float32", "shape": (len(STATE_NAMES),), "names": list(STATE_NAMES)},
-        "action": {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)},
+        "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": list(state_names)},
+        "action": {"dtype": "float32", "shape": (len(action_names),), "names": list(action_names)},
     }
     for cam in cameras:
         features[f"observation.images.{cam}"] = {
@@ -96,11 +103,12 @@ def load_agent_masks(root: str | Path, episode: int) -> dict[str, np.ndarray]:
 
 
 def render_goal_images(env: Ag2ManipEnv, output_dir: Path, seed: int) -> list[Path]:
-    """Roll the expert out until success and save every camera's view of that solved state, with the agent
-    visible and hidden. Raises if the expert does not solve the task for this seed."""
-    expert = ScriptedExpert(env)
-    if not run_expert_episode(env, expert, seed)["success"]:
-        raise RuntimeError(f"the {env.task} expert did not reach the solved state with seed {seed}")
+    """Roll the scripted agent out until success and save every camera's view of that solved state, with
+    the agent visible and hidden. Raises if the agent does not solve the task for this seed."""
+    if not run_expert_episode(env, scripted_agent(env), seed)["success"]:
+        raise RuntimeError(
+            f"the {env.task} {env.embodiment.name} script did not reach the solved state with seed {seed}"
+        )
     output_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for cam in env.spec_task.cameras:
@@ -132,8 +140,9 @@ def record(
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = True,
+    embodiment: str = "fr3",
 ) -> dict:
-    """Record ``episodes`` expert episodes of ``task`` into ``output_dir``; returns the summary dict."""
+    """Record ``episodes`` scripted episodes of ``task`` into ``output_dir``; returns the summary dict."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     if episodes < 1:
@@ -143,11 +152,18 @@ def record(
     modes = parse_suboptimal(suboptimal)
     cams = parse_cameras(cameras)
     output_dir = Path(output_dir)
-    repo_id = repo_id or f"local/ag2manip_{task}"
-    env = Ag2ManipEnv(task, cameras=cams, image_height=image_height, image_width=image_width, control_hz=fps)
+    repo_id = repo_id or f"local/ag2manip_{task}" + ("" if embodiment == "fr3" else f"_{embodiment}")
+    env = Ag2ManipEnv(
+        task,
+        cameras=cams,
+        image_height=image_height,
+        image_width=image_width,
+        control_hz=fps,
+        embodiment=embodiment,
+    )
     try:
         previous = _check_output_dir(
-            output_dir, resume, overwrite, task, cams, image_height, image_width, fps
+            output_dir, resume, overwrite, task, cams, image_height, image_width, fps, embodiment
         )
         work = output_dir.parent / f".{output_dir.name}.partial"
         if work.exists():
@@ -165,11 +181,11 @@ def record(
             dataset = LeRobotDataset.create(
                 repo_id,
                 fps=fps,
-                features=dataset_features(cams, image_height, image_width),
+                features=dataset_features(cams, image_height, image_width, env.state_names, env.action_names),
                 root=work,
-                robot_type="franka_fr3",
+                robot_type=env.embodiment.robot_type,
             )
-        expert = ScriptedExpert(env, suboptimal=modes)
+        expert = scripted_agent(env, suboptimal=modes)
         start = time.perf_counter()
         todo = range(len(records), episodes)
         for ep in tqdm(todo, desc=f"record {task}", disable=not progress, unit="episode"):
@@ -178,10 +194,14 @@ def record(
             expert.suboptimal = ep_modes
             records.append(_record_episode(env, expert, dataset, ep, ep_seed, work, masks, agent_hidden))
         dataset.finalize()
+        images = work / "images"  # LeRobot's frame staging folder, empty once every video is encoded
+        if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
+            shutil.rmtree(images)
         if not (work / GOALS_DIR).is_dir():
             render_goal_images(env, work / GOALS_DIR, seed)
         summary = {
             "task": task,
+            "embodiment": embodiment,
             "description": env.task_description,
             "repo_id": repo_id,
             "root": str(output_dir.resolve()),
@@ -242,7 +262,7 @@ def _record_episode(env, expert, dataset, episode, seed, root: Path, masks_on: b
 
 
 def _check_output_dir(
-    output_dir: Path, resume: bool, overwrite: bool, task, cams, height, width, fps
+    output_dir: Path, resume: bool, overwrite: bool, task, cams, height, width, fps, embodiment
 ) -> dict:
     """The previous summary when resuming, {} for a fresh recording; refuses to overwrite unless asked."""
     if resume and overwrite:
@@ -268,7 +288,15 @@ def _check_output_dir(
     if not summary_path.is_file():
         raise FileNotFoundError(f"--resume: {output_dir} has no {SUMMARY}; it is not a finished recording")
     previous = json.loads(summary_path.read_text())
-    expected = {"task": task, "cameras": list(cams), "image_height": height, "image_width": width, "fps": fps}
+    previous.setdefault("embodiment", "fr3")  # recordings from before the hand existed
+    expected = {
+        "task": task,
+        "embodiment": embodiment,
+        "cameras": list(cams),
+        "image_height": height,
+        "image_width": width,
+        "fps": fps,
+    }
     for key, value in expected.items():
         if previous.get(key) != value:
             raise ValueError(

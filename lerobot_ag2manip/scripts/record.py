@@ -1,7 +1,8 @@
-"""``ag2manip-record``: record scripted-expert episodes of one task (or all) as LeRobotDatasets.
+"""``ag2manip-record``: record scripted episodes of one task (or all) as LeRobotDatasets.
 
 ag2manip-record --task=PushDrawer --episodes=20 --output_dir=data/push_drawer
 ag2manip-record --task=all --episodes=3 --output_dir=outputs/record      # one dataset per task + table
+ag2manip-record --task=all --embodiment=hand --agent_hidden=true --output_dir=data/hand   # "human" videos
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ class RecordConfig:
 
     Attributes:
         task: a task name, or ``all`` for every task (each in ``output_dir/<Task>``).
+        embodiment: ``fr3`` (the scripted Franka expert) or ``hand`` (the floating human hand: a stand-in for
+            human videos; state and action are the hand's pose and grip).
         episodes: episodes to record (in total, when resuming).
         output_dir: dataset root; must not exist or be empty unless ``resume``.
         cameras: comma-separated cameras recorded as ``observation.images.<camera>``.
@@ -39,6 +42,7 @@ class RecordConfig:
     """
 
     task: str = "PushDrawer"
+    embodiment: str = "fr3"
     episodes: int = 5
     output_dir: Path = Path("outputs/record")
     cameras: str = "front,left,right"
@@ -89,6 +93,7 @@ def run(cfg: RecordConfig) -> list[dict]:
                 agent_hidden=cfg.agent_hidden,
                 resume=cfg.resume,
                 overwrite=cfg.overwrite,
+                embodiment=cfg.embodiment,
             )
         )
     if cfg.task == "all":

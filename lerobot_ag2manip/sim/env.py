@@ -1,7 +1,8 @@
-"""The Franka FR3 tasks as gymnasium environments (``Ag2Manip/<Task>-v0``).
+"""The tasks as gymnasium environments (``Ag2Manip/<Task>-v0``: the Franka FR3).
 
-Action: absolute FR3 joint position targets, 7 arm joints (rad) + gripper opening width (m, 0..0.08).
+FR3 action: absolute joint position targets, 7 arm joints (rad) + gripper opening width (m, 0..0.08).
 Observation: ``pixels`` (camera name -> uint8 HWC image), ``agent_pos`` (7 joint positions + gripper width).
+``embodiment="hand"`` puts the floating human hand of ``sim/hand.py`` in the same scene instead.
 """
 
 from __future__ import annotations
@@ -12,16 +13,9 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from lerobot_ag2manip.sim.embodiment import FR3Embodiment, make_embodiment
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
-from lerobot_ag2manip.sim.scene import (
-    AGENT_GROUP,
-    ARM_JOINTS,
-    GRIPPER_MAX_WIDTH,
-    HOME_ARM_QPOS,
-    compile_scene,
-    robot_index,
-    width_to_ctrl,
-)
+from lerobot_ag2manip.sim.scene import AGENT_GROUP, load_scene_spec
 from lerobot_ag2manip.sim.tasks import (
     apply_solved_state,
     get_task,
@@ -30,10 +24,8 @@ from lerobot_ag2manip.sim.tasks import (
     place_object,
 )
 
-# LeRobot's naming (its rollout routes only `.pos`/`.vel` scalars to policies); the gripper value is the
-# opening width in metres. Shared by the env, the recorded datasets and the real FR3 robot.
-ACTION_NAMES = (*(f"{joint}.pos" for joint in ARM_JOINTS), "gripper.pos")
-STATE_NAMES = ACTION_NAMES
+ACTION_NAMES = FR3Embodiment.action_names
+STATE_NAMES = FR3Embodiment.state_names
 SETTLE_SUBSTEPS = 50  # free objects spawn 1 mm above the table; let them come to rest before step 0
 
 
@@ -58,6 +50,7 @@ class Ag2ManipEnv(gym.Env):
         shadows, multisamples: rendering quality (off by default: software rendering is 30-50x faster).
         render_mode: only ``"rgb_array"``: ``render()`` returns the observation cameras side by side.
         obs_type: ``"pixels_agent_pos"`` (images and joint state) or ``"agent_pos"`` (no rendering at all).
+        embodiment: ``"fr3"`` (the robot) or ``"hand"`` (the floating human hand; see ``sim/hand.py``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -74,6 +67,7 @@ class Ag2ManipEnv(gym.Env):
         multisamples: int = 0,
         render_mode: str | None = "rgb_array",
         obs_type: str = "pixels_agent_pos",
+        embodiment: str = "fr3",
     ):
         self.spec_task = get_task(task)
         self.cameras = parse_cameras(cameras)
@@ -94,10 +88,12 @@ class Ag2ManipEnv(gym.Env):
         self.task = self.spec_task.name
         self.task_description = self.spec_task.description
 
-        self.model = compile_scene(self.spec_task.scene)
+        self.embodiment = make_embodiment(embodiment, self.spec_task)
+        self.model = self.embodiment.compile(load_scene_spec(self.spec_task.scene))
         self.data = mujoco.MjData(self.model)
-        self.robot = robot_index(self.model)
-        stray = np.setdiff1d(np.flatnonzero(self.model.geom_group == AGENT_GROUP), self.robot.agent_geoms)
+        self.embodiment.bind(self.model)
+        agent_geoms = self.embodiment.agent_geoms
+        stray = np.setdiff1d(np.flatnonzero(self.model.geom_group == AGENT_GROUP), agent_geoms)
         if stray.size:
             raise ValueError(
                 f"scene {self.spec_task.scene}: geom group {AGENT_GROUP} is reserved for the agent"
@@ -112,14 +108,15 @@ class Ag2ManipEnv(gym.Env):
             self.model,
             self.cameras,
             RenderSettings(image_height, image_width, shadows, multisamples),
-            self.robot.agent_geoms,
+            agent_geoms,
         )
 
-        low = np.append(self.robot.arm_lower, 0.0).astype(np.float32)
-        high = np.append(self.robot.arm_upper, GRIPPER_MAX_WIDTH).astype(np.float32)
+        self.action_names = self.embodiment.action_names
+        self.state_names = self.embodiment.state_names
+        low, high = self.embodiment.action_low, self.embodiment.action_high
         self.action_space = gym.spaces.Box(low=low, high=high, dtype=np.float32)
         image_space = gym.spaces.Box(0, 255, (image_height, image_width, 3), dtype=np.uint8)
-        spaces = {"agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(STATE_NAMES),), dtype=np.float32)}
+        spaces = {"agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(self.state_names),), dtype=np.float32)}
         if obs_type == "pixels_agent_pos":
             spaces["pixels"] = gym.spaces.Dict({cam: image_space for cam in self.cameras})
         self.observation_space = gym.spaces.Dict(spaces)
@@ -132,15 +129,7 @@ class Ag2ManipEnv(gym.Env):
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         place_object(m, d, self.spec_task, self._nominal_object_pose, self.np_random)
-        noise = self.spec_task.randomize.get("robot_joints", 0.0)
-        arm = np.clip(
-            HOME_ARM_QPOS + self.np_random.uniform(-noise, noise, 7),
-            self.robot.arm_lower,
-            self.robot.arm_upper,
-        )
-        d.qpos[self.robot.arm_qpos] = arm
-        d.qpos[self.robot.finger_qpos] = GRIPPER_MAX_WIDTH / 2
-        self._set_ctrl(np.append(arm, GRIPPER_MAX_WIDTH))
+        self.embodiment.reset(m, d, self.np_random)
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, nstep=SETTLE_SUBSTEPS)
         self.success.reset(m, d)
@@ -149,8 +138,7 @@ class Ag2ManipEnv(gym.Env):
 
     def step(self, action):
         action = self._checked_action(action)
-        self._set_ctrl(action)
-        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        self.embodiment.step(self.model, self.data, action, self.n_substeps)
         self._is_success = self.success(self.model, self.data, self.control_dt)
         reward = float(self._is_success)
         return self._observation(), reward, self._is_success, False, {"is_success": self._is_success}
@@ -170,9 +158,7 @@ class Ag2ManipEnv(gym.Env):
         return self._is_success
 
     def agent_pos(self) -> np.ndarray:
-        d = self.data
-        width = d.qpos[self.robot.finger_qpos].sum()
-        return np.append(d.qpos[self.robot.arm_qpos], width).astype(np.float32)
+        return self.embodiment.state(self.data)
 
     def images(self, hide_agent: bool = False) -> dict[str, np.ndarray]:
         return {cam: self.renderer.rgb(self.data, cam, hide_agent=hide_agent) for cam in self.cameras}
@@ -194,25 +180,19 @@ class Ag2ManipEnv(gym.Env):
             return {"agent_pos": self.agent_pos()}
         return {"pixels": self.images(), "agent_pos": self.agent_pos()}
 
-    def _set_ctrl(self, action: np.ndarray) -> None:
-        self.data.ctrl[self.robot.arm_actuators] = action[:7]
-        self.data.ctrl[self.robot.gripper_actuator] = width_to_ctrl(action[7])
-
     def _checked_action(self, action) -> np.ndarray:
         action = np.asarray(action, dtype=np.float64)
+        names = self.action_names
         if action.shape != self.action_space.shape:
-            raise ValueError(
-                f"action has shape {action.shape}: expected {self.action_space.shape} {ACTION_NAMES}"
-            )
+            raise ValueError(f"action has shape {action.shape}: expected {self.action_space.shape} {names}")
         bad = np.flatnonzero(~np.isfinite(action))
         if bad.size:
-            raise ValueError(f"action[{ACTION_NAMES[bad[0]]}]={action[bad[0]]}: expected a finite number")
+            raise ValueError(f"action[{names[bad[0]]}]={action[bad[0]]}: expected a finite number")
         low, high = self.action_space.low, self.action_space.high
         outside = np.flatnonzero((action < low - 1e-6) | (action > high + 1e-6))
         if outside.size and self.action_bounds == "error":
             i = outside[0]
             raise ValueError(
-                f"action[{ACTION_NAMES[i]}]={action[i]:.4f} is outside its limits "
-                f"[{low[i]:.4f}, {high[i]:.4f}]"
+                f"action[{names[i]}]={action[i]:.4f} is outside its limits [{low[i]:.4f}, {high[i]:.4f}]"
             )
         return np.clip(action, low, high)

@@ -1,4 +1,5 @@
-"""Scripted experts: a task's plan (a list of stages in its YAML spec) tracked with mink IK on the FR3.
+"""Scripted experts: a task's plan (a list of stages in its YAML spec), tracked with mink IK on the FR3 (the
+human hand of ``sim/hand.py`` follows the same plan).
 
 Stages, each with a ``duration`` in seconds:
     gripper      {width}                     ramp the gripper opening (m)
@@ -50,53 +51,58 @@ def _min_jerk(s: float) -> float:
     return 10 * s**3 - 15 * s**4 + 6 * s**5
 
 
-class ScriptedExpert:
-    """Turns the task's stage plan into absolute joint-position actions for an ``Ag2ManipEnv``.
+class StagePlan:
+    """A task's stage plan, advanced one control step at a time into (position, quaternion, gripper width)
+    targets of a tool frame (the FR3's TCP, or a hand's grip point).
 
-    The plan is evaluated stage by stage against the live simulation (site poses are read when a stage
-    starts), so it adapts to the randomised start state. Call ``reset()`` after ``env.reset()``.
+    Stages are evaluated against the live simulation (site poses are read when a stage starts), so the plan
+    adapts to the randomised start state. A stage may carry ``arc`` (a world-frame offset added as
+    ``arc * sin(pi s)`` along the way, 0 at both ends: curved paths).
     """
 
     def __init__(self, env: Ag2ManipEnv, suboptimal: str | Sequence[str] | None = None, seed: int = 0):
         self.env = env
         self.suboptimal = parse_suboptimal(suboptimal)
         self.rng = np.random.default_rng(seed)
-        self.ik_model = fr3_model()
-        self.configuration = mink.Configuration(self.ik_model)
-        self.tcp_task = mink.FrameTask(
-            TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5, lm_damping=1.0
-        )
-        self.posture_task = mink.PostureTask(self.ik_model, cost=1e-2)
-        self.limits = [
-            mink.ConfigurationLimit(self.ik_model),
-            mink.VelocityLimit(self.ik_model, dict.fromkeys(ARM_JOINTS, MAX_JOINT_SPEED)),
-        ]
         self._stages: list[dict[str, Any]] = []
 
-    # -- plan -------------------------------------------------------------------------------------------
-
-    def reset(self, seed: int | None = None) -> None:
-        """Plan for the env's current episode; ``seed`` re-seeds the suboptimal variants' randomness."""
+    def reset(
+        self,
+        start_pose: tuple[np.ndarray, np.ndarray],
+        start_width: float,
+        stages: Sequence[Mapping[str, Any]] | None = None,
+        seed: int | None = None,
+    ) -> None:
+        """Plan from ``start_pose`` (pos, wxyz quat) for the env's current episode; ``stages`` defaults to the
+        task's expert plan; ``seed`` re-seeds the suboptimal variants' randomness."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        env = self.env
-        q = np.zeros(self.ik_model.nq)
-        q[:7] = env.data.qpos[env.robot.arm_qpos]
-        q[7:9] = env.data.qpos[env.robot.finger_qpos]
-        self.configuration.update(q)
-        posture = q.copy()
-        posture[:7] = HOME_ARM_QPOS
-        self.posture_task.set_target(posture)
-        self._stages = self._with_variants([dict(s) for s in env.spec_task.expert])
+        plan = self.env.spec_task.expert if stages is None else stages
+        self._stages = self._with_variants([dict(s) for s in plan])
         self._index, self._step_in_stage = -1, 0
-        self._pose = self._tcp_pose()  # (pos, quat) the stage interpolates from
-        self._width = float(env.agent_pos()[7])
-        self._width_before_close = self._width  # what a "width: previous" stage reopens to
+        self.pose = (np.array(start_pose[0], dtype=float), np.array(start_pose[1], dtype=float))
+        self.width = float(start_width)
+        self._width_before_close = self.width  # what a "width: previous" stage reopens to
         self._next_stage()
 
     @property
     def done(self) -> bool:
         return self._index >= len(self._stages)
+
+    @property
+    def stage(self) -> Mapping[str, Any] | None:
+        return None if self.done else self._stages[self._index]
+
+    def advance(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """One control step along the plan; returns the target (pos, quat, width). Holds once done."""
+        if not self.done:
+            self._step_in_stage += 1
+            s = _min_jerk(self._step_in_stage / self._n_steps)
+            self.pose = self._stage_pose(s)
+            self.width = self._start_width + s * (self._target_width - self._start_width)
+            if self._step_in_stage >= self._n_steps:
+                self._next_stage()
+        return self.pose[0], self.pose[1], self.width
 
     def _with_variants(self, stages: list[dict[str, Any]]) -> list[dict[str, Any]]:
         rng = self.rng
@@ -135,16 +141,17 @@ class ScriptedExpert:
             return
         stage = self._stages[self._index]
         self._n_steps = max(1, round(stage["duration"] / self.env.control_dt))
-        self._start_pose = self._pose
-        self._start_width = self._width
-        self._target_width = self._width
+        self._start_pose = self.pose
+        self._start_width = self.width
+        self._target_width = self.width
+        self._arc = np.asarray(stage.get("arc", [0.0, 0.0, 0.0]), dtype=float)
         kind = stage["type"]
         m, d = self.env.model, self.env.data
         pos, quat = self._start_pose
         if kind == "gripper":
             self._target_width = self._width_before_close if stage["width"] == "previous" else stage["width"]
             if stage["width"] == 0.0:
-                self._width_before_close = self._width
+                self._width_before_close = self.width
             self._target_pose = self._start_pose
         elif kind == "move":
             site = m.site(stage["site"]).id
@@ -177,7 +184,7 @@ class ScriptedExpert:
 
     def _stage_pose(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         pos0, quat0 = self._start_pose
-        if self._target_pose is None:  # follow_joint: the part's motion applied to the TCP pose
+        if self._target_pose is None:  # follow_joint: the part's motion applied to the tool pose
             jtype, anchor, axis = self._joint
             amount = s * self._joint_travel
             if jtype == mujoco.mjtJoint.mjJNT_SLIDE:
@@ -190,23 +197,84 @@ class ScriptedExpert:
             mujoco.mju_mulQuat(quat, rot, quat0)
             return anchor + pos, quat
         pos1, quat1 = self._target_pose
-        return pos0 + s * (pos1 - pos0), _slerp(quat0, quat1, s)
+        return pos0 + s * (pos1 - pos0) + np.sin(np.pi * s) * self._arc, slerp(quat0, quat1, s)
 
-    # -- acting -----------------------------------------------------------------------------------------
+
+class PlanFollower:
+    """A scripted agent that follows the task's stage plan with one embodiment (``reset()`` after
+    ``env.reset()``, then ``act()`` every step)."""
+
+    embodiment = ""
+
+    def __init__(self, env: Ag2ManipEnv, suboptimal: str | Sequence[str] | None = None, seed: int = 0):
+        if env.embodiment.name != self.embodiment:
+            raise ValueError(
+                f"{type(self).__name__} drives the {self.embodiment!r} embodiment, "
+                f"not {env.embodiment.name!r}"
+            )
+        self.env = env
+        self.plan = StagePlan(env, suboptimal, seed)
+
+    @property
+    def suboptimal(self) -> tuple[str, ...]:
+        return self.plan.suboptimal
+
+    @suboptimal.setter
+    def suboptimal(self, modes: str | Sequence[str] | None) -> None:
+        self.plan.suboptimal = parse_suboptimal(modes)
+
+    @property
+    def done(self) -> bool:
+        return self.plan.done
+
+    def reset(self, seed: int | None = None) -> None:
+        raise NotImplementedError
+
+    def act(self) -> np.ndarray:
+        raise NotImplementedError
+
+
+class ScriptedExpert(PlanFollower):
+    """The task's stage plan tracked by the FR3 with mink IK: absolute joint-position actions for an
+    ``Ag2ManipEnv``. Call ``reset()`` after ``env.reset()``."""
+
+    embodiment = "fr3"
+
+    def __init__(self, env: Ag2ManipEnv, suboptimal: str | Sequence[str] | None = None, seed: int = 0):
+        super().__init__(env, suboptimal, seed)
+        self.ik_model = fr3_model()
+        self.configuration = mink.Configuration(self.ik_model)
+        self.tcp_task = mink.FrameTask(
+            TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5, lm_damping=1.0
+        )
+        self.posture_task = mink.PostureTask(self.ik_model, cost=1e-2)
+        self.limits = [
+            mink.ConfigurationLimit(self.ik_model),
+            mink.VelocityLimit(self.ik_model, dict.fromkeys(ARM_JOINTS, MAX_JOINT_SPEED)),
+        ]
+
+    def reset(self, seed: int | None = None) -> None:
+        """Plan for the env's current episode; ``seed`` re-seeds the suboptimal variants' randomness."""
+        env = self.env
+        robot = env.embodiment.robot
+        q = np.zeros(self.ik_model.nq)
+        q[:7] = env.data.qpos[robot.arm_qpos]
+        q[7:9] = env.data.qpos[robot.finger_qpos]
+        self.configuration.update(q)
+        posture = q.copy()
+        posture[:7] = HOME_ARM_QPOS
+        self.posture_task.set_target(posture)
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, env.data.site_xmat[robot.tcp_site])
+        self.plan.reset((env.data.site_xpos[robot.tcp_site], quat), float(env.agent_pos()[7]), seed=seed)
 
     def act(self) -> np.ndarray:
         """The next action (7 joint targets + gripper width) for the env's current state."""
-        if not self.done:
-            self._step_in_stage += 1
-            s = _min_jerk(self._step_in_stage / self._n_steps)
-            self._pose = self._stage_pose(s)
-            self._width = self._start_width + s * (self._target_width - self._start_width)
-            if self._step_in_stage >= self._n_steps:
-                self._next_stage()
-        q = self._solve_ik(*self._pose)
-        action = np.append(q[:7], self._width)
+        pos, quat, width = self.plan.advance()
+        q = self._solve_ik(pos, quat)
+        action = np.append(q[:7], width)
         if "noise" in self.suboptimal:
-            action[:7] += self.rng.normal(0.0, 0.01, 7)
+            action[:7] += self.plan.rng.normal(0.0, 0.01, 7)
         env = self.env
         return np.clip(action, env.action_space.low, env.action_space.high).astype(np.float32)
 
@@ -220,14 +288,8 @@ class ScriptedExpert:
             self.configuration.integrate_inplace(vel, dt)
         return self.configuration.q
 
-    def _tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        d, site = self.env.data, self.env.robot.tcp_site
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, d.site_xmat[site])
-        return d.site_xpos[site].copy(), quat
 
-
-def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+def slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
     if np.dot(q0, q1) < 0:
         q1 = -q1
     dot = np.clip(np.dot(q0, q1), -1.0, 1.0)
@@ -238,7 +300,7 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
 
 
 def run_expert_episode(
-    env: Ag2ManipEnv, expert: ScriptedExpert, seed: int, max_steps: int | None = None
+    env: Ag2ManipEnv, expert: PlanFollower, seed: int, max_steps: int | None = None
 ) -> Mapping[str, Any]:
     """Roll the expert out once without rendering; returns success and the number of steps."""
     env.reset(seed=seed)
@@ -249,3 +311,14 @@ def run_expert_episode(
         if terminated:
             return {"success": True, "steps": t + 1}
     return {"success": False, "steps": steps}
+
+
+def scripted_agent(
+    env: Ag2ManipEnv, suboptimal: str | Sequence[str] | None = None, seed: int = 0
+) -> PlanFollower:
+    """The scripted driver of the env's embodiment: the FR3 expert, or the human hand's script."""
+    if env.embodiment.name == "hand":
+        from lerobot_ag2manip.sim.hand import HandScript
+
+        return HandScript(env, suboptimal, seed)
+    return ScriptedExpert(env, suboptimal, seed)

@@ -108,20 +108,25 @@ def fr3_spec(mesh_detail: float = DEFAULT_MESH_DETAIL) -> mujoco.MjSpec:
     return spec
 
 
-def compile_scene(
-    scene_file: str | Path, with_robot: bool = True, mesh_detail: float = DEFAULT_MESH_DETAIL
-) -> mujoco.MjModel:
-    """Compile a scene MJCF; the FR3 is attached at the scene's ``robot_mount`` site."""
+def load_scene_spec(scene_file: str | Path) -> mujoco.MjSpec:
+    """A scene MJCF (relative to ``sim/assets/`` or absolute) as an MjSpec, with no agent in it yet."""
     path = Path(scene_file)
     if not path.is_absolute():
         path = ASSETS_DIR / path
     if not path.is_file():
         raise FileNotFoundError(f"scene file {path} does not exist")
-    spec = mujoco.MjSpec.from_file(str(path))
+    return mujoco.MjSpec.from_file(str(path))
+
+
+def compile_scene(
+    scene_file: str | Path, with_robot: bool = True, mesh_detail: float = DEFAULT_MESH_DETAIL
+) -> mujoco.MjModel:
+    """Compile a scene MJCF; the FR3 is attached at the scene's ``robot_mount`` site."""
+    spec = load_scene_spec(scene_file)
     if with_robot:
         mount = spec.site("robot_mount")
         if mount is None:
-            raise ValueError(f"scene {path.name} has no 'robot_mount' site to attach the FR3 to")
+            raise ValueError(f"scene {scene_file} has no 'robot_mount' site to attach the FR3 to")
         return attach_fr3(spec, mount, mesh_detail)
     return spec.compile()
 

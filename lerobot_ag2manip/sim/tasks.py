@@ -38,6 +38,8 @@ class TaskSpec:
         solved: a solved state, ``{joints: {name: value}}`` and/or ``{bodies: {name: {offset | to_site}}}``.
         cameras: the named cameras of the scene.
         expert: the scripted expert's plan (see ``sim/expert.py``).
+        hand: where the human hand (``embodiment="hand"``) holds its grip point relative to the expert's tool
+            frame: ``yaw_deg`` about the approach axis, ``offset`` in metres (see ``sim/hand.py``).
     """
 
     name: str
@@ -52,6 +54,7 @@ class TaskSpec:
     solved: Mapping[str, Any] = field(default_factory=dict)
     cameras: tuple[str, ...] = CAMERAS
     expert: tuple[Mapping[str, Any], ...] = ()
+    hand: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_file(cls, path: str | Path) -> TaskSpec:

@@ -8,6 +8,8 @@ randomize: {position: [0.03, 0.03, 0.0], yaw_deg: 6, robot_joints: 0.05}
 success: {type: rests_in_zone, body: basket, site: target_zone, radius: 0.05, upright_cos: 0.95, max_speed: 0.05}
 solved: {bodies: {basket: {to_site: target_zone}}}
 cameras: [front, left, right]
+# The human hand's fingers wrap across the handle bar, forearm toward the robot's side of the table.
+hand: {yaw_deg: -90, offset: [0.0, 0.0, 0.0]}
 expert:
   - {type: gripper, width: 0.08, duration: 0.3}
   - {type: move, site: basket_grasp, offset: [0.0, 0.0, -0.12], duration: 1.6}
