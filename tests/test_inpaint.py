@@ -16,14 +16,15 @@ from lerobot_ag2manip.datasets.inpaint import (
 )
 from lerobot_ag2manip.datasets.recorder import load_agent_hidden, record
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.expert import ScriptedExpert
+from lerobot_ag2manip.sim.expert import ScriptedExpert, scripted_agent
 
 
-@pytest.fixture(scope="module")
-def clip():
-    """60 frames of the PushDrawer expert from the left camera: frames, agent masks, agent-hidden truth."""
-    env = Ag2ManipEnv("PushDrawer", cameras="left", image_height=64, image_width=64)
-    expert = ScriptedExpert(env)
+@pytest.fixture(scope="module", params=["hand", "fr3"])
+def clip(request):
+    """60 frames of PushDrawer from the left camera, done by the human hand or the FR3: frames, agent masks,
+    agent-hidden truth."""
+    env = Ag2ManipEnv("PushDrawer", cameras="left", image_height=64, image_width=64, embodiment=request.param)
+    expert = scripted_agent(env)
     env.reset(seed=0)
     expert.reset(0)
     frames, masks, truth = [], [], []
@@ -163,7 +164,7 @@ def test_mask_refuses_bad_input(recording, tmp_path):
         make_agent_agnostic(recording, tmp_path / "e", repo_id="local/ag2manip_PushDrawer")
 
 
-def test_robot_silhouette_matches_the_renderer_and_drives_the_mask_cli(clip, recording, tmp_path):
+def test_robot_silhouette_matches_the_renderer_and_drives_the_mask_cli(recording, tmp_path):
     from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette, intersection_over_union
     from lerobot_ag2manip.scripts.mask import MaskConfig, run
 
@@ -197,3 +198,133 @@ def test_robot_silhouette_matches_the_renderer_and_drives_the_mask_cli(clip, rec
     assert summary["masker"] == "robot_silhouette" and 0.0 < summary["mean_masked_fraction"] < 0.5
     with pytest.raises(ValueError, match="needs camera_poses"):
         run(MaskConfig(input_root=recording, output_dir=tmp_path / "x", masker="robot_silhouette"))
+
+
+LEARNED_ADAPTER = """
+import numpy as np
+import torch
+
+
+class Smoother(torch.nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.conv = torch.nn.Conv2d(3, 3, 5, padding=2, bias=False)
+
+    def forward(self, x):
+        return self.conv(x)
+
+
+def load(checkpoint, device):
+    model = Smoother().to(device)
+    model.load_state_dict(torch.load(checkpoint, map_location=device, weights_only=True))
+
+    def fill(frames, masks):
+        x = torch.from_numpy(frames).permute(0, 3, 1, 2).float().to(device)
+        with torch.no_grad():
+            y = model(x).clamp(0, 255).round().byte()
+        return y.permute(0, 2, 3, 1).cpu().numpy()
+
+    return fill
+
+
+def load_broken(checkpoint, device):
+    return lambda frames, masks: frames[:, :8]
+"""
+
+
+@pytest.fixture()
+def learned_inpainter(tmp_path):
+    """A learned inpainter adapter (a small torch conv net) and its weights, as a user would bring them."""
+    import torch
+
+    adapter = tmp_path / "adapter.py"
+    adapter.write_text(LEARNED_ADAPTER)
+    weights = torch.zeros(3, 3, 5, 5)
+    for c in range(3):
+        weights[c, c] = 1.0 / 25.0  # a box blur per channel
+    checkpoint = tmp_path / "smoother.pt"
+    torch.save({"conv.weight": weights}, checkpoint)
+    return adapter, checkpoint
+
+
+def test_learned_inpainter_hook_loads_a_local_checkpoint_and_fills_only_the_mask(
+    learned_inpainter, recording
+):
+    from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic
+    from lerobot_ag2manip.datasets.inpaint import load_inpainter
+
+    adapter, checkpoint = learned_inpainter
+    fill = load_inpainter(f"{adapter}:load", checkpoint)
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 255, (4, 32, 32, 3), dtype=np.uint8)
+    masks = np.zeros((4, 32, 32), dtype=bool)
+    masks[:, 10:20, 10:20] = True
+    filled = fill(frames, masks)
+    np.testing.assert_array_equal(filled[~masks], frames[~masks])
+    assert np.abs(filled[masks].astype(int) - 127).mean() < np.abs(frames[masks].astype(int) - 127).mean()
+
+    out = recording.parent / "learned"
+    summary = make_agent_agnostic(
+        recording,
+        out,
+        repo_id="local/ag2manip_PushDrawer",
+        cameras=["left"],
+        inpainter=f"{adapter}:load",
+        inpainter_checkpoint=checkpoint,
+        progress=False,
+    )
+    assert summary["inpainter"] == f"{adapter}:load"
+    assert len(summary["inpainter_checkpoint_sha256"]) == 64
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    result = LeRobotDataset("local/ag2manip_PushDrawer_agent_agnostic", root=out)
+    assert result.meta.video_keys == ["observation.images.left"]  # the unmasked front camera is not copied
+
+    with pytest.raises(FileNotFoundError, match="checkpoint .*missing.pt does not exist"):
+        load_inpainter(f"{adapter}:load", adapter.parent / "missing.pt")
+    with pytest.raises(ValueError, match="has no callable 'nope'"):
+        load_inpainter(f"{adapter}:nope", checkpoint)
+    with pytest.raises(ImportError, match="cannot import no_such_module"):
+        load_inpainter("no_such_module:load")
+    with pytest.raises(ValueError, match="expected one of"):
+        load_inpainter("propainter")
+    with pytest.raises(ValueError, match=r"returned \(4, 8, 32, 3\) uint8: expected \(4, 32, 32, 3\)"):
+        load_inpainter(f"{adapter}:load_broken", checkpoint)(frames, masks)
+
+
+def test_masking_resumes_an_interrupted_job_without_redoing_finished_episodes(
+    recording, tmp_path, monkeypatch
+):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_ag2manip.datasets import agent_agnostic
+
+    out = tmp_path / "agnostic"
+    kwargs = dict(repo_id="local/ag2manip_PushDrawer", cameras=["left"], progress=False)
+    calls = []
+    real_load = agent_agnostic.load_inpainter
+
+    def counting_then_failing(name, checkpoint=None, device="cpu"):
+        fill = real_load(name, checkpoint, device)
+
+        def wrapped(frames, masks):
+            calls.append(len(frames))
+            if len(calls) == 2:
+                raise KeyboardInterrupt  # the user stops the job during episode 1
+            return fill(frames, masks)
+
+        return wrapped
+
+    monkeypatch.setattr(agent_agnostic, "load_inpainter", counting_then_failing)
+    with pytest.raises(KeyboardInterrupt):
+        agent_agnostic.make_agent_agnostic(recording, out, **kwargs)
+    assert not out.exists() and (tmp_path / ".agnostic.episodes" / "episode_000000.npz").is_file()
+    with pytest.raises(ValueError, match=r"other settings: \['dilation_px'\]"):
+        agent_agnostic.make_agent_agnostic(recording, out, dilation_px=3, resume=True, **kwargs)
+    # That refusal left the cache alone; a resume with the job's own settings does episode 1 only.
+    monkeypatch.setattr(agent_agnostic, "load_inpainter", real_load)
+    calls.clear()
+    summary = agent_agnostic.make_agent_agnostic(recording, out, resume=True, **kwargs)
+    assert summary["resumed_episodes"] == 1
+    assert LeRobotDataset("local/ag2manip_PushDrawer_agent_agnostic", root=out).num_episodes == 2
+    assert not (tmp_path / ".agnostic.episodes").exists() and not (tmp_path / ".agnostic.partial").exists()

@@ -3,8 +3,12 @@
 The output keeps the input's episodes, fps, tasks, ``observation.state`` and ``action``; its camera videos
 are the inpainted frames. ``ag2manip_mask.json`` beside the data records the masker, dilation and
 inpainter; ``previews/`` holds before / mask / after pictures of a few frames. Written to a temporary
-sibling directory and moved into place when complete. (Resuming an interrupted job is not done yet: LeRobot's
-v3 writer only completes its parquet files at ``finalize``.)
+sibling directory and moved into place when complete.
+
+Resuming: every finished episode's inpainted frames are kept in ``.<output>.episodes/`` beside the output
+until the job completes, so ``resume=True`` after an interruption skips the masking and inpainting of those
+episodes (LeRobot's v3 writer completes its files only at ``finalize``, so the dataset itself is re-written
+from them; that is video encoding, a fraction of the work).
 """
 
 from __future__ import annotations
@@ -20,13 +24,13 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from lerobot_ag2manip.datasets.inpaint import dilate_masks, inpaint_spatial, inpaint_temporal
+from lerobot_ag2manip.datasets.inpaint import CLASSICAL_INPAINTERS, dilate_masks, file_sha256, load_inpainter
 from lerobot_ag2manip.datasets.recorder import load_agent_masks
 from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
 
 METADATA = "ag2manip_mask.json"
 PREVIEWS_DIR = "previews"
-INPAINTERS = ("temporal", "flow", "spatial")
+INPAINTERS = CLASSICAL_INPAINTERS  # or "module:factory" for a learned one (see inpaint.load_inpainter)
 
 
 @dataclass
@@ -71,12 +75,6 @@ class SilhouetteMasks:
             renderer.close()
 
 
-def _fill(frames: np.ndarray, masks: np.ndarray, inpainter: str) -> np.ndarray:
-    if inpainter == "spatial":
-        return inpaint_spatial(frames, masks)
-    return inpaint_temporal(frames, masks, static_camera=inpainter == "temporal")[0]
-
-
 def episode_frames(dataset, episode: int, keys: list[str]) -> tuple[list[dict], dict[str, np.ndarray]]:
     """The items of one episode of a LeRobotDataset and, per camera key, its frames as (T, H, W, 3) uint8."""
     start = dataset.meta.episodes[episode]["dataset_from_index"]
@@ -101,13 +99,18 @@ def make_agent_agnostic(
     inpainter: str = "temporal",
     output_repo_id: str | None = None,
     progress: bool = True,
+    inpainter_checkpoint: str | Path | None = None,
+    device: str = "cpu",
+    resume: bool = False,
 ) -> dict:
-    """Write the agent-agnostic copy of the dataset at ``input_root`` to ``output_dir``; returns a summary."""
+    """Write the agent-agnostic copy of the dataset at ``input_root`` to ``output_dir``; returns a summary.
+
+    ``inpainter`` is one of ``INPAINTERS`` or ``module:factory`` (a learned inpainter loaded from
+    ``inpainter_checkpoint`` onto ``device``); ``resume`` continues an interrupted job on the same input."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     input_root, output_dir = Path(input_root), Path(output_dir)
-    if inpainter not in INPAINTERS:
-        raise ValueError(f"inpainter={inpainter!r}: expected one of {INPAINTERS}")
+    fill = load_inpainter(inpainter, inpainter_checkpoint, device)
     if masker == "simulation":
         get_masks = RecordedMasks(input_root)
     elif masker == "provided":
@@ -141,12 +144,20 @@ def make_agent_agnostic(
         "masker": masker,
         "dilation_px": dilation_px,
         "inpainter": inpainter,
+        "inpainter_checkpoint": str(inpainter_checkpoint) if inpainter_checkpoint else None,
+        "inpainter_checkpoint_sha256": file_sha256(inpainter_checkpoint) if inpainter_checkpoint else None,
         "cameras": keys,
         "source": str(input_root.resolve()),
+        "masks_dir": str(Path(masks_dir).resolve()) if masks_dir else None,
     }
     if work.exists():
         shutil.rmtree(work)  # left by an interrupted run: nothing in it was moved into place
-    features = {k: v for k, v in info["features"].items() if k not in _LEROBOT_DEFAULT_KEYS}
+    done = _EpisodeCache(output_dir.parent / f".{output_dir.name}.episodes", settings, resume)
+    # Cameras left out of ``cameras`` are dropped, not copied: they would still show the agent.
+    dropped = set(video_keys) - set(keys)
+    features = {
+        k: v for k, v in info["features"].items() if k not in _LEROBOT_DEFAULT_KEYS and k not in dropped
+    }
     dataset = LeRobotDataset.create(
         output_repo_id or repo_id + "_agent_agnostic",
         fps=info["fps"],
@@ -155,7 +166,7 @@ def make_agent_agnostic(
         robot_type=info.get("robot_type"),
     )
     copied = [k for k in features if k not in video_keys]
-    start, masked_fraction = time.perf_counter(), []
+    start, masked_fraction, resumed = time.perf_counter(), [], 0
     for ep in tqdm(range(source.num_episodes), desc="mask + inpaint", unit="episode", disable=not progress):
         items, frames = episode_frames(source, ep, keys)
         states = (
@@ -163,14 +174,19 @@ def make_agent_agnostic(
             if "observation.state" in items[0]
             else None
         )
-        filled = {}
-        for key in keys:
+        cached = done.load(ep)
+        resumed += cached is not None
+        filled, grown = cached or ({}, {})
+        for key in keys if cached is None else ():
             masks = get_masks(ep, key.removeprefix("observation.images."), frames[key], states)
-            grown = dilate_masks(masks, dilation_px)
-            filled[key] = _fill(frames[key], grown, inpainter)
-            masked_fraction.append(float(grown.mean()))
+            grown[key] = dilate_masks(masks, dilation_px)
+            filled[key] = fill(frames[key], grown[key])
+        if cached is None:
+            done.save(ep, filled, grown)
+        for key in keys:
+            masked_fraction.append(float(grown[key].mean()))
             if ep == 0:
-                _write_preview(work / PREVIEWS_DIR, key, frames[key], grown, filled[key])
+                _write_preview(work / PREVIEWS_DIR, key, frames[key], grown[key], filled[key])
         for t, item in enumerate(items):
             frame = {k: item[k].numpy() for k in copied}
             frame.update({k: filled[k][t] for k in keys})
@@ -184,13 +200,57 @@ def make_agent_agnostic(
         **settings,
         "episodes": source.num_episodes,
         "frames": source.num_frames,
+        "resumed_episodes": resumed,
         "wall_s": time.perf_counter() - start,
         "mean_masked_fraction": float(np.mean(masked_fraction)) if masked_fraction else 0.0,
     }
     (work / METADATA).write_text(json.dumps(summary, indent=2))
     (work / "summary.json").write_text(json.dumps(summary, indent=2))
     work.rename(output_dir)
+    done.remove()
     return summary
+
+
+class _EpisodeCache:
+    """Finished episodes of an unfinished job: per episode, the filled frames and grown masks per camera."""
+
+    def __init__(self, folder: Path, settings: dict, resume: bool):
+        self.folder = folder
+        stamp = folder / "settings.json"
+        if resume and stamp.is_file():
+            previous = json.loads(stamp.read_text())
+            if previous != settings:
+                changed = sorted(k for k in settings if previous.get(k) != settings[k])
+                raise ValueError(f"--resume: the interrupted job in {folder} used other settings: {changed}")
+        elif folder.exists():
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(json.dumps(settings, indent=2))
+
+    def _path(self, episode: int) -> Path:
+        return self.folder / f"episode_{episode:06d}.npz"
+
+    def load(self, episode: int) -> tuple[dict, dict] | None:
+        path = self._path(episode)
+        if not path.is_file():
+            return None
+        with np.load(path) as z:
+            filled = {k.removeprefix("filled/"): z[k] for k in z.files if k.startswith("filled/")}
+            grown = {k.removeprefix("mask/"): z[k] for k in z.files if k.startswith("mask/")}
+        return filled, grown
+
+    def save(self, episode: int, filled: dict, grown: dict) -> None:
+        tmp = self.folder / f".episode_{episode:06d}.npz"
+        with open(tmp, "wb") as f:  # np.savez would append .npz to a name without it
+            np.savez_compressed(
+                f,
+                **{f"filled/{k}": v for k, v in filled.items()},
+                **{f"mask/{k}": v for k, v in grown.items()},
+            )
+        tmp.rename(self._path(episode))  # an episode is either complete in the cache or absent
+
+    def remove(self) -> None:
+        shutil.rmtree(self.folder, ignore_errors=True)
 
 
 _LEROBOT_DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")

@@ -2,12 +2,26 @@
 (temporal propagation) and, where a pixel is never visible, from its surroundings (``cv2.inpaint``).
 
 Arrays: frames (T, H, W, 3) uint8 RGB, masks (T, H, W) bool with True on agent pixels.
+
+``load_inpainter`` picks the method: the classical ``temporal`` (default), ``flow`` or ``spatial``, or a
+learned video inpainter (E2FGVI, ProPainter, ...) plugged in as ``module:factory`` with a local checkpoint
+(see ``docs/learned_inpainters.md``).
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib
+import importlib.util
+from collections.abc import Callable
+from pathlib import Path
+
 import cv2
 import numpy as np
+
+# (frames (T, H, W, 3) uint8, masks (T, H, W) bool) -> filled frames (T, H, W, 3) uint8
+Inpainter = Callable[[np.ndarray, np.ndarray], np.ndarray]
+CLASSICAL_INPAINTERS = ("temporal", "flow", "spatial")
 
 
 def check_clip(frames: np.ndarray, masks: np.ndarray) -> None:
@@ -152,3 +166,61 @@ def ssim_in_mask(pred: np.ndarray, truth: np.ndarray, masks: np.ndarray) -> floa
         ssim = ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx**2 + my**2 + c1) * (vx + vy + c2))
         values.append(ssim[m])
     return float(np.concatenate(values).mean()) if values else 1.0
+
+
+def load_inpainter(name: str, checkpoint: str | Path | None = None, device: str = "cpu") -> Inpainter:
+    """The inpainter called ``name``: one of ``CLASSICAL_INPAINTERS``, or ``module:factory`` for a learned
+    one, where ``module`` is an importable module or a ``.py`` file and ``factory(checkpoint=Path | None,
+    device=str)`` returns an ``Inpainter``. Whatever it returns is checked and used inside the masks only."""
+    if name == "temporal":
+        return lambda frames, masks: inpaint_temporal(frames, masks, static_camera=True)[0]
+    if name == "flow":
+        return lambda frames, masks: inpaint_temporal(frames, masks, static_camera=False)[0]
+    if name == "spatial":
+        return inpaint_spatial
+    if ":" not in name:
+        raise ValueError(
+            f"inpainter={name!r}: expected one of {CLASSICAL_INPAINTERS} or module:factory (a learned one)"
+        )
+    if checkpoint is not None and not Path(checkpoint).is_file():
+        raise FileNotFoundError(f"inpainter checkpoint {checkpoint} does not exist")
+    module_name, factory_name = name.rsplit(":", 1)
+    module = _import_module(module_name, name)
+    factory = getattr(module, factory_name, None)
+    if not callable(factory):
+        raise ValueError(f"inpainter={name!r}: module {module_name} has no callable {factory_name!r}")
+    model = factory(checkpoint=Path(checkpoint) if checkpoint is not None else None, device=device)
+
+    def learned(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        check_clip(frames, masks)
+        filled = np.asarray(model(frames, masks))
+        if filled.shape != frames.shape or filled.dtype != np.uint8:
+            raise ValueError(
+                f"inpainter {name} returned {filled.shape} {filled.dtype}: expected {frames.shape} uint8"
+            )
+        return np.where(masks[..., None], filled, frames)
+
+    return learned
+
+
+def _import_module(module_name: str, spec: str):
+    if module_name.endswith(".py"):
+        path = Path(module_name)
+        if not path.is_file():
+            raise FileNotFoundError(f"inpainter={spec!r}: no such file {path}")
+        loader = importlib.util.spec_from_file_location(f"ag2manip_inpainter_{path.stem}", path)
+        module = importlib.util.module_from_spec(loader)
+        loader.loader.exec_module(module)
+        return module
+    try:
+        return importlib.import_module(module_name)
+    except ImportError as err:
+        raise ImportError(f"inpainter={spec!r}: cannot import {module_name} ({err})") from err
+
+
+def file_sha256(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

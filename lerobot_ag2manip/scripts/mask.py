@@ -2,6 +2,7 @@
 
 ag2manip-mask --input_root=data/push_drawer --output_dir=data/push_drawer_agnostic
 ag2manip-mask --input_root=... --masker=provided --masks_dir=my_masks --inpainter=flow --dilation_px=4
+ag2manip-mask --input_root=... --inpainter=my_adapters/propainter.py:load --inpainter_checkpoint=ckpt.pth
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ class MaskConfig:
         output_dir: where the agent-agnostic dataset is written (must not exist or be empty).
         repo_id: the input's repo id (default ``local/<folder name>``).
         output_repo_id: the output's repo id (default ``<repo_id>_agent_agnostic``).
-        cameras: comma-separated cameras to process (default: every camera of the input).
+        cameras: comma-separated cameras to process (default: every camera); the others are left out of the
+            output (copied, they would still show the agent).
         masker: ``simulation`` (masks recorded with the dataset), ``provided`` (``masks_dir``, same layout:
             ``agent_masks/episode_XXXXXX.npz``, per camera a bit-packed (T, H, W) array) or
             ``robot_silhouette`` (the FR3 rendered from observation.state through calibrated cameras).
@@ -34,7 +36,11 @@ class MaskConfig:
         camera_poses: JSON ``{camera: {pos, xyaxes, fovy}}`` in the robot base frame, for robot_silhouette.
         scene_cameras: instead of camera_poses, take the cameras of a simulated task (e.g. ``PushDrawer``).
         dilation_px: how far masks grow before inpainting (agent edges and shadows go too).
-        inpainter: ``temporal`` (static cameras), ``flow`` (moving cameras, DIS optical flow), ``spatial``.
+        inpainter: ``temporal`` (static cameras), ``flow`` (moving cameras, DIS optical flow), ``spatial``,
+            or ``module:factory`` / ``file.py:factory``: a learned one (docs/learned_inpainters.md).
+        inpainter_checkpoint: local weights file handed to a learned inpainter's factory.
+        device: where a learned inpainter runs (``cpu``, ``cuda``, ...).
+        resume: continue an interrupted job (same input and settings): finished episodes are not redone.
     """
 
     input_root: Path = Path("outputs/record")
@@ -48,6 +54,9 @@ class MaskConfig:
     scene_cameras: str | None = None
     dilation_px: int = 2
     inpainter: str = "temporal"
+    inpainter_checkpoint: Path | None = None
+    device: str = "cpu"
+    resume: bool = False
 
 
 def _camera_poses(cfg: MaskConfig) -> dict[str, CameraPose] | None:
@@ -71,6 +80,9 @@ def run(cfg: MaskConfig) -> dict:
         dilation_px=cfg.dilation_px,
         inpainter=cfg.inpainter,
         output_repo_id=cfg.output_repo_id,
+        inpainter_checkpoint=cfg.inpainter_checkpoint,
+        device=cfg.device,
+        resume=cfg.resume,
     )
     print(json.dumps(summary, indent=2))
     return summary
