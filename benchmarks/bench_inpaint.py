@@ -1,10 +1,11 @@
-"""Benchmark of agent removal (groundwork of the agent-agnostic data issue) on Franka recordings.
+"""Benchmark of agent removal on human-hand recordings (the stand-in for human videos) and Franka ones.
 
-Records expert episodes with their agent-hidden renders (the ground truth), decodes the recorded videos,
-dilates the recorded agent masks by 2 px and fills them with: temporal propagation (static camera), temporal
-propagation with DIS optical-flow alignment, spatial `cv2.inpaint` per frame (our wrapper), and the bare
-`cv2.inpaint` loop, timed in the same run. Quality: PSNR / SSIM inside the agent mask against the truth.
-Also: IoU of robot-silhouette masks (rendered from the joint states alone) with the renderer's agent masks.
+Records scripted episodes with their agent-hidden renders (the ground truth), decodes the recorded videos,
+then times masking + inpainting (dilating the recorded agent masks by 2 px, then filling them) with: temporal
+propagation (static camera), temporal propagation with DIS optical-flow alignment, spatial `cv2.inpaint` per
+frame (our wrapper), and the bare `cv2.inpaint` loop on the same frames, in the same run. Quality: PSNR /
+SSIM inside the agent mask against the truth. Also: IoU of robot-silhouette masks (rendered from the joint
+states alone) with the renderer's agent masks.
 
     MUJOCO_GL=egl python benchmarks/bench_inpaint.py --output benchmarks/results_inpaint.json
 """
@@ -29,16 +30,17 @@ from lerobot_ag2manip.datasets.inpaint import (  # noqa: E402
     dilate_masks,
     inpaint_spatial,
     inpaint_temporal,
+    load_inpainter,
     psnr_in_mask,
     ssim_in_mask,
 )
 from lerobot_ag2manip.datasets.recorder import load_agent_hidden, load_agent_masks, record  # noqa: E402
 
 
-def decoded_clips(root: Path, task: str, cameras: list[str]):
+def decoded_clips(root: Path, repo_id: str, cameras: list[str]):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    dataset = LeRobotDataset(f"local/ag2manip_{task}", root=root)
+    dataset = LeRobotDataset(repo_id, root=root)
     keys = [f"observation.images.{cam}" for cam in cameras]
     for ep in range(dataset.num_episodes):
         _, frames = episode_frames(dataset, ep, keys)
@@ -95,71 +97,84 @@ def bare_cv2_inpaint(frames, masks):
     )
 
 
+# Every method gets the raw recorded masks; ours dilate them first (that is the masking step).
 METHODS = {
-    "temporal (static camera)": lambda f, m: inpaint_temporal(f, m)[0],
-    "temporal (DIS flow)": lambda f, m: inpaint_temporal(f, m, static_camera=False)[0],
-    "spatial (cv2.inpaint, ours)": inpaint_spatial,
-    "bare cv2.inpaint loop": bare_cv2_inpaint,
-    "masked input (no fill)": lambda f, m: f,
+    "temporal (static camera)": lambda f, m, d: inpaint_temporal(f, dilate_masks(m, d))[0],
+    "temporal (DIS flow)": lambda f, m, d: inpaint_temporal(f, dilate_masks(m, d), static_camera=False)[0],
+    "spatial (cv2.inpaint, ours)": lambda f, m, d: inpaint_spatial(f, dilate_masks(m, d)),
+    "bare cv2.inpaint loop": lambda f, m, d: bare_cv2_inpaint(f, dilate_masks(m, d)),
+    "masked input (no fill)": lambda f, m, d: f,
 }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--tasks", default="PushDrawer,PickBag")
+    parser.add_argument("--tasks", default="PushDrawer,CloseCabinet,PickBag,MoveBasket")
+    parser.add_argument("--embodiments", default="hand,fr3")
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--sizes", default="128,224")
     parser.add_argument("--dilation", type=int, default=2)
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_inpaint.json"))
+    parser.add_argument("--learned_inpainter", help="also measure a learned one: module:factory (see docs)")
+    parser.add_argument("--learned_checkpoint", help="its local checkpoint")
+    parser.add_argument("--device", default="cpu")
     args = parser.parse_args()
+    if args.learned_inpainter:
+        fill = load_inpainter(args.learned_inpainter, args.learned_checkpoint, args.device)
+        METHODS[f"learned ({args.learned_inpainter})"] = lambda f, m, d: fill(f, dilate_masks(m, d))
     cameras = ["front", "left"]
     rows = []
     work = Path(tempfile.mkdtemp())
     try:
-        for px in map(int, args.sizes.split(",")):
-            totals = {name: {"frames": 0, "seconds": 0.0, "psnr": [], "ssim": []} for name in METHODS}
-            for task in args.tasks.split(","):
-                root = work / f"{task}_{px}"
-                record(
-                    task,
-                    args.episodes,
-                    root,
-                    cameras=",".join(cameras),
-                    image_height=px,
-                    image_width=px,
-                    agent_hidden=True,
-                    progress=False,
-                )
-                for frames, masks, truth in decoded_clips(root, task, cameras):
-                    grown = dilate_masks(masks, args.dilation)
-                    for name, method in METHODS.items():
-                        start = time.perf_counter()
-                        filled = method(frames, grown)
-                        totals[name]["seconds"] += time.perf_counter() - start
-                        totals[name]["frames"] += len(frames)
-                        totals[name]["psnr"].append(psnr_in_mask(filled, truth, masks))
-                        totals[name]["ssim"].append(ssim_in_mask(filled, truth, masks))
-            bare = totals["bare cv2.inpaint loop"]
-            for name, t in totals.items():
-                rows.append(
-                    {
-                        "px": px,
-                        "method": name,
-                        "clips": len(t["psnr"]),
-                        "frames_s": t["frames"] / t["seconds"] if t["seconds"] else float("inf"),
-                        "ratio_vs_bare_cv2": (t["frames"] / t["seconds"]) / (bare["frames"] / bare["seconds"])
-                        if t["seconds"]
-                        else float("inf"),
-                        "psnr_db_median": float(np.median(t["psnr"])),
-                        "ssim_median": float(np.median(t["ssim"])),
-                    }
-                )
+        for embodiment in args.embodiments.split(","):
+            for px in map(int, args.sizes.split(",")):
+                rows += measure(embodiment, px, args, cameras, work)
     finally:
         shutil.rmtree(work)
     silhouettes = [row for task in args.tasks.split(",") for row in silhouette_iou(task, 128)]
     args.output.write_text(json.dumps({"inpainting": rows, "robot_silhouette": silhouettes}, indent=2))
     for row in rows + silhouettes:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()})
+
+
+def measure(embodiment: str, px: int, args, cameras: list[str], work: Path) -> list[dict]:
+    totals = {name: {"frames": 0, "seconds": 0.0, "psnr": [], "ssim": []} for name in METHODS}
+    for task in args.tasks.split(","):
+        root = work / f"{task}_{embodiment}_{px}"
+        summary = record(
+            task,
+            args.episodes,
+            root,
+            cameras=",".join(cameras),
+            image_height=px,
+            image_width=px,
+            agent_hidden=True,
+            progress=False,
+            embodiment=embodiment,
+        )
+        for frames, masks, truth in decoded_clips(root, summary["repo_id"], cameras):
+            for name, method in METHODS.items():
+                start = time.perf_counter()
+                filled = method(frames, masks, args.dilation)
+                totals[name]["seconds"] += time.perf_counter() - start
+                totals[name]["frames"] += len(frames)
+                totals[name]["psnr"].append(psnr_in_mask(filled, truth, masks))
+                totals[name]["ssim"].append(ssim_in_mask(filled, truth, masks))
+    bare = totals["bare cv2.inpaint loop"]
+    bare_rate = bare["frames"] / bare["seconds"]
+    return [
+        {
+            "embodiment": embodiment,
+            "px": px,
+            "method": name,
+            "clips": len(t["psnr"]),
+            "frames_s": t["frames"] / t["seconds"] if t["seconds"] else float("inf"),
+            "ratio_vs_bare_cv2": (t["frames"] / t["seconds"]) / bare_rate if t["seconds"] else float("inf"),
+            "psnr_db_median": float(np.median(t["psnr"])),
+            "ssim_median": float(np.median(t["ssim"])),
+        }
+        for name, t in totals.items()
+    ]
 
 
 if __name__ == "__main__":

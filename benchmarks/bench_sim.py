@@ -3,8 +3,8 @@
 Measures, in one run on this machine:
   1. env steps/s without rendering and with 1 and 3 cameras at 96, 128 and 224 px, next to bare `mj_step`
      (same model, same substeps) and bare `mujoco.Renderer` rates;
-  2. scripted-expert success per task over N seeds;
-  3. wall time to record 20 episodes with `ag2manip-record` (3 cameras, 128 px, masks on);
+  2. scripted-agent success per task over N seeds, for the FR3 expert and the human hand;
+  3. wall time to record 20 episodes with `ag2manip-record` (3 cameras, 128 px, masks on), per embodiment;
   4. render rate at 128 px of the shipped settings against MuJoCo's defaults (full FR3 meshes, shadows, MSAA);
   5. reading a recording back through LeRobotDataset with each video decoder (torchcodec needs FFmpeg's
      libraries, which tools/setup.sh installs; PyAV is LeRobot's fallback).
@@ -16,6 +16,7 @@ Repeats each rate `--repeats` times and reports medians (these machines are nois
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import shutil
@@ -32,7 +33,7 @@ import numpy as np  # noqa: E402
 
 from lerobot_ag2manip.datasets.recorder import record  # noqa: E402
 from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.expert import ScriptedExpert, run_expert_episode  # noqa: E402
+from lerobot_ag2manip.sim.expert import run_expert_episode, scripted_agent  # noqa: E402
 from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
 
 
@@ -158,15 +159,16 @@ def bench_decode(task: str) -> list[dict]:
     return rows
 
 
-def bench_expert(seeds: int) -> list[dict]:
+def bench_expert(seeds: int, embodiments: list[str]) -> list[dict]:
     rows = []
-    for task in task_names():
-        env = Ag2ManipEnv(task, obs_type="agent_pos")
-        expert = ScriptedExpert(env)
+    for embodiment, task in itertools.product(embodiments, task_names()):
+        env = Ag2ManipEnv(task, obs_type="agent_pos", embodiment=embodiment)
+        expert = scripted_agent(env)
         start = time.perf_counter()
         results = [run_expert_episode(env, expert, seed) for seed in range(seeds)]
         rows.append(
             {
+                "embodiment": embodiment,
                 "task": task,
                 "seeds": seeds,
                 "successes": sum(r["success"] for r in results),
@@ -178,15 +180,23 @@ def bench_expert(seeds: int) -> list[dict]:
     return rows
 
 
-def bench_record(task: str, episodes: int) -> dict:
+def bench_record(task: str, episodes: int, embodiment: str) -> dict:
     out = Path(tempfile.mkdtemp()) / "rec"
     start = time.perf_counter()
     summary = record(
-        task, episodes, out, cameras="front,left,right", image_height=128, image_width=128, progress=False
+        task,
+        episodes,
+        out,
+        cameras="front,left,right",
+        image_height=128,
+        image_width=128,
+        progress=False,
+        embodiment=embodiment,
     )
     wall = time.perf_counter() - start
     shutil.rmtree(out.parent)
     return {
+        "embodiment": embodiment,
         "task": task,
         "episodes": episodes,
         "frames": summary["frames"],
@@ -206,11 +216,13 @@ def main() -> None:
     parser.add_argument("--record_episodes", type=int, default=20)
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_sim.json"))
     parser.add_argument("--sections", default="steps,expert,record,render_settings,decode")
+    parser.add_argument("--embodiments", default="fr3,hand", help="for the expert and record sections")
     args = parser.parse_args()
+    embodiments = args.embodiments.split(",")
     sections = {
         "steps": lambda: bench_steps(args.task, args.repeats),
-        "expert": lambda: bench_expert(args.seeds),
-        "record": lambda: [bench_record(args.task, args.record_episodes)],
+        "expert": lambda: bench_expert(args.seeds, embodiments),
+        "record": lambda: [bench_record(args.task, args.record_episodes, e) for e in embodiments],
         "render_settings": lambda: bench_render_settings(args.task, args.repeats),
         "decode": lambda: bench_decode(args.task),
     }

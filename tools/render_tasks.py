@@ -1,10 +1,12 @@
 """Render docs/tasks.png: each task's start state from the three cameras, and its solved state with the
-agent visible and hidden (what the goal images look like).
+agent visible and hidden (what the goal images look like). ``hand`` renders the human-hand stand-in instead,
+mid-task, to docs/tasks_hand.png.
 
-    MUJOCO_GL=egl .venv/bin/python tools/render_tasks.py
+    MUJOCO_GL=egl .venv/bin/python tools/render_tasks.py [hand]
 """
 
 import os
+import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -13,27 +15,35 @@ import numpy as np  # noqa: E402
 from PIL import Image, ImageDraw  # noqa: E402
 
 from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.expert import ScriptedExpert, run_expert_episode  # noqa: E402
+from lerobot_ag2manip.sim.expert import run_expert_episode, scripted_agent  # noqa: E402
 from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
 
 SIZE = 160
 
 
-def main(output: Path = Path("docs/tasks.png")) -> None:
+def main(embodiment: str = "fr3") -> None:
+    output = Path("docs/tasks.png" if embodiment == "fr3" else f"docs/tasks_{embodiment}.png")
     rows = []
     for task in task_names():
-        env = Ag2ManipEnv(task, cameras="front,left,right", image_height=SIZE, image_width=SIZE)
-        env.reset(seed=0)
+        env = Ag2ManipEnv(
+            task, cameras="front,left,right", image_height=SIZE, image_width=SIZE, embodiment=embodiment
+        )
+        agent = scripted_agent(env)
+        if embodiment == "fr3":
+            env.reset(seed=0)
+        else:  # the hand starts out of the way: show it halfway through the task instead
+            run_expert_episode(env, agent, seed=0, max_steps=env.spec_task.episode_steps // 3)
         start = [env.renderer.rgb(env.data, cam) for cam in env.cameras]
-        assert run_expert_episode(env, ScriptedExpert(env), seed=0)["success"]
+        assert run_expert_episode(env, agent, seed=0)["success"]
         solved = [env.renderer.rgb(env.data, "left"), env.renderer.rgb(env.data, "left", hide_agent=True)]
         env.close()
         row = Image.fromarray(np.concatenate(start + solved, axis=1))
         ImageDraw.Draw(row).text((4, 4), task, fill=(255, 255, 255))
         rows.append(np.asarray(row))
     header = Image.new("RGB", (SIZE * 5, 16), (30, 30, 30))
+    moment = "start" if embodiment == "fr3" else "reaching"
     for i, label in enumerate(
-        ["start: front", "start: left", "start: right", "solved", "solved, agent hidden"]
+        [f"{moment}: front", f"{moment}: left", f"{moment}: right", "solved", "solved, agent hidden"]
     ):
         ImageDraw.Draw(header).text((SIZE * i + 4, 2), label, fill=(230, 230, 230))
     output.parent.mkdir(parents=True, exist_ok=True)
@@ -42,4 +52,4 @@ def main(output: Path = Path("docs/tasks.png")) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(*sys.argv[1:])
