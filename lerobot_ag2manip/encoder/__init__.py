@@ -1,0 +1,1 @@
+"""The agent-agnostic visual encoder: model, pre-training objectives, the shaped reward, progress."""

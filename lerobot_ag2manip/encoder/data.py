@@ -1,0 +1,153 @@
+"""Frames for pre-training and progress: episodes of LeRobotDatasets decoded once into memory, and the
+seeded samplers of frame tuples the objectives need."""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812
+from tqdm import tqdm
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class Clip:
+    """One camera's frames of one episode."""
+
+    source: str  # dataset root
+    episode: int
+    camera: str  # the dataset's video key
+    task: str
+    frames: np.ndarray  # (T, S, S, 3) uint8, already at the encoder's input size
+
+
+def camera_keys(info: dict, camera: str, root: Path) -> list[str]:
+    """``all`` -> every video key; ``front`` or ``observation.images.front`` -> that key (or an error)."""
+    video = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
+    if camera == "all":
+        return video
+    key = camera if camera.startswith("observation.images.") else f"observation.images.{camera}"
+    if key not in video:
+        raise ValueError(f"dataset {root} has no camera key {key!r}: it has {video}")
+    return [key]
+
+
+def load_clips(
+    roots: list[str | Path],
+    camera: str = "all",
+    image_size: int = 128,
+    min_frames: int = 3,
+    progress: bool = True,
+) -> tuple[list[Clip], int]:
+    """Decode every episode x camera of the datasets at ``roots``, resized to ``image_size``.
+
+    Returns (clips, number of clips skipped because they have fewer than ``min_frames`` frames)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.datasets.video_utils import decode_video_frames
+
+    clips, skipped = [], 0
+    for root in map(Path, roots):
+        info_file = root / "meta" / "info.json"
+        if not info_file.is_file():
+            raise FileNotFoundError(f"dataset {root} is not a LeRobotDataset (no meta/info.json)")
+        info = json.loads(info_file.read_text())
+        keys = camera_keys(info, camera, root)
+        dataset = LeRobotDataset(f"local/{root.name}", root=root)
+        meta = dataset.meta
+        for ep in tqdm(range(meta.total_episodes), desc=f"decode {root.name}", disable=not progress):
+            record = meta.episodes[ep]
+            length = record["dataset_to_index"] - record["dataset_from_index"]
+            if length < min_frames:
+                skipped += len(keys)
+                continue
+            task = record["tasks"][0] if record["tasks"] else ""
+            for key in keys:
+                start = record[f"videos/{key}/from_timestamp"]
+                timestamps = [start + t / meta.fps for t in range(length)]
+                frames = decode_video_frames(
+                    root / meta.get_video_file_path(ep, key), timestamps, 1e-4, return_uint8=True
+                )  # (T, 3, H, W) uint8
+                clips.append(Clip(str(root), ep, key, task, resize_frames(frames, image_size)))
+    if skipped:
+        logger.warning("skipped %d clips shorter than %d frames", skipped, min_frames)
+    if not clips:
+        raise ValueError(f"no clip of at least {min_frames} frames in {[str(r) for r in roots]}")
+    return clips, skipped
+
+
+def resize_frames(frames: torch.Tensor | np.ndarray, size: int) -> np.ndarray:
+    """(T, 3, H, W) or (T, H, W, 3) uint8 -> (T, size, size, 3) uint8."""
+    x = torch.as_tensor(frames)
+    if x.shape[-1] == 3 and x.shape[1] != 3:
+        x = x.permute(0, 3, 1, 2)
+    if x.shape[-2:] != (size, size):
+        x = F.interpolate(x.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+        x = x.round().clamp(0, 255).byte()
+    return x.permute(0, 2, 3, 1).contiguous().numpy()
+
+
+class FrameTupleSampler:
+    """Seeded batches of frame tuples from clips; its state (the generator) is saved with checkpoints so a
+    resumed run draws the same data as an uninterrupted one.
+
+    ``tcn``/``r3m``: (i < j < k) from one clip, the clip's episode id for negatives. ``vip``: (start, t, t+1,
+    end) of a random sub-clip. Clips are drawn without replacement inside a batch when there are enough.
+    """
+
+    def __init__(self, clips: list[Clip], objective: str, batch_size: int, seed: int = 0):
+        if objective not in ("tcn", "r3m", "vip"):
+            raise ValueError(f"objective={objective!r}: expected 'tcn', 'r3m' or 'vip'")
+        self.clips, self.objective, self.batch_size = clips, objective, batch_size
+        self.rng = np.random.default_rng(seed)
+        # Negatives must come from other episodes, not from another camera of the same one.
+        episodes = {(c.source, c.episode) for c in clips}
+        self._episode_id = {key: i for i, key in enumerate(sorted(episodes))}
+
+    def sample(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(frames (B, n, S, S, 3) uint8, episode ids (B,)) with n = 3 (tcn, r3m) or 4 (vip)."""
+        rng = self.rng
+        replace = len(self.clips) < self.batch_size
+        chosen = rng.choice(len(self.clips), self.batch_size, replace=replace)
+        tuples, ids = [], []
+        for c in chosen:
+            clip = self.clips[c]
+            n = len(clip.frames)
+            if self.objective == "vip":
+                start, end = np.sort(rng.choice(n, 2, replace=False))
+                t = rng.integers(start, end)  # start <= t < end, so t + 1 <= end
+                index = [start, t, t + 1, end]
+            else:
+                index = np.sort(rng.choice(n, 3, replace=False))
+            tuples.append(clip.frames[index])
+            ids.append(self._episode_id[(clip.source, clip.episode)])
+        return torch.from_numpy(np.stack(tuples)), torch.tensor(ids)
+
+    def state_dict(self) -> dict:
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.rng.bit_generator.state = state["rng"]
+
+
+def augment(images: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Mild augmentation of (N, 3, S, S) float images in [0, 1]: a random crop of 85-100 % of the side,
+    resized back, and brightness / contrast jitter of +-20 %."""
+    n, _, size, _ = images.shape
+    scale = torch.empty(n).uniform_(0.85, 1.0, generator=generator)
+    out = torch.empty_like(images)
+    for b in range(n):
+        side = max(8, int(round(size * scale[b].item())))
+        top = int(torch.randint(0, size - side + 1, (1,), generator=generator))
+        left = int(torch.randint(0, size - side + 1, (1,), generator=generator))
+        crop = images[b : b + 1, :, top : top + side, left : left + side]
+        out[b] = F.interpolate(crop, size=(size, size), mode="bilinear", align_corners=False)[0]
+    brightness = torch.empty(n, 1, 1, 1).uniform_(0.8, 1.2, generator=generator)
+    contrast = torch.empty(n, 1, 1, 1).uniform_(0.8, 1.2, generator=generator)
+    mean = out.mean(dim=(1, 2, 3), keepdim=True)
+    return ((out - mean) * contrast + mean * brightness).clamp(0, 1)

@@ -1,0 +1,194 @@
+"""The agent-agnostic encoder: a ResNet trunk with a linear head, saved and loaded Hugging Face style
+(a directory with ``config.json`` and ``model.safetensors``, local path or Hub id)."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812
+import torchvision
+from torch import nn
+
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+
+CONFIG_NAME = "config.json"
+WEIGHTS_NAME = "model.safetensors"
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class AgentAgnosticEncoder(nn.Module):
+    """F: image -> R^K. ``forward`` takes float images in [0, 1]; ``embed`` takes uint8 frames."""
+
+    def __init__(self, config: EncoderConfig | None = None):
+        super().__init__()
+        self.config = config or EncoderConfig()
+        trunk = getattr(torchvision.models, self.config.architecture)(weights=None)
+        features = trunk.fc.in_features
+        trunk.fc = nn.Identity()
+        self.trunk = trunk
+        self.head = nn.Linear(features, self.config.embedding_dim)
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """images: (B, 3, S, S) float in [0, 1], S = config.image_size -> (B, K)."""
+        return self.head(self.trunk((images - self.mean) / self.std))
+
+    def preprocess(self, frames: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """uint8 frames (B, H, W, 3) or (B, 3, H, W) -> (B, 3, S, S) float in [0, 1] on the model's device."""
+        x = torch.as_tensor(frames)
+        if x.ndim != 4 or x.dtype != torch.uint8 or 3 not in (x.shape[1], x.shape[-1]):
+            raise ValueError(f"frames have shape {tuple(x.shape)} {x.dtype}: expected (B, H, W, 3) uint8")
+        if x.shape[-1] == 3 and x.shape[1] != 3:
+            x = x.permute(0, 3, 1, 2)
+        x = x.to(self.mean.device).float().div_(255.0)
+        size = self.config.image_size
+        if x.shape[-2:] != (size, size):
+            if self.config.pin_size:
+                raise ValueError(
+                    f"frames are {x.shape[-2]}x{x.shape[-1]} px: this encoder is pinned to {size}x{size}"
+                )
+            x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+        return x
+
+    @torch.no_grad()
+    def embed(self, frames: np.ndarray | torch.Tensor, batch_size: int = 64) -> torch.Tensor:
+        """uint8 frames (N, H, W, 3) -> (N, K) float32 embeddings on the CPU, in eval mode, no gradient."""
+        was_training = self.training
+        self.eval()
+        try:
+            out = [
+                self(self.preprocess(frames[i : i + batch_size])).float().cpu()
+                for i in range(0, len(frames), batch_size)
+            ]
+        finally:
+            self.train(was_training)
+        return torch.cat(out) if out else torch.empty(0, self.config.embedding_dim)
+
+    # -- weights --------------------------------------------------------------------------------------------
+
+    def load_trunk_weights(self, path: str | Path) -> None:
+        """Start the trunk from a local torchvision / timm ResNet checkpoint (a state dict file); its
+        classifier (``fc.*``) is dropped. Nothing is downloaded."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"trunk checkpoint {path} does not exist")
+        state = _read_state_dict(path)
+        if isinstance(state.get("state_dict"), dict):
+            state = state["state_dict"]
+        cleaned = {}
+        for key, value in state.items():
+            for prefix in ("module.", "model.", "trunk."):
+                key = key.removeprefix(prefix)
+            if not key.startswith("fc."):
+                cleaned[key] = value
+        missing, unexpected = self.trunk.load_state_dict(cleaned, strict=False)
+        if missing or unexpected:
+            raise ValueError(
+                f"trunk checkpoint {path} does not fit a {self.config.architecture}: "
+                f"missing {missing[:5]}, unexpected {unexpected[:5]}"
+            )
+
+    def save_pretrained(self, directory: str | Path) -> Path:
+        """Write ``config.json`` and ``model.safetensors`` into ``directory`` (atomically per file)."""
+        from safetensors.torch import save_file
+
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        state = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
+        _atomic_write(directory / WEIGHTS_NAME, lambda p: save_file(state, str(p)))
+        _atomic_write(
+            directory / CONFIG_NAME, lambda p: Path(p).write_text(json.dumps(self.config.to_dict(), indent=2))
+        )
+        return directory
+
+    @classmethod
+    def from_pretrained(cls, path_or_repo_id: str | Path, device: str | torch.device = "cpu"):
+        """Load from a local directory, or from the Hub by repo id (when it is not a local path)."""
+        from safetensors import SafetensorError
+        from safetensors.torch import load_file
+
+        directory = Path(path_or_repo_id)
+        if not directory.is_dir():
+            directory = _download(str(path_or_repo_id))
+        config_file, weights_file = directory / CONFIG_NAME, directory / WEIGHTS_NAME
+        for file in (config_file, weights_file):
+            if not file.is_file():
+                raise FileNotFoundError(f"encoder {path_or_repo_id}: no {file.name} in {directory}")
+        try:
+            raw = json.loads(config_file.read_text())
+        except json.JSONDecodeError as err:
+            raise ValueError(f"encoder {path_or_repo_id}: {config_file} is not valid JSON ({err})") from err
+        model = cls(EncoderConfig.from_dict(raw, source=str(config_file)))
+        try:
+            state = load_file(str(weights_file))
+        except (SafetensorError, OSError) as err:
+            raise ValueError(f"encoder {path_or_repo_id}: {weights_file} is corrupt ({err})") from err
+        try:
+            model.load_state_dict(state, strict=True)
+        except RuntimeError as err:
+            first = str(err).splitlines()[0]
+            raise ValueError(
+                f"encoder {path_or_repo_id}: weights do not match its config.json ({first})"
+            ) from err
+        return model.to(device).eval()
+
+
+def random_encoder(config: EncoderConfig | None = None, seed: int = 0) -> AgentAgnosticEncoder:
+    """A randomly initialised network: the floor every learned encoder must beat."""
+    generator_state = torch.random.get_rng_state()
+    torch.manual_seed(seed)
+    try:
+        return AgentAgnosticEncoder(config).eval()
+    finally:
+        torch.random.set_rng_state(generator_state)
+
+
+def load_encoder(spec: str | Path, device: str = "cpu") -> AgentAgnosticEncoder:
+    """``random`` / ``random:<seed>``: the untrained floor; else a path or Hub id for ``from_pretrained``."""
+    text = str(spec)
+    if text == "random" or text.startswith("random:"):
+        return random_encoder(seed=int(text.split(":")[1]) if ":" in text else 0).to(device)
+    return AgentAgnosticEncoder.from_pretrained(spec, device)
+
+
+def _read_state_dict(path: Path) -> dict:
+    if path.suffix == ".safetensors":
+        from safetensors.torch import load_file
+
+        return load_file(str(path))
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:
+        raise ValueError(f"trunk checkpoint {path} cannot be read as a state dict ({err})") from err
+
+
+def _download(repo_id: str) -> Path:
+    from huggingface_hub import snapshot_download
+    from huggingface_hub.errors import HFValidationError
+
+    try:
+        return Path(snapshot_download(repo_id, allow_patterns=[CONFIG_NAME, WEIGHTS_NAME]))
+    except HFValidationError as err:
+        raise FileNotFoundError(f"encoder {repo_id}: not a local directory nor a valid Hub repo id") from err
+    except Exception as err:  # offline, unknown repo, ...: one line that names the input
+        raise FileNotFoundError(
+            f"encoder {repo_id}: not a local directory, and the Hub cannot provide it ({type(err).__name__})"
+        ) from err
+
+
+def _atomic_write(target: Path, write) -> None:
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)

@@ -1,0 +1,89 @@
+"""``ag2manip-progress``: task-progress consistency of one or more encoders on LeRobotDatasets (Table II).
+
+ag2manip-progress --datasets=data/fr3/PushDrawer,data/fr3/PickBag \
+  --encoders=ours=enc/ours/encoder,r3m=enc/r3m/encoder,random
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import draccus
+import numpy as np
+from PIL import Image
+
+from lerobot_ag2manip.encoder.data import load_clips
+from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
+from lerobot_ag2manip.encoder.progress import evaluate_progress, format_table, plot_curves, summarize
+
+
+@dataclass
+class ProgressConfig:
+    """Flags of ``ag2manip-progress``.
+
+    Attributes:
+        datasets: comma-separated LeRobotDataset roots (one task each, or several: rows group by task string).
+        encoders: comma-separated ``name=path`` (a directory or Hub id for from_pretrained); ``random`` (or
+            ``random=random:SEED``) is an untrained network, the floor.
+        camera: a camera name / key, or ``all``.
+        goal_image: a goal image (PNG/JPG) used for every clip instead of each clip's last frame.
+        output_dir: progress.json (per clip), progress.md (the table), curves.png.
+        device: where the encoders run.
+    """
+
+    datasets: str = ""
+    encoders: str = "random"
+    camera: str = "all"
+    goal_image: Path | None = None
+    output_dir: Path = Path("outputs/progress")
+    device: str = "cpu"
+
+
+def parse_encoders(spec: str) -> dict[str, str]:
+    out = {}
+    for item in (s.strip() for s in spec.split(",")):
+        if not item:
+            continue
+        name, _, path = item.partition("=")
+        out[name] = path or name
+    if not out:
+        raise ValueError("encoders is empty: pass --encoders=name=DIR[,name=DIR...][,random]")
+    return out
+
+
+def run(cfg: ProgressConfig) -> dict:
+    encoders = {name: load_encoder(path, cfg.device) for name, path in parse_encoders(cfg.encoders).items()}
+    sizes = {e.config.image_size for e in encoders.values()}
+    roots = [Path(p.strip()) for p in cfg.datasets.split(",") if p.strip()]
+    if not roots:
+        raise ValueError("datasets is empty: pass --datasets=ROOT[,ROOT...]")
+    goal = None
+    if cfg.goal_image is not None:
+        if not cfg.goal_image.is_file():
+            raise FileNotFoundError(f"goal_image {cfg.goal_image} does not exist")
+        goal = {"*": np.asarray(Image.open(cfg.goal_image).convert("RGB"))}
+    rows = []
+    for size in sorted(sizes):  # decode once per input size the encoders need
+        clips, skipped = load_clips(roots, cfg.camera, size)
+        chosen = {n: e for n, e in encoders.items() if e.config.image_size == size}
+        rows += evaluate_progress(chosen, clips, goal)
+    summary = summarize(rows)
+    table = format_table(summary)
+    cfg.output_dir.mkdir(parents=True, exist_ok=True)
+    (cfg.output_dir / "progress.json").write_text(json.dumps({"summary": summary, "clips": rows}))
+    (cfg.output_dir / "progress.md").write_text(table + "\n")
+    plot_curves(rows, cfg.output_dir / "curves.png")
+    print(table)
+    return {"summary": summary, "rows": rows, "skipped_clips": skipped}
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.WARNING)
+    run(draccus.parse(ProgressConfig))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,204 @@
+"""The agent-agnostic encoder: config and checkpoints, objectives and reward, pre-training on real sim
+recordings (loss falls, alignment above chance, resume is exact), and the progress-consistency tool."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_ag2manip.datasets.recorder import record
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+from lerobot_ag2manip.encoder.data import load_clips
+from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder, random_encoder
+from lerobot_ag2manip.encoder.objectives import tcn_loss, vip_loss, visual_reward
+from lerobot_ag2manip.encoder.progress import progress_correlation
+from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain
+
+SMALL = EncoderConfig(image_size=48, embedding_dim=32)
+
+
+@pytest.fixture(scope="module")
+def hand_recording(tmp_path_factory):
+    root = tmp_path_factory.mktemp("enc") / "pick_bag_hand"
+    record(
+        "PickBag",
+        3,
+        root,
+        cameras="front,left",
+        image_height=48,
+        image_width=48,
+        progress=False,
+        embodiment="hand",
+        masks=False,
+    )
+    return root
+
+
+def test_config_validates_and_round_trips():
+    cfg = EncoderConfig(architecture="resnet34", embedding_dim=64, image_size=96, similarity="cosine")
+    assert EncoderConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    assert EncoderConfig.paper() == EncoderConfig("resnet50", 1024, 256)
+    with pytest.raises(ValueError, match="architecture='vit'"):
+        EncoderConfig(architecture="vit")
+    with pytest.raises(ValueError, match="unknown encoder config fields \\['depth'\\]"):
+        EncoderConfig.from_dict({"depth": 3})
+
+
+def test_save_load_is_bit_exact_and_bad_checkpoints_are_named(tmp_path):
+    model = random_encoder(SMALL, seed=1)
+    frames = np.random.default_rng(0).integers(0, 255, (5, 60, 70, 3), dtype=np.uint8)
+    model.save_pretrained(tmp_path / "enc")
+    loaded = AgentAgnosticEncoder.from_pretrained(tmp_path / "enc")
+    torch.testing.assert_close(model.embed(frames), loaded.embed(frames), rtol=0, atol=0)
+    assert model.embed(frames).shape == (5, 32)
+
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "config.json").write_text(json.dumps(EncoderConfig(embedding_dim=16).to_dict()))
+    (tmp_path / "bad" / "model.safetensors").write_bytes(
+        (tmp_path / "enc" / "model.safetensors").read_bytes()
+    )
+    with pytest.raises(ValueError, match="weights do not match its config.json"):
+        AgentAgnosticEncoder.from_pretrained(tmp_path / "bad")
+    (tmp_path / "bad" / "config.json").write_text(json.dumps(SMALL.to_dict()))
+    (tmp_path / "bad" / "model.safetensors").write_bytes(b"\x00not safetensors")
+    with pytest.raises(ValueError, match="model.safetensors is corrupt"):
+        AgentAgnosticEncoder.from_pretrained(tmp_path / "bad")
+    with pytest.raises(FileNotFoundError, match="no_such_dir: not a local directory"):
+        AgentAgnosticEncoder.from_pretrained(tmp_path / "no_such_dir")
+    assert load_encoder("random:3").config == EncoderConfig()
+
+
+def test_trunk_starts_from_a_local_torchvision_checkpoint_and_sizes_can_be_pinned(tmp_path):
+    import torchvision
+
+    reference = torchvision.models.resnet18(weights=None)
+    torch.save(reference.state_dict(), tmp_path / "resnet18.pth")
+    model = AgentAgnosticEncoder(SMALL)
+    model.load_trunk_weights(tmp_path / "resnet18.pth")
+    torch.testing.assert_close(model.trunk.conv1.weight, reference.conv1.weight, rtol=0, atol=0)
+    torch.save(torchvision.models.resnet34(weights=None).state_dict(), tmp_path / "resnet34.pth")
+    with pytest.raises(ValueError, match="does not fit a resnet18"):
+        model.load_trunk_weights(tmp_path / "resnet34.pth")
+    pinned = AgentAgnosticEncoder(EncoderConfig(image_size=48, embedding_dim=8, pin_size=True))
+    with pytest.raises(ValueError, match="frames are 60x60 px: this encoder is pinned to 48x48"):
+        pinned.embed(np.zeros((1, 60, 60, 3), dtype=np.uint8))
+    with pytest.raises(ValueError, match="expected \\(B, H, W, 3\\) uint8"):
+        pinned.embed(np.zeros((1, 48, 48, 3), dtype=np.float32))
+
+
+def test_objectives_prefer_temporal_order_and_the_reward_is_shaped_around_the_start():
+    t = torch.linspace(0, 1, 8)[:, None] * torch.ones(8, 4)  # a trajectory on a line
+    episode = torch.arange(8)
+    ordered, align = tcn_loss(t * 0 + t[0], t * 0 + t[1], t * 0 + t[7], episode)
+    reversed_, align_rev = tcn_loss(t * 0 + t[0], t * 0 + t[7], t * 0 + t[1], episode)
+    assert ordered < reversed_ and align == 1.0 and align_rev == 0.0
+    loss, _ = vip_loss(t[:4], t[1:5], t[2:6], t[4:])
+    assert torch.isfinite(loss)
+
+    z0, zg = torch.zeros(4), torch.ones(4)
+    z = torch.stack([z0, 0.5 * zg, zg, -zg])
+    shaped = visual_reward(z, z0, zg)
+    assert shaped[0] == 0 and 0 < shaped[1] < shaped[2] and shaped[3] < 0
+    assert visual_reward(z, z0, zg, "authors")[2] > visual_reward(z, z0, zg, "shaped")[1]
+    torch.testing.assert_close(
+        visual_reward(z, z0, zg, "similarity")[2], torch.tensor(-1e-6), atol=1e-5, rtol=0
+    )
+    with pytest.raises(ValueError, match="goal embedding equals the start embedding"):
+        visual_reward(z, zg, zg)
+
+
+def test_spearman_is_one_on_a_monotone_sequence_and_near_zero_when_shuffled():
+    goal = torch.ones(16)
+    approach = torch.stack([goal * s for s in np.linspace(0, 0.99, 60)])
+    assert progress_correlation(approach, goal) > 0.99
+    shuffled = approach[torch.from_numpy(np.random.default_rng(0).permutation(60))]
+    assert abs(progress_correlation(shuffled, goal)) < 0.3
+
+
+def _cfg(root, out, **kw):
+    base = dict(datasets=str(root), output_dir=out, encoder=SMALL, batch_size=6, log_every=1, torch_threads=2)
+    return PretrainConfig(**{**base, **kw})
+
+
+def test_pretraining_lowers_the_loss_and_aligns_above_chance(hand_recording, tmp_path):
+    summary = pretrain(
+        _cfg(hand_recording, tmp_path / "r3m", objective="r3m", steps=60, lr=3e-4), progress=False
+    )
+    metrics = [json.loads(x) for x in (tmp_path / "r3m" / "metrics.jsonl").read_text().splitlines()]
+    first = np.mean([m["objective_loss"] for m in metrics[:10]])
+    last = np.mean([m["objective_loss"] for m in metrics[-10:]])
+    assert last < first
+    assert np.mean([m["alignment"] for m in metrics[-20:]]) > 0.6
+    assert summary["clips"] == 6 and (tmp_path / "r3m" / "training.png").is_file()
+    assert AgentAgnosticEncoder.from_pretrained(tmp_path / "r3m" / "encoder").config == SMALL
+
+
+@pytest.mark.parametrize("objective", ["tcn", "vip"])
+def test_every_objective_trains_a_few_steps(hand_recording, tmp_path, objective):
+    summary = pretrain(
+        _cfg(hand_recording, tmp_path / objective, objective=objective, steps=3), progress=False
+    )
+    assert summary["steps"] == 3 and np.isfinite(summary["final_loss"])
+
+
+def test_resume_continues_from_the_checkpoint_exactly(hand_recording, tmp_path):
+    straight = _cfg(
+        hand_recording, tmp_path / "a", objective="tcn", steps=4, checkpoint_every=2, augment=True
+    )
+    pretrain(straight, progress=False)
+    pretrain(_cfg(hand_recording, tmp_path / "b", objective="tcn", steps=2, augment=True), progress=False)
+    summary = pretrain(
+        _cfg(
+            hand_recording,
+            tmp_path / "b",
+            objective="tcn",
+            steps=4,
+            checkpoint_every=2,
+            augment=True,
+            resume=True,
+        ),
+        progress=False,
+    )
+    assert summary["resumed_from"] == 2
+    a = AgentAgnosticEncoder.from_pretrained(tmp_path / "a" / "encoder").state_dict()
+    b = AgentAgnosticEncoder.from_pretrained(tmp_path / "b" / "encoder").state_dict()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="other settings: \\['lr'\\]"):
+        pretrain(_cfg(hand_recording, tmp_path / "b", steps=6, lr=1.0, resume=True), progress=False)
+    with pytest.raises(FileExistsError, match="is not empty"):
+        pretrain(_cfg(hand_recording, tmp_path / "b", steps=6), progress=False)
+
+
+def test_bad_data_is_refused_or_counted(hand_recording, tmp_path):
+    with pytest.raises(ValueError, match="no camera key 'observation.images.top'"):
+        load_clips([hand_recording], camera="top", progress=False)
+    with pytest.raises(FileNotFoundError, match="is not a LeRobotDataset"):
+        load_clips([tmp_path], progress=False)
+    clips, _ = load_clips([hand_recording], camera="front", image_size=32, progress=False)
+    lengths = sorted(len(c.frames) for c in clips)
+    kept, skipped = load_clips([hand_recording], "front", 32, min_frames=lengths[-1], progress=False)
+    assert skipped == sum(n < lengths[-1] for n in lengths) and len(kept) == 3 - skipped
+    with pytest.raises(ValueError, match="no clip of at least 100000 frames"):
+        load_clips([hand_recording], min_frames=100000, progress=False)
+    assert clips[0].frames.shape[1:] == (32, 32, 3)
+
+
+def test_progress_cli_writes_the_table_and_curves(hand_recording, tmp_path):
+    from lerobot_ag2manip.scripts.progress import ProgressConfig, run
+
+    random_encoder(SMALL, seed=2).save_pretrained(tmp_path / "small")
+    result = run(
+        ProgressConfig(
+            datasets=str(hand_recording),
+            encoders=f"small={tmp_path / 'small'},random",
+            camera="front",
+            output_dir=tmp_path / "progress",
+        )
+    )
+    overall = {r["encoder"]: r for r in result["summary"] if r["task"] == "overall"}
+    assert set(overall) == {"small", "random"} and overall["small"]["clips"] == 3
+    assert all(-1.0 <= r["mean"] <= 1.0 for r in overall.values())
+    assert "| small |" in (tmp_path / "progress" / "progress.md").read_text()
+    assert (tmp_path / "progress" / "curves.png").is_file()
