@@ -1,0 +1,162 @@
+"""The Table II analog: task-progress consistency of encoders pre-trained on human-hand videos, evaluated on
+Franka videos (an embodiment none of them saw).
+
+1. record the human hand on all four tasks (``ag2manip-record --embodiment=hand``);
+2. mask and inpaint it (``ag2manip-mask``: the agent-agnostic copy);
+3. pre-train ours (TCN on the agent-agnostic copy), R3M-style (the same TCN on the raw hand videos) and VIP
+   (on the raw hand videos, like the paper's VIP);
+4. record FR3 expert episodes of all four tasks and measure progress consistency from all three cameras
+   with ``ag2manip-progress`` (plus a randomly initialised network as the floor).
+
+Every stage skips work whose output exists, so an interrupted run continues.
+
+    MUJOCO_GL=egl python benchmarks/experiment_progress.py --work_dir=outputs/table2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic  # noqa: E402
+from lerobot_ag2manip.datasets.recorder import record  # noqa: E402
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig  # noqa: E402
+from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain  # noqa: E402
+from lerobot_ag2manip.scripts.progress import ProgressConfig  # noqa: E402
+from lerobot_ag2manip.scripts.progress import run as run_progress  # noqa: E402
+from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
+
+
+def stage(name: str, done: bool, fn) -> float:
+    if done:
+        print(f"[skip] {name}")
+        return 0.0
+    print(f"[run ] {name}", flush=True)
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--work_dir", type=Path, default=Path("outputs/table2"))
+    parser.add_argument("--hand_episodes", type=int, default=8)
+    parser.add_argument("--fr3_episodes", type=int, default=5)
+    parser.add_argument("--px", type=int, default=96, help="recorded image size")
+    parser.add_argument("--image_size", type=int, default=64, help="encoder input size")
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--batch_size", type=int, default=16)
+    parser.add_argument("--objectives", default="tcn,r3m,vip")
+    args = parser.parse_args()
+    work = args.work_dir
+    tasks = task_names()
+    cams = "front,left,right"
+    timings = {}
+
+    for task in tasks:
+        raw = work / "hand" / task
+        timings[f"record hand {task}"] = stage(
+            f"record hand {task}",
+            (raw / "summary.json").is_file(),
+            lambda raw=raw, task=task: record(
+                task,
+                args.hand_episodes,
+                raw,
+                cameras=cams,
+                image_height=args.px,
+                image_width=args.px,
+                embodiment="hand",
+                seed=1000,
+                overwrite=True,
+            ),
+        )
+        agnostic = work / "hand_agnostic" / task
+        timings[f"mask hand {task}"] = stage(
+            f"mask hand {task}",
+            (agnostic / "summary.json").is_file(),
+            lambda raw=raw, agnostic=agnostic, task=task: make_agent_agnostic(
+                raw, agnostic, repo_id=f"local/ag2manip_{task}_hand", resume=True
+            ),
+        )
+        fr3 = work / "fr3" / task
+        timings[f"record fr3 {task}"] = stage(
+            f"record fr3 {task}",
+            (fr3 / "summary.json").is_file(),
+            lambda fr3=fr3, task=task: record(
+                task,
+                args.fr3_episodes,
+                fr3,
+                cameras=cams,
+                image_height=args.px,
+                image_width=args.px,
+                masks=False,
+                seed=5000,
+                overwrite=True,
+            ),
+        )
+
+    encoder = EncoderConfig(image_size=args.image_size)
+    data = {
+        "tcn": ",".join(str(work / "hand_agnostic" / t) for t in tasks),
+        "r3m": ",".join(str(work / "hand" / t) for t in tasks),
+        "vip": ",".join(str(work / "hand" / t) for t in tasks),
+    }
+    summaries = {}
+    for objective in args.objectives.split(","):
+        out = work / "encoders" / objective
+
+        def train(objective=objective, out=out):
+            has_checkpoint = (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir())
+            summaries[objective] = pretrain(
+                PretrainConfig(
+                    datasets=data[objective],
+                    output_dir=out,
+                    objective=objective,
+                    encoder=encoder,
+                    steps=args.steps,
+                    batch_size=args.batch_size,
+                    checkpoint_every=250,
+                    augment=True,
+                    resume=has_checkpoint,
+                )
+            )
+
+        timings[f"pretrain {objective}"] = stage(
+            f"pretrain {objective}", (out / "summary.json").is_file(), train
+        )
+        summaries[objective] = json.loads((out / "summary.json").read_text())
+
+    names = {
+        "tcn": "Ag2Manip (ours, agent-agnostic TCN)",
+        "r3m": "R3M-style (TCN, agent-visible)",
+        "vip": "VIP",
+    }
+    encoders = ",".join(f"{names[o]}={work / 'encoders' / o / 'encoder'}" for o in args.objectives.split(","))
+    result = run_progress(
+        ProgressConfig(
+            datasets=",".join(str(work / "fr3" / t) for t in tasks),
+            encoders=f"{encoders},random (untrained)=random",
+            camera="all",
+            output_dir=work / "progress",
+        )
+    )
+    report = {
+        "args": {k: str(v) for k, v in vars(args).items()},
+        "summary": result["summary"],
+        "pretraining": {
+            o: {k: s[k] for k in ("clips", "steps", "wall_s", "steps_per_s", "final_loss", "final_alignment")}
+            for o, s in summaries.items()
+        },
+        "timings_s": timings,
+    }
+    (work / "table2.json").write_text(json.dumps(report, indent=2))
+    print(json.dumps(report["pretraining"], indent=2))
+
+
+if __name__ == "__main__":
+    main()
