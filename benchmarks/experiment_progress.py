@@ -6,7 +6,8 @@ Franka videos (an embodiment none of them saw).
 3. pre-train ours (TCN on the agent-agnostic copy), R3M-style (the same TCN on the raw hand videos) and VIP
    (on the raw hand videos, like the paper's VIP);
 4. record FR3 expert episodes of all four tasks and measure progress consistency from all three cameras
-   with ``ag2manip-progress`` (plus a randomly initialised network as the floor).
+   with ``ag2manip-progress`` (plus a randomly initialised network as the floor), on the raw FR3 videos and
+   on their agent-agnostic copy (how ours is used: the reward never sees the agent).
 
 Every stage skips work whose output exists, so an interrupted run continues.
 
@@ -94,9 +95,16 @@ def main() -> None:
                 cameras=cams,
                 image_height=args.px,
                 image_width=args.px,
-                masks=False,
                 seed=5000,
                 overwrite=True,
+            ),
+        )
+        fr3_agnostic = work / "fr3_agnostic" / task
+        timings[f"mask fr3 {task}"] = stage(
+            f"mask fr3 {task}",
+            (fr3_agnostic / "summary.json").is_file(),
+            lambda fr3=fr3, out=fr3_agnostic, task=task: make_agent_agnostic(
+                fr3, out, repo_id=f"local/ag2manip_{task}", resume=True
             ),
         )
 
@@ -137,17 +145,20 @@ def main() -> None:
         "vip": "VIP",
     }
     encoders = ",".join(f"{names[o]}={work / 'encoders' / o / 'encoder'}" for o in args.objectives.split(","))
-    result = run_progress(
-        ProgressConfig(
-            datasets=",".join(str(work / "fr3" / t) for t in tasks),
-            encoders=f"{encoders},random (untrained)=random",
-            camera="all",
-            output_dir=work / "progress",
+    results = {
+        variant: run_progress(
+            ProgressConfig(
+                datasets=",".join(str(work / variant / t) for t in tasks),
+                encoders=f"{encoders},random (untrained)=random:0",
+                camera="all",
+                output_dir=work / f"progress_{variant}",
+            )
         )
-    )
+        for variant in ("fr3", "fr3_agnostic")
+    }
     report = {
         "args": {k: str(v) for k, v in vars(args).items()},
-        "summary": result["summary"],
+        "summary": {variant: r["summary"] for variant, r in results.items()},
         "pretraining": {
             o: {k: s[k] for k in ("clips", "steps", "wall_s", "steps_per_s", "final_loss", "final_alignment")}
             for o, s in summaries.items()

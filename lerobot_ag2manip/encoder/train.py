@@ -138,6 +138,7 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
         start_step = state["step"]
     elif out.exists() and any(out.iterdir()):
         raise FileExistsError(f"output_dir {out} is not empty: pass --resume=true or another directory")
+    accelerator.wait_for_everyone()  # every process has checked before the main one writes
 
     clips, skipped = load_clips(roots, cfg.camera, cfg.encoder.image_size, progress=progress)
     torch.manual_seed(cfg.seed)
