@@ -202,3 +202,31 @@ def test_progress_cli_writes_the_table_and_curves(hand_recording, tmp_path):
     assert all(-1.0 <= r["mean"] <= 1.0 for r in overall.values())
     assert "| small |" in (tmp_path / "progress" / "progress.md").read_text()
     assert (tmp_path / "progress" / "curves.png").is_file()
+
+
+@pytest.mark.slow
+def test_distributed_launch_trains_on_two_processes_without_code_changes(hand_recording, tmp_path):
+    """Two CPU processes through torchrun, the launcher ``accelerate launch --multi_gpu`` runs on GPUs;
+    Accelerate sees the distributed environment and the script is unchanged."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    torchrun = Path(sys.executable).parent / "torchrun"
+    out = tmp_path / "ddp"
+    result = subprocess.run(
+        [
+            str(torchrun), "--nproc_per_node", "2", "-m", "lerobot_ag2manip.scripts.pretrain",
+            f"--datasets={hand_recording}", f"--output_dir={out}", "--steps=3", "--batch_size=4",
+            "--encoder.image_size=48", "--encoder.embedding_dim=16", "--log_every=1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "ACCELERATE_USE_CPU": "true", "OMP_NUM_THREADS": "1"},
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["processes"] == 2 and summary["steps"] == 3
+    AgentAgnosticEncoder.from_pretrained(out / "encoder")

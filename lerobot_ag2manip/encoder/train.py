@@ -1,6 +1,8 @@
 """Pre-training of the encoder: time-contrastive (ours, on agent-agnostic frames), R3M-style (the same TCN on
 agent-visible frames) or VIP. One loop, read top to bottom; Hugging Face Accelerate runs it on CPU, one GPU
-or several (``accelerate launch -m lerobot_ag2manip.scripts.pretrain ...``) with no code change.
+or several (``accelerate launch --multi_gpu -m lerobot_ag2manip.scripts.pretrain ...``) with no code change;
+several CPU processes: ``ACCELERATE_USE_CPU=true torchrun --nproc_per_node=N -m ...`` (the launcher
+``accelerate launch --multi_gpu`` uses; ``accelerate launch --cpu`` starts one process).
 
 Output (``output_dir``)::
 
@@ -161,7 +163,11 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
 
     began = time.perf_counter()
     model.train()
-    bar = tqdm(range(start_step, cfg.steps), desc=f"pretrain {cfg.objective}", disable=not progress)
+    bar = tqdm(
+        range(start_step, cfg.steps),
+        desc=f"pretrain {cfg.objective}",
+        disable=not progress or not accelerator.is_main_process,
+    )
     for step in bar:
         frames, episode = sampler.sample()  # (B, n, S, S, 3) uint8, (B,)
         batch, n = frames.shape[:2]
@@ -215,6 +221,8 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
             "clips": len(clips),
             "skipped_clips": skipped,
             "steps": cfg.steps,
+            "processes": accelerator.num_processes,
+            "device": str(accelerator.device),
             "resumed_from": start_step,
             "wall_s": wall,
             "steps_per_s": (cfg.steps - start_step) / wall if wall else 0.0,

@@ -3,7 +3,7 @@
 ag2manip-pretrain --datasets=data/hand_agnostic/PushDrawer,data/hand_agnostic/PickBag --output_dir=enc/ours
 ag2manip-pretrain --datasets=data/hand/PushDrawer --objective=r3m --output_dir=enc/r3m
 ag2manip-pretrain ... --paper_model=true                    # ResNet-50, K = 1024, 256 px
-accelerate launch -m lerobot_ag2manip.scripts.pretrain ...   # several GPUs, no code change
+accelerate launch --multi_gpu -m lerobot_ag2manip.scripts.pretrain ...   # several GPUs, no code change
 """
 
 from __future__ import annotations
