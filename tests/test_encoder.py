@@ -230,3 +230,23 @@ def test_distributed_launch_trains_on_two_processes_without_code_changes(hand_re
     summary = json.loads((out / "summary.json").read_text())
     assert summary["processes"] == 2 and summary["steps"] == 3
     AgentAgnosticEncoder.from_pretrained(out / "encoder")
+
+
+def test_from_pretrained_resolves_a_hub_id_through_the_local_hub_cache(tmp_path, monkeypatch):
+    """The Hub code path, offline: a repo laid out in the Hugging Face cache as a download leaves it."""
+    import huggingface_hub.constants
+
+    cache = tmp_path / "hub"
+    snapshot = cache / "models--someone--ag2manip-encoder" / "snapshots" / ("a" * 40)
+    random_encoder(SMALL, seed=4).save_pretrained(snapshot)
+    (cache / "models--someone--ag2manip-encoder" / "refs").mkdir()
+    (cache / "models--someone--ag2manip-encoder" / "refs" / "main").write_text("a" * 40)
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(cache))
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
+    model = AgentAgnosticEncoder.from_pretrained("someone/ag2manip-encoder")
+    frames = np.zeros((2, 48, 48, 3), dtype=np.uint8)
+    torch.testing.assert_close(
+        model.embed(frames), random_encoder(SMALL, seed=4).embed(frames), rtol=0, atol=0
+    )
+    with pytest.raises(FileNotFoundError, match="someone/missing: not a local directory, and the Hub cannot"):
+        AgentAgnosticEncoder.from_pretrained("someone/missing")
