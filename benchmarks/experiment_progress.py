@@ -53,6 +53,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--batch_size", type=int, default=16)
     parser.add_argument("--objectives", default="tcn,r3m,vip")
+    parser.add_argument(
+        "--train_objectives", help="train (or continue to --steps) only these; default: all of --objectives"
+    )
     args = parser.parse_args()
     work = args.work_dir
     tasks = task_names()
@@ -115,8 +118,11 @@ def main() -> None:
         "vip": ",".join(str(work / "hand" / t) for t in tasks),
     }
     summaries = {}
+    to_train = (args.train_objectives or args.objectives).split(",")
     for objective in args.objectives.split(","):
         out = work / "encoders" / objective
+        trained = (out / "summary.json").is_file()
+        steps_done = json.loads((out / "summary.json").read_text())["steps"] if trained else 0
 
         def train(objective=objective, out=out):
             has_checkpoint = (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir())
@@ -135,13 +141,15 @@ def main() -> None:
             )
 
         timings[f"pretrain {objective}"] = stage(
-            f"pretrain {objective}", (out / "summary.json").is_file(), train
+            f"pretrain {objective}",
+            trained and (steps_done >= args.steps or objective not in to_train),
+            train,
         )
         summaries[objective] = json.loads((out / "summary.json").read_text())
 
     names = {
-        "tcn": "Ag2Manip (ours, agent-agnostic TCN)",
-        "r3m": "R3M-style (TCN, agent-visible)",
+        "tcn": "Ag2Manip (ours: agent-agnostic TCN)",
+        "r3m": "R3M-style (TCN on agent-visible)",
         "vip": "VIP",
     }
     encoders = ",".join(f"{names[o]}={work / 'encoders' / o / 'encoder'}" for o in args.objectives.split(","))
