@@ -62,54 +62,36 @@ def main() -> None:
     cams = "front,left,right"
     timings = {}
 
+    # (embodiment, episodes, seed): each recorded into <embodiment>/, then masked into <embodiment>_agnostic/
+    recordings = (("hand", args.hand_episodes, 1000), ("fr3", args.fr3_episodes, 5000))
     for task in tasks:
-        raw = work / "hand" / task
-        timings[f"record hand {task}"] = stage(
-            f"record hand {task}",
-            (raw / "summary.json").is_file(),
-            lambda raw=raw, task=task: record(
-                task,
-                args.hand_episodes,
-                raw,
-                cameras=cams,
-                image_height=args.px,
-                image_width=args.px,
-                embodiment="hand",
-                seed=1000,
-                overwrite=True,
-            ),
-        )
-        agnostic = work / "hand_agnostic" / task
-        timings[f"mask hand {task}"] = stage(
-            f"mask hand {task}",
-            (agnostic / "summary.json").is_file(),
-            lambda raw=raw, agnostic=agnostic, task=task: make_agent_agnostic(
-                raw, agnostic, repo_id=f"local/ag2manip_{task}_hand", resume=True
-            ),
-        )
-        fr3 = work / "fr3" / task
-        timings[f"record fr3 {task}"] = stage(
-            f"record fr3 {task}",
-            (fr3 / "summary.json").is_file(),
-            lambda fr3=fr3, task=task: record(
-                task,
-                args.fr3_episodes,
-                fr3,
-                cameras=cams,
-                image_height=args.px,
-                image_width=args.px,
-                seed=5000,
-                overwrite=True,
-            ),
-        )
-        fr3_agnostic = work / "fr3_agnostic" / task
-        timings[f"mask fr3 {task}"] = stage(
-            f"mask fr3 {task}",
-            (fr3_agnostic / "summary.json").is_file(),
-            lambda fr3=fr3, out=fr3_agnostic, task=task: make_agent_agnostic(
-                fr3, out, repo_id=f"local/ag2manip_{task}", resume=True
-            ),
-        )
+        for embodiment, episodes, seed in recordings:
+            raw, agnostic = work / embodiment / task, work / f"{embodiment}_agnostic" / task
+            timings[f"record {embodiment} {task}"] = stage(
+                f"record {embodiment} {task}",
+                (raw / "summary.json").is_file(),
+                lambda raw=raw, task=task, embodiment=embodiment, episodes=episodes, seed=seed: record(
+                    task,
+                    episodes,
+                    raw,
+                    cameras=cams,
+                    image_height=args.px,
+                    image_width=args.px,
+                    embodiment=embodiment,
+                    seed=seed,
+                    overwrite=True,
+                ),
+            )
+            timings[f"mask {embodiment} {task}"] = stage(
+                f"mask {embodiment} {task}",
+                (agnostic / "summary.json").is_file(),
+                lambda raw=raw, agnostic=agnostic: make_agent_agnostic(
+                    raw,
+                    agnostic,
+                    repo_id=json.loads((raw / "summary.json").read_text())["repo_id"],
+                    resume=True,
+                ),
+            )
 
     encoder = EncoderConfig(image_size=args.image_size)
     data = {

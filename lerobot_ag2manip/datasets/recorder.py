@@ -32,6 +32,7 @@ from tqdm import tqdm
 
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video otherwise
 
+from lerobot_ag2manip.fileio import swap_into_place
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES, Ag2ManipEnv, parse_cameras
 from lerobot_ag2manip.sim.expert import parse_suboptimal, run_expert_episode, scripted_agent
 
@@ -220,7 +221,7 @@ def record(
             "episode_records": [asdict(r) for r in records],
         }
         (work / SUMMARY).write_text(json.dumps(summary, indent=2))
-        _swap_into_place(work, output_dir)
+        swap_into_place(work, output_dir)
         return summary
     finally:
         env.close()
@@ -303,12 +304,3 @@ def _check_output_dir(
                 f"--resume: {output_dir} was recorded with {key}={previous.get(key)!r}, not {value!r}"
             )
     return previous
-
-
-def _swap_into_place(work: Path, output_dir: Path) -> None:
-    old = output_dir.parent / f".{output_dir.name}.old"
-    if output_dir.exists():
-        output_dir.rename(old)
-    work.rename(output_dir)
-    if old.exists():
-        shutil.rmtree(old)

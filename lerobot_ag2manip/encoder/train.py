@@ -30,6 +30,7 @@ from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.data import FrameTupleSampler, augment, load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import OBJECTIVES, embedding_penalty, tcn_loss, vip_loss
+from lerobot_ag2manip.fileio import write_dir
 
 logger = logging.getLogger(__name__)
 CHECKPOINTS = "checkpoints"
@@ -211,7 +212,7 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
 
     summary = {}
     if accelerator.is_main_process:
-        _replace_dir(out / "encoder", lambda d: unwrapped.save_pretrained(d))
+        write_dir(out / "encoder", lambda d: unwrapped.save_pretrained(d))
         metrics = [json.loads(line) for line in metrics_file.read_text().splitlines()]
         plot_training(metrics, out / "training.png", title=f"{cfg.objective} on {len(clips)} clips")
         last = metrics[-5:]
@@ -261,7 +262,7 @@ def _save_checkpoint(out: Path, step: int, cfg, model, optimizer, sampler, aug_g
         }
         (directory / STATE_NAME).write_text(json.dumps(state))
 
-    _replace_dir(out / CHECKPOINTS / f"step_{step:06d}", write)
+    write_dir(out / CHECKPOINTS / f"step_{step:06d}", write)
     for old in sorted((out / CHECKPOINTS).glob("step_*"))[: -max(1, cfg.keep_checkpoints)]:
         shutil.rmtree(old)
 
@@ -292,18 +293,6 @@ def _truncate_metrics(path: Path, step: int) -> None:
         return
     kept = [line for line in path.read_text().splitlines() if json.loads(line)["step"] <= step]
     path.write_text("".join(line + "\n" for line in kept))
-
-
-def _replace_dir(target: Path, write) -> None:
-    """Write a directory next to ``target`` and swap it in, so a crash never leaves a half-written one."""
-    tmp = target.parent / f".{target.name}.partial"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    write(tmp)
-    if target.exists():
-        shutil.rmtree(target)
-    tmp.rename(target)
 
 
 def plot_training(metrics: list[dict], path: Path, title: str = "") -> None:

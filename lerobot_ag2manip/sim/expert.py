@@ -17,6 +17,7 @@ noise).
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -200,7 +201,7 @@ class StagePlan:
         return pos0 + s * (pos1 - pos0) + np.sin(np.pi * s) * self._arc, slerp(quat0, quat1, s)
 
 
-class PlanFollower:
+class PlanFollower(abc.ABC):
     """A scripted agent that follows the task's stage plan with one embodiment (``reset()`` after
     ``env.reset()``, then ``act()`` every step)."""
 
@@ -227,11 +228,13 @@ class PlanFollower:
     def done(self) -> bool:
         return self.plan.done
 
+    @abc.abstractmethod
     def reset(self, seed: int | None = None) -> None:
-        raise NotImplementedError
+        """Plan for the env's current episode; ``seed`` re-seeds the agent's randomness."""
 
+    @abc.abstractmethod
     def act(self) -> np.ndarray:
-        raise NotImplementedError
+        """The next action for the env's current state."""
 
 
 class ScriptedExpert(PlanFollower):
