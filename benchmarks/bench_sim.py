@@ -3,7 +3,8 @@
 Measures, in one run on this machine:
   1. env steps/s without rendering and with 1 and 3 cameras at 96, 128 and 224 px, next to bare `mj_step`
      (same model, same substeps) and bare `mujoco.Renderer` rates;
-  2. scripted-agent success per task over N seeds, for the FR3 expert and the human hand;
+  2. scripted-agent success per task over N seeds, for the FR3 expert and the human hand (and, section
+     `suboptimal`, over 10 seeds with every degradation on);
   3. wall time to record 20 episodes with `ag2manip-record` (3 cameras, 128 px, masks on), per embodiment;
   4. render rate at 128 px of the shipped settings against MuJoCo's defaults (full FR3 meshes, shadows, MSAA);
   5. reading a recording back through LeRobotDataset with each video decoder (torchcodec needs FFmpeg's
@@ -159,11 +160,11 @@ def bench_decode(task: str) -> list[dict]:
     return rows
 
 
-def bench_expert(seeds: int, embodiments: list[str]) -> list[dict]:
+def bench_expert(seeds: int, embodiments: list[str], suboptimal: str | None = None) -> list[dict]:
     rows = []
     for embodiment, task in itertools.product(embodiments, task_names()):
         env = Ag2ManipEnv(task, obs_type="agent_pos", embodiment=embodiment)
-        expert = scripted_agent(env)
+        expert = scripted_agent(env, suboptimal=suboptimal)
         start = time.perf_counter()
         results = [run_expert_episode(env, expert, seed) for seed in range(seeds)]
         rows.append(
@@ -173,6 +174,8 @@ def bench_expert(seeds: int, embodiments: list[str]) -> list[dict]:
                 "seeds": seeds,
                 "successes": sum(r["success"] for r in results),
                 "median_steps": statistics.median(r["steps"] for r in results),
+                "min_steps": min(r["steps"] for r in results),
+                "max_steps": max(r["steps"] for r in results),
                 "wall_s": time.perf_counter() - start,
             }
         )
@@ -222,6 +225,7 @@ def main() -> None:
     sections = {
         "steps": lambda: bench_steps(args.task, args.repeats),
         "expert": lambda: bench_expert(args.seeds, embodiments),
+        "suboptimal": lambda: bench_expert(10, embodiments, suboptimal="all"),
         "record": lambda: [bench_record(args.task, args.record_episodes, e) for e in embodiments],
         "render_settings": lambda: bench_render_settings(args.task, args.repeats),
         "decode": lambda: bench_decode(args.task),
