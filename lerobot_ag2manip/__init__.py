@@ -1,7 +1,8 @@
 """Ag2Manip for LeRobot.
 
 Importing the package registers its gymnasium envs (``Ag2Manip/<Task>-v0``) and its LeRobot plugins
-(``--env.type=ag2manip``, ``--robot.type=franka_fr3``, camera ``type: video_file``). LeRobot imports it on
+(``--env.type=ag2manip``, ``--policy.type=ag2manip_awr``, ``--robot.type=franka_fr3``, camera
+``type: video_file``). LeRobot imports it on
 its own through the ``lerobot_env_ag2manip`` distribution.
 """
 
@@ -11,7 +12,10 @@ import os
 # come before any submodule imports mujoco.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from lerobot_ag2manip import sim  # noqa: E402, F401
+from lerobot_ag2manip import (
+    policies,  # noqa: E402, F401
+    sim,  # noqa: E402, F401
+)
 from lerobot_ag2manip.cameras import video_file  # noqa: E402, F401
 from lerobot_ag2manip.robots import franka_fr3  # noqa: E402, F401
 from lerobot_ag2manip.sim import lerobot_env  # noqa: E402, F401

@@ -1,0 +1,148 @@
+"""Speed of the ag2manip_awr policy next to LeRobot's ACT, in one run on the same dataset and machine:
+
+- training samples/s inside ``lerobot-train`` (LeRobot's own ``smp/s`` log, median over the log windows
+  after the first), for ag2manip_awr (frozen encoder backbone), ag2manip_awr with a trainable ResNet-18,
+  the small ACT of the Table III experiment and ACT at its defaults;
+- ``select_action`` latency on the CPU when a new chunk is predicted (queue emptied before every call):
+  median and p95 over ``--calls`` calls, batch 1.
+
+    MUJOCO_GL=egl python benchmarks/bench_awr.py --dataset=outputs/table3/demos/PushDrawer \
+        --encoder=outputs/table2/encoders/tcn/encoder
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata  # noqa: E402
+from lerobot.policies.act.configuration_act import ACTConfig  # noqa: E402
+from lerobot.policies.factory import make_policy, make_pre_post_processors  # noqa: E402
+
+import lerobot_ag2manip  # noqa: E402, F401
+from lerobot_ag2manip.policies.ag2manip_awr import Ag2ManipAWRConfig  # noqa: E402
+
+BIN = Path(sys.executable).parent
+SMALL_ACT = {
+    "pretrained_backbone_weights": None,
+    "dim_model": 128,
+    "n_heads": 4,
+    "dim_feedforward": 512,
+    "n_encoder_layers": 2,
+    "n_decoder_layers": 1,
+    "chunk_size": 10,
+    "n_action_steps": 5,
+}
+
+
+def variants(encoder: str, cache: str) -> dict[str, tuple[object, list[str]]]:
+    """name -> (policy config for the latency test, lerobot-train flags)."""
+    awr = {"encoder_path": encoder, "progress_cache_dir": cache, "device": "cpu"}
+    small_act_flags = [f"--policy.{k}={'null' if v is None else v}" for k, v in SMALL_ACT.items()]
+    return {
+        "ag2manip_awr (frozen encoder)": (
+            Ag2ManipAWRConfig(**awr),
+            ["--policy.type=ag2manip_awr", f"--policy.encoder_path={encoder}",
+             f"--policy.progress_cache_dir={cache}"],
+        ),
+        "ag2manip_awr (trainable ResNet-18)": (
+            Ag2ManipAWRConfig(**awr, vision_backbone="resnet18", freeze_backbone=False),
+            ["--policy.type=ag2manip_awr", f"--policy.encoder_path={encoder}",
+             f"--policy.progress_cache_dir={cache}", "--policy.vision_backbone=resnet18",
+             "--policy.freeze_backbone=false"],
+        ),
+        "ACT (small, as in Table III)": (
+            ACTConfig(device="cpu", **SMALL_ACT),
+            ["--policy.type=act", *small_act_flags],
+        ),
+        "ACT (defaults)": (
+            ACTConfig(device="cpu", pretrained_backbone_weights=None),
+            ["--policy.type=act", "--policy.pretrained_backbone_weights=null"],
+        ),
+    }  # fmt: skip
+
+
+def train_rate(flags: list[str], dataset: Path, steps: int, batch: int, out: Path) -> float:
+    env = {**os.environ, "WANDB_MODE": "disabled"}
+    proc = subprocess.run(
+        [
+            str(BIN / "lerobot-train"), f"--dataset.repo_id=local/{dataset.name}",
+            f"--dataset.root={dataset}", *flags, "--policy.push_to_hub=false", "--policy.device=cpu",
+            f"--steps={steps}",
+            f"--batch_size={batch}", f"--log_freq={max(steps // 5, 1)}", f"--save_freq={steps}",
+            "--num_workers=2", "--wandb.enable=false", f"--output_dir={out}",
+        ],
+        capture_output=True, text=True, env=env,
+    )  # fmt: skip
+    if proc.returncode != 0:
+        raise RuntimeError(f"lerobot-train failed:\n{proc.stderr[-3000:]}")
+    rates = [float(r) for r in re.findall(r"smp/s:([0-9.]+)", proc.stdout + proc.stderr)]
+    return float(np.median(rates[1:] if len(rates) > 1 else rates))
+
+
+def latency(config, meta, dataset: Path, calls: int) -> tuple[float, float]:
+    policy = make_policy(config, ds_meta=meta)
+    pre, _ = make_pre_post_processors(config, dataset_stats=meta.stats)
+    frame = LeRobotDataset(f"local/{dataset.name}", root=dataset)[0]
+    observation = pre({k: v for k, v in frame.items() if k.startswith("observation.")})
+    policy.eval()
+    times = []
+    with torch.inference_mode():
+        for i in range(calls + 3):
+            policy.reset()  # a new chunk every call: the latency a control loop sees at a chunk boundary
+            start = time.perf_counter()
+            policy.select_action(observation)
+            if i >= 3:  # warm-up
+                times.append(time.perf_counter() - start)
+    ms = 1e3 * np.array(times)
+    return float(np.median(ms)), float(np.percentile(ms, 95))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--dataset", type=Path, required=True)
+    parser.add_argument("--encoder", required=True)
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--batch_size", type=int, default=32)
+    parser.add_argument("--calls", type=int, default=50)
+    parser.add_argument("--only", help="comma-separated substrings of the variant names to run")
+    parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_awr.json"))
+    args = parser.parse_args()
+    torch.set_num_threads(os.cpu_count() or 1)
+    meta = LeRobotDatasetMetadata(f"local/{args.dataset.name}", root=args.dataset)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, (config, flags) in variants(args.encoder, f"{tmp}/cache").items():
+            if args.only and not any(s in name for s in args.only.split(",")):
+                continue
+            median, p95 = latency(config, meta, args.dataset, args.calls)
+            steps = min(args.steps, 20) if "defaults" in name else args.steps  # 3-6 s per step
+            rate = train_rate(flags, args.dataset, steps, args.batch_size, Path(tmp) / name.split()[0])
+            rows.append({"policy": name, "train_samples_per_s": rate, "select_ms_median": median,
+                         "select_ms_p95": p95})  # fmt: skip
+            print(f"{name:40s} train {rate:7.1f} samples/s   select_action {median:6.1f} ms (p95 {p95:.1f})")
+    reference = next((r for r in rows if r["policy"].startswith("ACT (small")), None)
+    if reference:
+        for row in rows:
+            row["train_vs_small_act"] = row["train_samples_per_s"] / reference["train_samples_per_s"]
+            row["select_vs_small_act"] = row["select_ms_median"] / reference["select_ms_median"]
+    args.output.write_text(
+        json.dumps({"dataset": str(args.dataset), "batch_size": args.batch_size, "rows": rows}, indent=2)
+    )
+
+
+if __name__ == "__main__":
+    main()

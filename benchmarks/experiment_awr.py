@@ -1,0 +1,223 @@
+"""The Table III analog: few-shot imitation from 20 mixed-quality demonstrations per task, trained with
+``lerobot-train`` and evaluated with ``lerobot-eval`` (LeRobot's own commands, run as subprocesses).
+
+Variants (same data, same seeds):
+  a  ag2manip_awr, weights from our agent-agnostic encoder (TCN on masked+inpainted hand videos), progress
+     on the agent-agnostic copy of the demonstrations, toward the task's agent-free goal image
+  b  the same network with uniform weights (plain BC)
+  c  ag2manip_awr, weights from the R3M-style encoder (the same TCN on raw hand videos), progress on the
+     raw demonstrations toward the goal image with the robot in it
+  d  LeRobot's ACT (small, from scratch), the peer a user would pick
+  e  ACT with our agent-agnostic progress through LeRobot's RA-BC weighting (``ag2manip_act``: in-tree ACT
+     with per-sample losses, which RA-BC needs)
+
+Stages skip work whose output exists (record, mask, RA-BC export, each train and eval), so an interrupted
+run continues. The encoders come from ``benchmarks/experiment_progress.py``.
+
+    MUJOCO_GL=egl python benchmarks/experiment_awr.py --work_dir=outputs/table3 \
+        --encoders_dir=outputs/table2/encoders --variants=a,b,c,d,e
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+BIN = Path(sys.executable).parent
+VARIANTS = {
+    "a": "ag2manip_awr (ours)",
+    "b": "plain BC (same network)",
+    "c": "ag2manip_awr, R3M-style weights",
+    "d": "ACT",
+    "e": "ACT + RA-BC (our progress)",
+}
+
+
+def run(cmd: list[str], log: Path) -> float:
+    start = time.perf_counter()
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
+    with open(log, "w") as out:
+        proc = subprocess.run([str(BIN / cmd[0]), *cmd[1:]], stdout=out, stderr=subprocess.STDOUT, env=env)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{cmd[0]} failed (exit {proc.returncode}); see {log}")
+    return time.perf_counter() - start
+
+
+def policy_flags(variant: str, task: str, work: Path, encoders: Path, args) -> list[str]:
+    demos, agnostic = work / "demos" / task, work / "agnostic" / task
+    awr = [
+        "--policy.type=ag2manip_awr",
+        f"--policy.backbone_path={encoders / 'tcn' / 'encoder'}",
+        f"--policy.chunk_size={args.chunk}",
+        f"--policy.n_action_steps={args.n_action_steps}",
+        f"--policy.progress_cache_dir={work / 'progress_cache'}",
+        f"--policy.awr_temperature={args.tau}",
+        f"--policy.optimizer_lr={args.lr}",
+    ]
+    act = [
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.dim_model=128",
+        "--policy.n_heads=4",
+        "--policy.dim_feedforward=512",
+        "--policy.n_encoder_layers=2",
+        "--policy.n_decoder_layers=1",
+        f"--policy.chunk_size={args.chunk}",
+        f"--policy.n_action_steps={args.n_action_steps}",
+        "--policy.optimizer_lr=1e-4",
+        "--policy.optimizer_lr_backbone=1e-4",
+    ]
+    if variant == "a":
+        return [
+            *awr,
+            f"--policy.encoder_path={encoders / 'tcn' / 'encoder'}",
+            f"--policy.progress_root={agnostic}",
+            f"--policy.goal_image={demos / 'goal_images' / 'front_agent_hidden.png'}",
+        ]
+    if variant == "b":
+        return [*awr, "--policy.weighting=uniform"]
+    if variant == "c":
+        return [
+            *awr,
+            f"--policy.encoder_path={encoders / 'r3m' / 'encoder'}",
+            f"--policy.goal_image={demos / 'goal_images' / 'front_agent.png'}",
+        ]
+    if variant == "d":
+        return ["--policy.type=act", *act]
+    if variant == "e":
+        return [
+            "--policy.type=ag2manip_act",
+            *act,
+            "--sample_weighting.type=rabc",
+            f"--sample_weighting.progress_path={work / 'rabc' / task / 'sarm_progress.parquet'}",
+        ]
+    raise ValueError(f"unknown variant {variant!r}: expected one of {sorted(VARIANTS)}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--work_dir", type=Path, default=Path("outputs/table3"))
+    parser.add_argument("--encoders_dir", type=Path, default=Path("outputs/table2/encoders"))
+    parser.add_argument("--tasks", default="PushDrawer,CloseCabinet,PickBag,MoveBasket")
+    parser.add_argument("--variants", default="a,b,c,d,e")
+    parser.add_argument("--episodes", type=int, default=20, help="demonstrations per task")
+    parser.add_argument("--suboptimal_fraction", type=float, default=0.5)
+    parser.add_argument("--px", type=int, default=96)
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--batch_size", type=int, default=32)
+    parser.add_argument("--chunk", type=int, default=10)
+    parser.add_argument("--n_action_steps", type=int, default=5)
+    parser.add_argument("--tau", type=float, default=30.0)
+    parser.add_argument("--lr", type=float, default=1e-3, help="ag2manip_awr's learning rate")
+    parser.add_argument("--eval_episodes", type=int, default=50)
+    parser.add_argument("--eval_batch", type=int, default=10)
+    parser.add_argument("--eval_seed", type=int, default=100_000, help="disjoint from the demos' seeds")
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--results", type=Path, default=Path(__file__).with_name("results_table3.json"))
+    args = parser.parse_args()
+    work, encoders = args.work_dir, args.encoders_dir
+    tasks, variants = args.tasks.split(","), args.variants.split(",")
+    logs = work / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    results = json.loads(args.results.read_text()) if args.results.is_file() else {"runs": {}}
+    results["settings"] = {k: str(v) for k, v in vars(args).items()}
+
+    px = str(args.px)
+    for task in tasks:
+        demos = work / "demos" / task
+        if not (demos / "meta" / "info.json").is_file():
+            print(f"[run ] record {task}", flush=True)
+            run(
+                [
+                    "ag2manip-record", f"--task={task}", f"--episodes={args.episodes}",
+                    f"--output_dir={demos}", "--cameras=front", f"--image_height={px}", f"--image_width={px}",
+                    "--suboptimal=all",
+                    f"--suboptimal_fraction={args.suboptimal_fraction}", f"--seed={args.seed}",
+                ],
+                logs / f"record_{task}.log",
+            )  # fmt: skip
+        if not (work / "agnostic" / task / "meta" / "info.json").is_file():
+            print(f"[run ] mask {task}", flush=True)
+            run(
+                ["ag2manip-mask", f"--input_root={demos}", f"--output_dir={work / 'agnostic' / task}"],
+                logs / f"mask_{task}.log",
+            )
+        rabc = work / "rabc" / task / "sarm_progress.parquet"
+        if "e" in variants and not rabc.is_file():
+            print(f"[run ] RA-BC progress export {task}", flush=True)
+            run(
+                [
+                    "ag2manip-annotate", f"--dataset_root={work / 'agnostic' / task}",
+                    f"--encoder_path={encoders / 'tcn' / 'encoder'}", "--camera=front",
+                    f"--goal_image={demos / 'goal_images' / 'front_agent_hidden.png'}", f"--output={rabc}",
+                ],
+                logs / f"annotate_{task}.log",
+            )  # fmt: skip
+
+        for variant in variants:
+            name = f"{task}/{variant}"
+            out = work / "runs" / task / variant
+            if name in results["runs"] and (out / "eval" / "eval_info.json").is_file():
+                print(f"[skip] {name}")
+                continue
+            print(f"[run ] train {name}", flush=True)
+            if (out / "train").exists():
+                subprocess.run(["rm", "-rf", str(out / "train")], check=True)
+            out.mkdir(parents=True, exist_ok=True)
+            train_s = run(
+                [
+                    "lerobot-train", f"--dataset.repo_id=local/{task}", f"--dataset.root={demos}",
+                    *policy_flags(variant, task, work, encoders, args), "--policy.push_to_hub=false",
+                    "--policy.device=cpu", f"--steps={args.steps}", f"--batch_size={args.batch_size}",
+                    f"--save_freq={args.steps}", "--log_freq=100", "--num_workers=2", f"--seed={args.seed}",
+                    "--wandb.enable=false", f"--output_dir={out / 'train'}",
+                ],
+                logs / f"train_{task}_{variant}.log",
+            )  # fmt: skip
+            print(f"[run ] eval {name}", flush=True)
+            checkpoint = out / "train" / "checkpoints" / "last" / "pretrained_model"
+            eval_s = run(
+                [
+                    "lerobot-eval", f"--policy.path={checkpoint}",
+                    "--env.type=ag2manip", f"--env.task={task}", "--env.camera=front",
+                    f"--env.observation_height={px}", f"--env.observation_width={px}",
+                    f"--eval.n_episodes={args.eval_episodes}", f"--eval.batch_size={args.eval_batch}",
+                    f"--seed={args.eval_seed}", "--policy.device=cpu", f"--output_dir={out / 'eval'}",
+                ],
+                logs / f"eval_{task}_{variant}.log",
+            )  # fmt: skip
+            info = json.loads((out / "eval" / "eval_info.json").read_text())["overall"]
+            results["runs"][name] = {
+                "task": task,
+                "variant": variant,
+                "label": VARIANTS[variant],
+                "success": info["pc_success"],
+                "n_episodes": info["n_episodes"],
+                "train_s": round(train_s, 1),
+                "eval_s": round(eval_s, 1),
+            }
+            print(f"       {name}: {info['pc_success']:.0f} % success ({train_s:.0f} s train)", flush=True)
+            args.results.write_text(json.dumps(results, indent=2))
+    print(format_table(results, tasks))
+
+
+def format_table(results: dict, tasks: list[str]) -> str:
+    runs = results["runs"]
+    present = [v for v in VARIANTS if any(f"{t}/{v}" in runs for t in tasks)]
+    lines = ["| variant | " + " | ".join(tasks) + " | mean |", "|---" * (len(tasks) + 2) + "|"]
+    for v in present:
+        cells = [runs.get(f"{t}/{v}", {}).get("success") for t in tasks]
+        done = [c for c in cells if c is not None]
+        mean = f"{sum(done) / len(done):.0f} %" if done else "—"
+        shown = " | ".join("—" if c is None else f"{c:.0f} %" for c in cells)
+        lines.append(f"| ({v}) {VARIANTS[v]} | {shown} | {mean} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()

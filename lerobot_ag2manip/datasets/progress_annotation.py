@@ -1,0 +1,189 @@
+"""Per-frame progress toward the goal in the agent-agnostic embedding, for every frame of a LeRobotDataset.
+
+progress_t = (S(z_t, z_g) - S(z_0, z_g)) / |S(z_0, z_g)|: 0 at the episode's first frame, 1 at the goal
+(for the negative-L2 similarity), negative when the scene moves away from it. The goal is the episode's
+last frame or one task goal image. Being normalised per episode, it is comparable across encoders, which
+the raw similarity is not.
+
+One table serves two consumers:
+- the ``ag2manip_awr`` policy's advantage weights (it reads the table through ``cached_progress``);
+- LeRobot's RA-BC sample weighting, which reads ``sarm_progress.parquet`` keyed by the global frame
+  ``index`` (columns ``progress_sparse`` / ``progress_dense``): ``lerobot-train --sample_weighting.type=rabc``
+  finds it at the dataset root by default.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from PIL import Image
+
+from lerobot_ag2manip.encoder.data import camera_keys, load_clips, resize_frames
+from lerobot_ag2manip.encoder.modeling_encoder import WEIGHTS_NAME, AgentAgnosticEncoder
+from lerobot_ag2manip.encoder.objectives import progress_fraction, similarity
+
+RABC_FILE = "sarm_progress.parquet"  # the name lerobot-train's RA-BC weighter looks for at the dataset root
+COLUMNS = [
+    "index",
+    "episode_index",
+    "frame_index",
+    "similarity",
+    "progress",
+    "progress_sparse",
+    "progress_dense",
+]
+
+
+def read_goal_image(path: str | Path, expected_shape: tuple[int, int, int]) -> np.ndarray:
+    """A goal image file as (H, W, 3) uint8; refuses one whose size differs from the dataset's camera."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"goal image {path} does not exist")
+    image = np.array(Image.open(path).convert("RGB"))
+    if image.shape != tuple(expected_shape):
+        raise ValueError(
+            f"goal image {path} is {image.shape[1]}x{image.shape[0]} px: expected the dataset camera's "
+            f"{expected_shape[1]}x{expected_shape[0]} (render or crop it at the recording's size)"
+        )
+    return image
+
+
+def camera_shape(root: Path, camera: str) -> tuple[str, tuple[int, int, int]]:
+    info = json.loads((root / "meta" / "info.json").read_text())
+    (key,) = camera_keys(info, camera, root)
+    return key, tuple(info["features"][key]["shape"])
+
+
+def annotate_progress(
+    root: str | Path,
+    encoder: AgentAgnosticEncoder,
+    camera: str,
+    goal_image: str | Path | None = None,
+    show_progress: bool = True,
+) -> pd.DataFrame:
+    """One row per frame of the dataset at ``root`` (columns ``COLUMNS``), from the frames of ``camera``."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    root = Path(root)
+    if not (root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(f"dataset {root} is not a LeRobotDataset (no meta/info.json)")
+    key, shape = camera_shape(root, camera)
+    size = encoder.config.image_size
+    z_goal_image = None
+    if goal_image is not None:
+        z_goal_image = encoder.embed(resize_frames(read_goal_image(goal_image, shape)[None], size))[0]
+    meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
+    clips, _ = load_clips([root], key, size, min_frames=1, progress=show_progress)
+    tables = []
+    for clip in clips:
+        z = encoder.embed(clip.frames)  # (T, K)
+        z_goal = z[-1] if z_goal_image is None else z_goal_image
+        try:
+            progress = progress_fraction(z, z[:1], z_goal[None], encoder.config.similarity)
+        except ValueError as error:
+            raise ValueError(f"dataset {root}, episode {clip.episode}: {error}") from None
+        start = int(meta.episodes[clip.episode]["dataset_from_index"])
+        frames = np.arange(len(z))
+        tables.append(
+            pd.DataFrame(
+                {
+                    "index": start + frames,
+                    "episode_index": clip.episode,
+                    "frame_index": frames,
+                    "similarity": similarity(z, z_goal[None], encoder.config.similarity).numpy(),
+                    "progress": progress.numpy(),
+                }
+            )
+        )
+    table = pd.concat(tables, ignore_index=True)
+    table["progress_sparse"] = table["progress"]
+    table["progress_dense"] = table["progress"]
+    return table[COLUMNS]
+
+
+def progress_advantage(table: pd.DataFrame, horizon: int) -> pd.DataFrame:
+    """Adds ``advantage`` = progress[t + horizon] - progress[t] within each episode (the future index is
+    clamped to the episode's last frame, as LeRobot's RA-BC does). Refuses episodes shorter than
+    ``horizon`` frames, whose every advantage would be truncated."""
+    out = []
+    for episode, frames in table.sort_values("index").groupby("episode_index", sort=True):
+        if len(frames) < horizon:
+            raise ValueError(
+                f"episode {episode} has {len(frames)} frames: shorter than the advantage horizon "
+                f"k = {horizon} (the policy's chunk_size); drop it or use a shorter chunk"
+            )
+        p = frames["progress"].to_numpy()
+        future = np.minimum(np.arange(len(p)) + horizon, len(p) - 1)
+        out.append(frames.assign(advantage=p[future] - p))
+    return pd.concat(out, ignore_index=True)
+
+
+def write_parquet(table: pd.DataFrame, path: str | Path) -> Path:
+    """Atomic: a reader never sees a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    table.to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+    return path
+
+
+def dataset_fingerprint(root: Path) -> str:
+    """Changes whenever the dataset's episodes, frames or videos change: the metadata and frame tables are
+    hashed; videos by name and size (hashing gigabytes of video on every start-up would cost more than the
+    annotation)."""
+    digest = hashlib.sha256()
+    for pattern in ("meta/info.json", "meta/episodes/**/*.parquet", "data/**/*.parquet"):
+        for file in sorted(root.glob(pattern)):
+            digest.update(str(file.relative_to(root)).encode())
+            digest.update(file.read_bytes())
+    for file in sorted(root.glob("videos/**/*.mp4")):
+        digest.update(f"{file.relative_to(root)}:{file.stat().st_size}".encode())
+    return digest.hexdigest()
+
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("AG2MANIP_CACHE", Path.home() / ".cache" / "lerobot_ag2manip")) / "progress"
+
+
+def cached_progress(
+    root: str | Path,
+    encoder_path: str | Path,
+    camera: str,
+    goal_image: str | Path | None = None,
+    cache_dir: str | Path | None = None,
+    device: str = "cpu",
+) -> tuple[pd.DataFrame, Path]:
+    """``annotate_progress`` computed once per (dataset content, encoder weights, camera, goal image) and
+    kept in ``cache_dir``: a changed dataset or encoder gets a new key, so a stale table is never read."""
+    from lerobot_ag2manip.datasets.inpaint import file_sha256
+
+    root, encoder_dir = Path(root), Path(encoder_path)
+    if not (encoder_dir / WEIGHTS_NAME).is_file():
+        raise FileNotFoundError(
+            f"encoder_path {encoder_dir} is not a saved encoder (no {WEIGHTS_NAME}; expected the "
+            "'encoder' folder written by ag2manip-pretrain)"
+        )
+    if not (root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(f"dataset {root} is not a LeRobotDataset (no meta/info.json)")
+    key = {
+        "dataset": dataset_fingerprint(root),
+        "encoder": file_sha256(encoder_dir / WEIGHTS_NAME),
+        "encoder_config": (encoder_dir / "config.json").read_text(),
+        "camera": camera,
+        "goal": None if goal_image is None else file_sha256(goal_image),
+    }
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:24]
+    path = Path(cache_dir or default_cache_dir()) / f"{root.name}-{digest}.parquet"
+    if path.is_file():
+        return pd.read_parquet(path), path
+    encoder = AgentAgnosticEncoder.from_pretrained(encoder_dir, device=device)
+    with torch.inference_mode():
+        table = annotate_progress(root, encoder, camera, goal_image)
+    return table, write_parquet(table, path)

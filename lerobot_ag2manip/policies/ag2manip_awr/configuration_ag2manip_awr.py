@@ -1,0 +1,174 @@
+"""Configuration of ``ag2manip_awr``: action-chunk regression weighted by agent-agnostic progress."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamWConfig
+
+BACKBONES = ("encoder", "resnet18")
+WEIGHTINGS = ("awr", "uniform")
+ACTION_LIMITS = ("fr3", "none")
+
+
+@PreTrainedConfig.register_subclass("ag2manip_awr")
+@dataclass
+class Ag2ManipAWRConfig(PreTrainedConfig):
+    """Few-shot imitation with advantage-weighted regression on agent-agnostic progress (paper Sec. IV-D).
+
+    Each training sample (an observation and the next ``chunk_size`` actions) is weighted by
+    w_t = min(exp(awr_temperature * (p_{t+k} - p_t)), awr_max_weight), with k = ``chunk_size`` and p the
+    per-episode progress toward the goal in the frozen encoder's embedding (see
+    ``lerobot_ag2manip.datasets.progress_annotation``); the loss is normalised by the batch's weights.
+    The progress table is computed once per dataset and encoder and cached.
+
+    Inputs: every image feature of the dataset (a shared backbone per camera) and ``observation.state``.
+    Output: a chunk of ``chunk_size`` actions, of which ``n_action_steps`` are executed from a queue.
+
+    Attributes:
+        n_obs_steps: observation steps per sample (1: the current frame).
+        chunk_size: actions predicted per call; also the advantage horizon k.
+        n_action_steps: actions executed from each predicted chunk before the policy is queried again.
+        normalization_mapping: per feature type; images are left in [0, 1] (the backbones normalise them).
+        vision_backbone: ``encoder`` (the agent-agnostic encoder's trunk and head, from ``backbone_path``
+            or else ``encoder_path``) or ``resnet18`` (a torchvision ResNet-18 trained from scratch).
+        backbone_path: a saved encoder for the ``encoder`` backbone, when it should differ from the one
+            that gives the weights.
+        freeze_backbone: keep the backbone's weights (and batch-norm statistics) fixed.
+        image_size: input size of the ``resnet18`` backbone (the ``encoder`` backbone uses its own).
+        image_feature_dim: each camera's features are projected to this size.
+        hidden_dim, n_layers: the MLP from [image features, state] to the action chunk.
+        dropout: in the MLP.
+        weighting: ``awr`` (progress-weighted) or ``uniform`` (plain behaviour cloning, the baseline).
+        encoder_path: the saved encoder (an ``ag2manip-pretrain`` ``encoder`` folder) whose embeddings give
+            the progress; needed for ``awr`` and for the ``encoder`` backbone.
+        progress_camera: the image feature the progress is computed on (default: the first image feature).
+        goal_image: a task goal image (PNG/JPG at the camera's size) instead of each episode's last frame.
+        progress_root: a dataset with the same episodes whose frames the progress is computed on, e.g.
+            the agent-agnostic copy written by ``ag2manip-mask`` (default: the training dataset).
+        progress_cache_dir: where progress tables are cached (default ``$AG2MANIP_CACHE/progress`` or
+            ``~/.cache/lerobot_ag2manip/progress``).
+        awr_temperature: tau, the inverse temperature of the advantage weights.
+        awr_max_weight: w_max, the clip on the weights.
+        action_limits: ``fr3`` clamps the postprocessed actions to the Franka FR3's joint limits and
+            gripper width (the policy drives a real arm); ``none`` leaves them as predicted.
+        encoder_config: the backbone encoder's architecture, filled in when the policy is first built, so
+            that a checkpoint loads without the encoder folder.
+        optimizer_lr, optimizer_weight_decay: AdamW.
+    """
+
+    n_obs_steps: int = 1
+    chunk_size: int = 10
+    n_action_steps: int = 5
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
+
+    vision_backbone: str = "encoder"
+    backbone_path: str | None = None
+    freeze_backbone: bool = True
+    image_size: int = 96
+    image_feature_dim: int = 256
+    hidden_dim: int = 512
+    n_layers: int = 3
+    dropout: float = 0.1
+
+    weighting: str = "awr"
+    encoder_path: str | None = None
+    progress_camera: str | None = None
+    goal_image: str | None = None
+    progress_root: str | None = None
+    progress_cache_dir: str | None = None
+    awr_temperature: float = 30.0
+    awr_max_weight: float = 20.0
+
+    action_limits: str = "fr3"
+    encoder_config: dict | None = None
+
+    optimizer_lr: float = 3e-4
+    optimizer_weight_decay: float = 1e-4
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.n_obs_steps != 1:
+            raise ValueError(f"n_obs_steps={self.n_obs_steps}: only the current observation (1) is supported")
+        if self.chunk_size < 1:
+            raise ValueError(f"chunk_size={self.chunk_size}: expected at least 1")
+        if not 1 <= self.n_action_steps <= self.chunk_size:
+            raise ValueError(
+                f"n_action_steps={self.n_action_steps}: expected between 1 and chunk_size={self.chunk_size}"
+            )
+        choices = {
+            "vision_backbone": BACKBONES,
+            "weighting": WEIGHTINGS,
+            "action_limits": ACTION_LIMITS,
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r}: expected one of {allowed}")
+        needs_encoder = self.weighting == "awr" or (
+            self.vision_backbone == "encoder" and self.backbone_path is None
+        )
+        # A loaded checkpoint carries encoder_config and its weights, and needs no encoder folder.
+        if needs_encoder and self.encoder_path is None and self.encoder_config is None:
+            raise ValueError(
+                f"encoder_path is required with weighting={self.weighting!r} and "
+                f"vision_backbone={self.vision_backbone!r}: pass --policy.encoder_path=DIR (a saved encoder)"
+            )
+        if self.awr_temperature < 0 or self.awr_max_weight <= 0:
+            raise ValueError(
+                f"awr_temperature={self.awr_temperature}, awr_max_weight={self.awr_max_weight}: expected "
+                "tau >= 0 and w_max > 0"
+            )
+        if not 32 <= self.image_size <= 1024:
+            raise ValueError(f"image_size={self.image_size}: expected 32 to 1024 px")
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay)
+
+    def get_scheduler_preset(self) -> None:
+        return None
+
+    def validate_features(self) -> None:
+        if not self.image_features:
+            raise ValueError("ag2manip_awr needs at least one image feature (observation.images.<camera>)")
+        if self.robot_state_feature is None:
+            raise ValueError("ag2manip_awr needs observation.state among the input features")
+        if self.progress_camera is not None and self.progress_key not in self.image_features:
+            raise ValueError(
+                f"progress_camera={self.progress_camera!r}: the dataset has no image feature "
+                f"{self.progress_key!r}; it has {list(self.image_features)}"
+            )
+        if self.action_feature is None:
+            raise ValueError("ag2manip_awr needs an 'action' output feature")
+        if self.action_limits == "fr3" and self.action_feature.shape != (8,):
+            raise ValueError(
+                f"action_limits='fr3' expects 8 actions (fr3_joint1..7.pos, gripper.pos), the dataset has "
+                f"{self.action_feature.shape}; pass --policy.action_limits=none for another robot"
+            )
+
+    @property
+    def progress_key(self) -> str:
+        if self.progress_camera is None:
+            return next(iter(self.image_features))
+        if self.progress_camera.startswith("observation.images."):
+            return self.progress_camera
+        return f"observation.images.{self.progress_camera}"
+
+    @property
+    def observation_delta_indices(self) -> None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        return list(range(self.chunk_size))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

@@ -1,0 +1,245 @@
+"""``ag2manip_awr``: an action-chunk regressor whose training samples are weighted by how much they move the
+scene toward the goal in the agent-agnostic embedding (advantage-weighted regression, paper Sec. IV-D).
+
+Network: each camera image -> shared backbone -> Linear(image_feature_dim); concatenated with the
+normalised state -> MLP -> chunk_size x action_dim normalised actions.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812
+import torchvision
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
+
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+from lerobot_ag2manip.encoder.modeling_encoder import IMAGENET_MEAN, IMAGENET_STD, AgentAgnosticEncoder
+from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import Ag2ManipAWRConfig
+
+logger = logging.getLogger(__name__)
+
+
+class ResNet18Backbone(nn.Module):
+    """torchvision ResNet-18 from scratch, global-pooled: (B, 3, S, S) in [0, 1] -> (B, 512)."""
+
+    def __init__(self, image_size: int):
+        super().__init__()
+        trunk = torchvision.models.resnet18(weights=None)
+        trunk.fc = nn.Identity()
+        self.trunk = trunk
+        self.image_size = image_size
+        self.out_dim = 512
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, images: Tensor) -> Tensor:
+        return self.trunk((images - self.mean) / self.std)
+
+
+class EncoderBackbone(nn.Module):
+    """The agent-agnostic encoder: (B, 3, S, S) in [0, 1] -> (B, K) embeddings."""
+
+    def __init__(self, encoder: AgentAgnosticEncoder):
+        super().__init__()
+        self.encoder = encoder
+        self.image_size = encoder.config.image_size
+        self.out_dim = encoder.config.embedding_dim
+
+    def forward(self, images: Tensor) -> Tensor:
+        return self.encoder(images)
+
+
+def build_backbone(config: Ag2ManipAWRConfig) -> nn.Module:
+    if config.vision_backbone == "resnet18":
+        return ResNet18Backbone(config.image_size)
+    if config.encoder_config is not None:  # a checkpoint: the weights come with the policy's
+        return EncoderBackbone(AgentAgnosticEncoder(EncoderConfig.from_dict(config.encoder_config)))
+    path = config.backbone_path or config.encoder_path
+    encoder = load_saved_encoder(path, "backbone_path" if config.backbone_path else "encoder_path")
+    config.encoder_config = encoder.config.to_dict()
+    return EncoderBackbone(encoder)
+
+
+def load_saved_encoder(path: str, flag: str) -> AgentAgnosticEncoder:
+    try:
+        return AgentAgnosticEncoder.from_pretrained(path)
+    except (OSError, ValueError) as error:
+        raise ValueError(f"policy.{flag}={path!r} does not load as an encoder: {error}") from None
+
+
+def awr_weights(advantage: np.ndarray, temperature: float, max_weight: float) -> np.ndarray:
+    """w = min(exp(tau * A), w_max)."""
+    return np.minimum(np.exp(temperature * advantage), max_weight).astype(np.float32)
+
+
+class Ag2ManipAWRPolicy(PreTrainedPolicy):
+    """Progress-weighted action-chunk regression (see ``Ag2ManipAWRConfig``)."""
+
+    config_class = Ag2ManipAWRConfig
+    name = "ag2manip_awr"
+
+    def __init__(self, config: Ag2ManipAWRConfig, dataset_meta=None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.image_keys = list(config.image_features)
+        self.backbone = build_backbone(config)
+        if config.freeze_backbone:
+            self.backbone.requires_grad_(False)
+        self.image_proj = nn.Linear(self.backbone.out_dim, config.image_feature_dim)
+        state_dim = config.robot_state_feature.shape[0]
+        self.action_dim = config.action_feature.shape[0]
+        layers, width = [], len(self.image_keys) * config.image_feature_dim + state_dim
+        for _ in range(config.n_layers):
+            layers += [nn.Linear(width, config.hidden_dim), nn.GELU(), nn.Dropout(config.dropout)]
+            width = config.hidden_dim
+        layers.append(nn.Linear(width, config.chunk_size * self.action_dim))
+        self.head = nn.Sequential(*layers)
+        # Per-sample weights by global frame index; built for training only, never saved with the weights.
+        self.sample_weights: Tensor | None = None
+        if dataset_meta is not None:
+            self.check_dataset(dataset_meta)
+            if config.weighting == "awr":
+                self.sample_weights = self.build_sample_weights(dataset_meta)
+        self.reset()
+
+    # -- set-up -----------------------------------------------------------------------------------------
+
+    def check_dataset(self, dataset_meta) -> None:
+        """Fail at start-up, not mid-training: image sizes the backbone cannot take, short episodes."""
+        pinned = getattr(getattr(self.backbone, "encoder", None), "config", None)
+        for key in self.image_keys:
+            shape = tuple(dataset_meta.features[key]["shape"])  # (H, W, 3)
+            if pinned is not None and pinned.pin_size and shape[:2] != (pinned.image_size,) * 2:
+                raise ValueError(
+                    f"{key} is {shape[1]}x{shape[0]} px but the encoder is pinned to "
+                    f"{pinned.image_size}x{pinned.image_size}: record at that size or use an unpinned encoder"
+                )
+        lengths = np.asarray(dataset_meta.episodes["length"])
+        short = np.flatnonzero(lengths < self.config.chunk_size)
+        if self.config.weighting == "awr" and len(short):
+            raise ValueError(
+                f"episodes {short.tolist()} have fewer frames ({lengths[short].tolist()}) than the advantage "
+                f"horizon k = chunk_size = {self.config.chunk_size}"
+            )
+
+    def build_sample_weights(self, dataset_meta) -> Tensor:
+        from lerobot_ag2manip.datasets.progress_annotation import cached_progress, progress_advantage
+
+        config = self.config
+        root = Path(config.progress_root or dataset_meta.root)
+        if config.progress_root is not None:
+            check_same_episodes(Path(dataset_meta.root), root)
+        camera = config.progress_key
+        table, path = cached_progress(
+            root, config.encoder_path, camera, config.goal_image, config.progress_cache_dir
+        )
+        table = progress_advantage(table, config.chunk_size)
+        weights = awr_weights(table["advantage"].to_numpy(), config.awr_temperature, config.awr_max_weight)
+        lookup = torch.ones(int(table["index"].max()) + 1)
+        lookup[torch.as_tensor(table["index"].to_numpy())] = torch.as_tensor(weights)
+        logger.info(
+            "AWR weights from %s: median %.3f, min %.3f, max %.3f, %.1f %% clipped at w_max",
+            path,
+            np.median(weights),
+            weights.min(),
+            weights.max(),
+            100 * np.mean(weights >= config.awr_max_weight),
+        )
+        return lookup
+
+    def get_optim_params(self) -> list[nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if self.config.freeze_backbone:
+            self.backbone.eval()  # frozen means frozen batch-norm statistics too
+        return self
+
+    def reset(self):
+        self._action_queue: deque[Tensor] = deque([], maxlen=self.config.n_action_steps)
+
+    # -- network ----------------------------------------------------------------------------------------
+
+    def predict_normalized_chunk(self, batch: dict[str, Tensor]) -> Tensor:
+        """batch: images (B, 3, H, W) in [0, 1], state (B, S) normalised -> (B, chunk_size, action_dim)."""
+        size = self.backbone.image_size
+        features = []
+        for key in self.image_keys:
+            images = batch[key]
+            if images.ndim == 5:  # (B, n_obs_steps = 1, 3, H, W)
+                images = images[:, -1]
+            if images.shape[-2:] != (size, size):
+                images = F.interpolate(images, size=(size, size), mode="bilinear", antialias=True)
+            features.append(self.image_proj(self.backbone(images)))  # (B, image_feature_dim)
+        state = batch[OBS_STATE]
+        if state.ndim == 3:
+            state = state[:, -1]
+        out = self.head(torch.cat([*features, state], dim=-1))  # (B, chunk_size * action_dim)
+        return out.view(-1, self.config.chunk_size, self.action_dim)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        self.eval()
+        return self.predict_normalized_chunk(batch)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """One action (B, action_dim) per call; a new chunk is predicted when the queue runs out."""
+        self.eval()
+        if not self._action_queue:
+            chunk = self.predict_normalized_chunk(batch)[:, : self.config.n_action_steps]
+            self._action_queue.extend(chunk.transpose(0, 1))  # n_action_steps x (B, action_dim)
+        return self._action_queue.popleft()
+
+    def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
+        """L1 regression of the action chunk, masked where the chunk runs past the episode's end.
+
+        ``reduction="mean"``: the AWR-weighted mean, sum(w_i l_i) / sum(w_i) (uniform weights for plain BC
+        or when the batch carries no ``index``). ``reduction="none"``: the unweighted per-sample losses
+        (B,), so that an external weighting (``lerobot-train --sample_weighting``) replaces the AWR weights
+        rather than compounding them."""
+        if reduction not in ("mean", "none"):
+            raise ValueError(f"reduction={reduction!r}: expected 'mean' or 'none'")
+        predicted = self.predict_normalized_chunk(batch)
+        error = F.l1_loss(predicted, batch[ACTION], reduction="none")  # (B, chunk_size, action_dim)
+        valid = (
+            ~batch["action_is_pad"]
+            if "action_is_pad" in batch
+            else torch.ones_like(error[..., 0], dtype=bool)
+        )
+        per_sample = (error * valid.unsqueeze(-1)).sum((1, 2)) / (valid.sum(1) * self.action_dim).clamp_min(1)
+        if reduction == "none":
+            return per_sample, {"l1_loss": per_sample.mean().item()}
+        weights = self.batch_weights(batch, per_sample)
+        loss = (weights * per_sample).sum() / weights.sum()
+        return loss, {"l1_loss": per_sample.mean().item(), "awr_weight_mean": weights.mean().item()}
+
+    def batch_weights(self, batch: dict[str, Tensor], per_sample: Tensor) -> Tensor:
+        if self.sample_weights is None or "index" not in batch:
+            return torch.ones_like(per_sample)
+        index = batch["index"].long().cpu()
+        return self.sample_weights[index].to(per_sample.device, per_sample.dtype)
+
+
+def check_same_episodes(dataset_root: Path, progress_root: Path) -> None:
+    """The progress dataset must index the same frames as the training dataset."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    if not (progress_root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(f"policy.progress_root={progress_root} is not a LeRobotDataset")
+    ours = LeRobotDatasetMetadata(f"local/{dataset_root.name}", root=dataset_root).episodes["length"]
+    theirs = LeRobotDatasetMetadata(f"local/{progress_root.name}", root=progress_root).episodes["length"]
+    if list(ours) != list(theirs):
+        raise ValueError(
+            f"policy.progress_root={progress_root} does not have the training dataset's episodes "
+            f"(episode lengths {list(theirs)[:5]}... vs {list(ours)[:5]}...)"
+        )

@@ -1,0 +1,275 @@
+"""The ag2manip_awr policy (and ag2manip_act, ACT with per-sample losses for RA-BC) on real recordings."""
+
+import json
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from cli import run_cli
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+from lerobot.policies.factory import make_policy, make_pre_post_processors
+from PIL import Image
+
+from lerobot_ag2manip.datasets.progress_annotation import (
+    RABC_FILE,
+    annotate_progress,
+    cached_progress,
+    progress_advantage,
+)
+from lerobot_ag2manip.datasets.recorder import record
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+from lerobot_ag2manip.encoder.data import load_clips
+from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
+from lerobot_ag2manip.encoder.objectives import progress_fraction
+from lerobot_ag2manip.policies.ag2manip_act import Ag2ManipACTConfig
+from lerobot_ag2manip.policies.ag2manip_awr import Ag2ManipAWRConfig
+from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import awr_weights
+from lerobot_ag2manip.policies.ag2manip_awr.processor_ag2manip_awr import fr3_action_limits
+
+CHUNK = 8
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    """Two real PushDrawer expert episodes (64 px, front camera) and a saved small encoder."""
+    root = tmp_path_factory.mktemp("awr")
+    record("PushDrawer", 2, root / "data", cameras="front", image_height=64, image_width=64, progress=False)
+    random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0).save_pretrained(root / "encoder")
+    yield root
+    shutil.rmtree(root)
+
+
+def make_config(demos, **overrides) -> Ag2ManipAWRConfig:
+    fields = {
+        "encoder_path": str(demos / "encoder"),
+        "chunk_size": CHUNK,
+        "n_action_steps": 4,
+        "hidden_dim": 64,
+        "image_feature_dim": 32,
+        "device": "cpu",
+        "progress_cache_dir": str(demos / "cache"),
+    }
+    return Ag2ManipAWRConfig(**{**fields, **overrides})
+
+
+def training_batch(demos, meta, preprocessor, frames=(0, 20, 40, 60)) -> dict:
+    dataset = LeRobotDataset(
+        "local/data", root=demos / "data", delta_timestamps={"action": [i / meta.fps for i in range(CHUNK)]}
+    )
+    return preprocessor(torch.utils.data.default_collate([dataset[i] for i in frames]))
+
+
+def test_config_round_trips_through_config_json(demos, tmp_path):
+    config = make_config(demos, awr_temperature=12.5, goal_image="goal.png", weighting="uniform")
+    config._save_pretrained(tmp_path)
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved["type"] == "ag2manip_awr"
+    loaded = PreTrainedConfig.from_pretrained(tmp_path)
+    assert isinstance(loaded, Ag2ManipAWRConfig)
+    for name in ("awr_temperature", "goal_image", "weighting", "chunk_size", "encoder_path"):
+        assert getattr(loaded, name) == getattr(config, name)
+    with pytest.raises(ValueError, match="weighting='best'"):
+        make_config(demos, weighting="best")
+    with pytest.raises(ValueError, match="n_action_steps=9"):
+        make_config(demos, n_action_steps=9)
+    with pytest.raises(ValueError, match="encoder_path is required"):
+        Ag2ManipAWRConfig(device="cpu")
+
+
+def test_forward_select_action_and_checkpoint_round_trip(demos, tmp_path):
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    torch.manual_seed(0)
+    config = make_config(demos, freeze_backbone=False)
+    policy = make_policy(config, ds_meta=meta)
+    pre, post = make_pre_post_processors(config, dataset_stats=meta.stats)
+    batch = training_batch(demos, meta, pre)
+    before = {k: v.clone() if torch.is_tensor(v) else v for k, v in batch.items()}
+
+    optimizer = torch.optim.Adam(policy.get_optim_params(), lr=1e-3)
+    policy.train()
+    losses = []
+    for _ in range(40):
+        loss, info = policy.forward(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.5 * losses[0], losses
+    assert set(info) >= {"l1_loss", "awr_weight_mean"}
+    assert set(batch) == set(before)  # forward does not touch the caller's batch
+    for key, value in before.items():
+        if torch.is_tensor(value):
+            assert torch.equal(batch[key], value), key
+    policy.eval()  # no dropout: the calls below see one network
+    per_sample, _ = policy.forward(batch, reduction="none")
+    assert per_sample.shape == (4,)
+
+    # The AWR mean is sum(w l) / sum(w) with the weights of the batch's frames.
+    weights = policy.sample_weights[batch["index"].long()]
+    expected = (weights * per_sample).sum() / weights.sum()
+    assert torch.allclose(policy.forward(batch)[0], expected, atol=1e-6)
+
+    policy.save_pretrained(tmp_path / "ckpt")
+    pre.save_pretrained(tmp_path / "ckpt")
+    post.save_pretrained(tmp_path / "ckpt")
+    observation = {k: v[:1] for k, v in batch.items() if k.startswith("observation.")}
+    policy.reset()
+    actions = [post(policy.select_action(observation)) for _ in range(6)]  # crosses a chunk boundary
+    assert actions[0].shape == (1, 8)
+
+    config_loaded = PreTrainedConfig.from_pretrained(tmp_path / "ckpt")
+    config_loaded.encoder_path = str(tmp_path / "gone")  # a checkpoint needs no encoder folder
+    shutil.copytree(tmp_path / "ckpt", tmp_path / "moved")
+    loaded = type(policy).from_pretrained(tmp_path / "moved", config=config_loaded)
+    _, post_loaded = make_pre_post_processors(config_loaded, pretrained_path=str(tmp_path / "moved"))
+    loaded.reset()
+    again = [post_loaded(loaded.select_action(observation)) for _ in range(6)]
+    for a, b in zip(actions, again, strict=True):
+        assert torch.equal(a, b)
+
+
+def test_postprocessor_clamps_to_fr3_limits(demos):
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    config = make_config(demos, weighting="uniform")
+    make_policy(config, ds_meta=meta)
+    _, post = make_pre_post_processors(config, dataset_stats=meta.stats)
+    low, high = map(torch.tensor, fr3_action_limits())
+    huge = torch.full((2, 8), 1e3)
+    huge[1] = -1e3
+    out = post(huge)  # normalised actions far outside: unnormalised they pass every limit
+    assert torch.allclose(out[0], high.float()) and torch.allclose(out[1], low.float())
+    assert high[7] == pytest.approx(0.08) and low[7] == 0.0
+
+
+def test_weights_favour_transitions_toward_the_goal(demos):
+    """On real recorded episodes and the task's goal image, transitions toward the goal outweigh the same
+    frames played backwards (away from it); the policy's table is min(exp(tau A), w_max) of the annotation."""
+    encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
+    goal_file = demos / "data" / "goal_images" / "front_agent.png"
+    z_goal = encoder.embed(np.array(Image.open(goal_file).convert("RGB"))[None])
+    table = annotate_progress(demos / "data", encoder, "front", goal_image=goal_file, show_progress=False)
+    clips, _ = load_clips([demos / "data"], "front", 64, progress=False)
+    for clip in clips:
+        z = encoder.embed(clip.frames)
+        toward = progress_fraction(z, z[:1], z_goal).numpy()
+        away = progress_fraction(z.flip(0), z[-1:], z_goal).numpy()
+        assert np.allclose(table[table.episode_index == clip.episode].progress, toward, atol=1e-5)
+        w_toward = awr_weights(toward[CHUNK:] - toward[:-CHUNK], 30.0, 20.0)
+        w_away = awr_weights(away[CHUNK:] - away[:-CHUNK], 30.0, 20.0)
+        # geometric means: a few near-goal frames with a tiny |beta| would dominate an arithmetic one
+        geo_toward, geo_away = np.exp(np.log(w_toward).mean()), np.exp(np.log(w_away).mean())
+        assert geo_toward > 1.0 > geo_away, (geo_toward, geo_away)
+
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    policy = make_policy(make_config(demos), ds_meta=meta)
+    cached, _ = cached_progress(demos / "data", demos / "encoder", "front", cache_dir=demos / "cache")
+    advantage = progress_advantage(cached, CHUNK)
+    expected = awr_weights(advantage.advantage.to_numpy(), 30.0, 20.0)
+    assert np.allclose(policy.sample_weights[advantage["index"].to_numpy()].numpy(), expected)
+
+
+def test_progress_cache_is_keyed_by_dataset_and_encoder(demos, tmp_path):
+    first, path = cached_progress(demos / "data", demos / "encoder", "front", cache_dir=tmp_path)
+    again, path_again = cached_progress(demos / "data", demos / "encoder", "front", cache_dir=tmp_path)
+    assert path_again == path and first.equals(again)
+    other = tmp_path / "other_encoder"
+    random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=1).save_pretrained(other)
+    changed, path_changed = cached_progress(demos / "data", other, "front", cache_dir=tmp_path)
+    assert path_changed != path and not np.allclose(changed.progress, first.progress)
+    assert len(list(tmp_path.glob("*.parquet"))) == 2
+
+
+def test_start_up_errors_name_the_input(demos, tmp_path):
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    with pytest.raises(ValueError, match="no image feature 'observation.images.left'"):
+        make_policy(make_config(demos, progress_camera="left"), ds_meta=meta)
+    with pytest.raises(ValueError, match="policy.encoder_path=.*does not load"):
+        make_policy(make_config(demos, encoder_path=str(tmp_path / "missing")), ds_meta=meta)
+    with pytest.raises(ValueError, match="shorter than the advantage horizon|fewer frames"):
+        make_policy(make_config(demos, chunk_size=500, n_action_steps=1), ds_meta=meta)
+    Image.new("RGB", (32, 48)).save(tmp_path / "goal.png")
+    with pytest.raises(ValueError, match="goal image .* is 32x48 px: expected the dataset camera's 64x64"):
+        make_policy(make_config(demos, goal_image=str(tmp_path / "goal.png")), ds_meta=meta)
+    pinned = tmp_path / "pinned"
+    random_encoder(EncoderConfig(embedding_dim=64, image_size=96, pin_size=True)).save_pretrained(pinned)
+    with pytest.raises(ValueError, match="pinned to 96x96"):
+        make_policy(make_config(demos, encoder_path=str(pinned), weighting="uniform"), ds_meta=meta)
+
+
+def test_rabc_reads_our_progress_and_act_gives_per_sample_losses(demos):
+    from lerobot.rewards.sarm.rabc import RABCWeights
+
+    encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
+    table = annotate_progress(demos / "data", encoder, "front", show_progress=False)
+    path = demos / "rabc" / RABC_FILE
+    path.parent.mkdir()
+    table.to_parquet(path)
+    weighter = RABCWeights(progress_path=path, chunk_size=CHUNK, device=torch.device("cpu"))
+    weights, stats = weighter.compute_batch_weights({"index": torch.tensor([0, 10, 50, 90])})
+    assert weights.shape == (4,) and torch.isfinite(weights).all() and stats
+
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    config = Ag2ManipACTConfig(
+        device="cpu", pretrained_backbone_weights=None, dim_model=32, n_heads=2, dim_feedforward=64,
+        n_encoder_layers=1, n_decoder_layers=1, chunk_size=CHUNK, n_action_steps=CHUNK,
+    )  # fmt: skip
+    policy = make_policy(config, ds_meta=meta)
+    pre, _ = make_pre_post_processors(config, dataset_stats=meta.stats)
+    batch = training_batch(demos, meta, pre)
+    policy.train()  # with the VAE term; the same seed gives both calls the same dropout and latent sample
+    torch.manual_seed(0)
+    mean, _ = policy.forward(batch)
+    torch.manual_seed(0)
+    per_sample, _ = policy.forward(batch, reduction="none")
+    assert per_sample.shape == (4,)
+    assert torch.allclose(per_sample.mean(), mean, atol=1e-5)
+
+
+@pytest.mark.slow
+def test_lerobot_train_then_lerobot_eval_and_rabc(demos, tmp_path):
+    common = [
+        "--dataset.repo_id=local/data", f"--dataset.root={demos / 'data'}", "--policy.push_to_hub=false",
+        "--policy.device=cpu", "--batch_size=4", "--steps=4", "--save_freq=4", "--num_workers=0",
+        "--wandb.enable=false",
+    ]  # fmt: skip
+    run_cli(
+        [
+            "lerobot-train", "--policy.type=ag2manip_awr", f"--policy.encoder_path={demos / 'encoder'}",
+            f"--policy.progress_cache_dir={tmp_path / 'cache'}", "--policy.hidden_dim=64",
+            *common, f"--output_dir={tmp_path / 'train'}",
+        ],
+        tmp_path,
+    )  # fmt: skip
+    checkpoint = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
+    assert json.loads((checkpoint / "config.json").read_text())["encoder_config"]["image_size"] == 64
+    run_cli(
+        [
+            "lerobot-eval", f"--policy.path={checkpoint}", "--env.type=ag2manip", "--env.task=PushDrawer",
+            "--env.camera=front", "--env.observation_height=64", "--env.observation_width=64",
+            "--env.episode_length=30", "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu",
+            f"--output_dir={tmp_path / 'eval'}",
+        ],
+        tmp_path,
+    )  # fmt: skip
+    assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
+
+    # RA-BC on our progress: the annotation CLI writes the parquet where lerobot-train looks by default.
+    run_cli(
+        ["ag2manip-annotate", f"--dataset_root={demos / 'data'}", f"--encoder_path={demos / 'encoder'}"],
+        tmp_path,
+    )
+    assert pd.read_parquet(demos / "data" / RABC_FILE).columns.tolist()[:2] == ["index", "episode_index"]
+    proc = run_cli(
+        [
+            "lerobot-train", "--policy.type=ag2manip_act", "--policy.pretrained_backbone_weights=null",
+            "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
+            "--policy.n_encoder_layers=1", f"--policy.chunk_size={CHUNK}", f"--policy.n_action_steps={CHUNK}",
+            "--sample_weighting.type=rabc", "--log_freq=1", *common, f"--output_dir={tmp_path / 'rabc'}",
+        ],
+        tmp_path,
+    )  # fmt: skip
+    assert "sample_weight" in proc.stdout + proc.stderr
+    assert (tmp_path / "rabc" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
