@@ -1,9 +1,9 @@
 """Ag2Manip for LeRobot.
 
 Importing the package registers its gymnasium envs (``Ag2Manip/<Task>-v0``) and its LeRobot plugins
-(``--env.type=ag2manip``, ``--policy.type=ag2manip_awr``, ``--robot.type=franka_fr3``, camera
-``type: video_file``). LeRobot imports it on
-its own through the ``lerobot_env_ag2manip`` distribution.
+(``--env.type=ag2manip``, ``--policy.type=ag2manip_awr`` / ``ag2manip_act``, ``--robot.type=franka_fr3``,
+camera ``type: video_file``). LeRobot imports it on its own through the ``lerobot_env_ag2manip``
+distribution.
 """
 
 import os

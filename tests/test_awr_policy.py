@@ -131,6 +131,22 @@ def test_forward_select_action_and_checkpoint_round_trip(demos, tmp_path):
         assert torch.equal(a, b)
 
 
+def test_frozen_backbone_features_are_cached_exactly(demos):
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    config = make_config(demos, weighting="uniform")
+    policy = make_policy(config, ds_meta=meta)
+    pre, _ = make_pre_post_processors(config, dataset_stats=meta.stats)
+    batch = training_batch(demos, meta, pre, frames=(0, 33, 77, meta.total_frames - 1))
+    key = "observation.images.front"
+    assert policy.feature_cache[key].shape == (meta.total_frames, 64)
+    policy.train()
+    cached = policy.image_features(batch, key)
+    policy.eval()
+    with torch.no_grad():
+        computed = policy.image_features(batch, key)
+    assert torch.allclose(cached, computed, atol=1e-5), (cached - computed).abs().max()
+
+
 def test_postprocessor_clamps_to_fr3_limits(demos):
     meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
     config = make_config(demos, weighting="uniform")

@@ -41,11 +41,12 @@ def camera_keys(info: dict, camera: str, root: Path) -> list[str]:
 def load_clips(
     roots: list[str | Path],
     camera: str = "all",
-    image_size: int = 128,
+    image_size: int | None = 128,
     min_frames: int = 3,
     progress: bool = True,
 ) -> tuple[list[Clip], int]:
-    """Decode every episode x camera of the datasets at ``roots``, resized to ``image_size``.
+    """Decode every episode x camera of the datasets at ``roots``, resized to ``image_size`` (None: as
+    recorded).
 
     Returns (clips, number of clips skipped because they have fewer than ``min_frames`` frames)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -81,12 +82,12 @@ def load_clips(
     return clips, skipped
 
 
-def resize_frames(frames: torch.Tensor | np.ndarray, size: int) -> np.ndarray:
-    """(T, 3, H, W) or (T, H, W, 3) uint8 -> (T, size, size, 3) uint8."""
+def resize_frames(frames: torch.Tensor | np.ndarray, size: int | None) -> np.ndarray:
+    """(T, 3, H, W) or (T, H, W, 3) uint8 -> (T, size, size, 3) uint8 (None: the frames' own size)."""
     x = torch.as_tensor(frames)
     if x.shape[-1] == 3 and x.shape[1] != 3:
         x = x.permute(0, 3, 1, 2)
-    if x.shape[-2:] != (size, size):
+    if size is not None and x.shape[-2:] != (size, size):
         x = F.interpolate(x.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False)
         x = x.round().clamp(0, 255).byte()
     return x.permute(0, 2, 3, 1).contiguous().numpy()

@@ -36,6 +36,8 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         backbone_path: a saved encoder for the ``encoder`` backbone, when it should differ from the one
             that gives the weights.
         freeze_backbone: keep the backbone's weights (and batch-norm statistics) fixed.
+        cache_features: with a frozen backbone, compute every training frame's features once at start-up
+            (memory: frames x cameras x feature size x 4 bytes) instead of at every step.
         image_size: input size of the ``resnet18`` backbone (the ``encoder`` backbone uses its own).
         image_feature_dim: each camera's features are projected to this size.
         hidden_dim, n_layers: the MLP from [image features, state] to the action chunk.
@@ -73,6 +75,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     vision_backbone: str = "encoder"
     backbone_path: str | None = None
     freeze_backbone: bool = True
+    cache_features: bool = True
     image_size: int = 96
     image_feature_dim: int = 256
     hidden_dim: int = 512

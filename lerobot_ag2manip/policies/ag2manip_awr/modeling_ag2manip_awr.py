@@ -102,12 +102,17 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
             width = config.hidden_dim
         layers.append(nn.Linear(width, config.chunk_size * self.action_dim))
         self.head = nn.Sequential(*layers)
-        # Per-sample weights by global frame index; built for training only, never saved with the weights.
+        # Built for training only, never saved with the weights: per-sample weights and, with a frozen
+        # backbone, every dataset frame's backbone features (camera key -> (frames, out_dim)), both by
+        # global frame index.
         self.sample_weights: Tensor | None = None
+        self.feature_cache: dict[str, Tensor] = {}
         if dataset_meta is not None:
             self.check_dataset(dataset_meta)
             if config.weighting == "awr":
                 self.sample_weights = self.build_sample_weights(dataset_meta)
+            if config.freeze_backbone and config.cache_features:
+                self.feature_cache = self.build_feature_cache(Path(dataset_meta.root))
         self.reset()
 
     # -- set-up -----------------------------------------------------------------------------------------
@@ -155,6 +160,29 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         )
         return lookup
 
+    @torch.no_grad()
+    def build_feature_cache(self, root: Path) -> dict[str, Tensor]:
+        """The frozen backbone on every frame of the dataset, once: training steps then cost the head only.
+        Frames are decoded as the dataset decodes them and go through the same resize and backbone as in
+        ``image_features``."""
+        from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+        from lerobot_ag2manip.encoder.data import load_clips
+
+        meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
+        cache = {}
+        for key in self.image_keys:
+            features = torch.zeros(meta.total_frames, self.backbone.out_dim)
+            clips, _ = load_clips([root], key, image_size=None, min_frames=1)
+            for clip in clips:
+                start = int(meta.episodes[clip.episode]["dataset_from_index"])
+                frames = torch.from_numpy(clip.frames).permute(0, 3, 1, 2)  # (T, 3, H, W) uint8
+                for i in range(0, len(frames), 256):
+                    images = frames[i : i + 256].float().div_(255.0)
+                    features[start + i : start + i + len(images)] = self.backbone_features(images)
+            cache[key] = features
+        return cache
+
     def get_optim_params(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]
 
@@ -171,20 +199,29 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
 
     def predict_normalized_chunk(self, batch: dict[str, Tensor]) -> Tensor:
         """batch: images (B, 3, H, W) in [0, 1], state (B, S) normalised -> (B, chunk_size, action_dim)."""
-        size = self.backbone.image_size
-        features = []
-        for key in self.image_keys:
-            images = batch[key]
-            if images.ndim == 5:  # (B, n_obs_steps = 1, 3, H, W)
-                images = images[:, -1]
-            if images.shape[-2:] != (size, size):
-                images = F.interpolate(images, size=(size, size), mode="bilinear", antialias=True)
-            features.append(self.image_proj(self.backbone(images)))  # (B, image_feature_dim)
+        features = [self.image_proj(self.image_features(batch, key)) for key in self.image_keys]
         state = batch[OBS_STATE]
         if state.ndim == 3:
             state = state[:, -1]
         out = self.head(torch.cat([*features, state], dim=-1))  # (B, chunk_size * action_dim)
         return out.view(-1, self.config.chunk_size, self.action_dim)
+
+    def image_features(self, batch: dict[str, Tensor], key: str) -> Tensor:
+        """(B, out_dim) backbone features of camera ``key``: from the feature cache while training (the
+        batch's ``index`` says which frames), else computed."""
+        if self.training and key in self.feature_cache and "index" in batch:
+            return self.feature_cache[key][batch["index"].long().cpu()].to(batch[key].device)
+        images = batch[key]
+        if images.ndim == 5:  # (B, n_obs_steps = 1, 3, H, W)
+            images = images[:, -1]
+        return self.backbone_features(images)
+
+    def backbone_features(self, images: Tensor) -> Tensor:
+        """images (B, 3, H, W) in [0, 1] -> (B, out_dim), resized to the backbone's input size."""
+        size = self.backbone.image_size
+        if images.shape[-2:] != (size, size):
+            images = F.interpolate(images, size=(size, size), mode="bilinear", antialias=True)
+        return self.backbone(images.to(next(self.backbone.parameters()).device))
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
