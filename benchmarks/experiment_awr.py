@@ -110,6 +110,9 @@ def main() -> None:
     parser.add_argument("--px", type=int, default=96)
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--batch_size", type=int, default=32)
+    parser.add_argument(
+        "--act_batch_size", type=int, default=8, help="ACT trains its ResNet-18: 4x fewer samples per step"
+    )
     parser.add_argument("--chunk", type=int, default=10)
     parser.add_argument("--n_action_steps", type=int, default=5)
     parser.add_argument("--tau", type=float, default=30.0)
@@ -169,11 +172,12 @@ def main() -> None:
             if (out / "train").exists():
                 subprocess.run(["rm", "-rf", str(out / "train")], check=True)
             out.mkdir(parents=True, exist_ok=True)
+            batch_size = args.act_batch_size if variant in "de" else args.batch_size
             train_s = run(
                 [
                     "lerobot-train", f"--dataset.repo_id=local/{task}", f"--dataset.root={demos}",
                     *policy_flags(variant, task, work, encoders, args), "--policy.push_to_hub=false",
-                    "--policy.device=cpu", f"--steps={args.steps}", f"--batch_size={args.batch_size}",
+                    "--policy.device=cpu", f"--steps={args.steps}", f"--batch_size={batch_size}",
                     f"--save_freq={args.steps}", "--log_freq=100", "--num_workers=2", f"--seed={args.seed}",
                     "--wandb.enable=false", f"--output_dir={out / 'train'}",
                 ],
@@ -199,6 +203,8 @@ def main() -> None:
                 "success": info["pc_success"],
                 "n_episodes": info["n_episodes"],
                 "train_s": round(train_s, 1),
+                "steps": args.steps,
+                "batch_size": batch_size,
                 "eval_s": round(eval_s, 1),
             }
             print(f"       {name}: {info['pc_success']:.0f} % success ({train_s:.0f} s train)", flush=True)

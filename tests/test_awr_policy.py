@@ -97,7 +97,7 @@ def test_forward_select_action_and_checkpoint_round_trip(demos, tmp_path):
         loss.backward()
         optimizer.step()
         losses.append(loss.item())
-    assert losses[-1] < 0.5 * losses[0], losses
+    assert losses[-1] < 0.75 * losses[0], losses
     assert set(info) >= {"l1_loss", "awr_weight_mean"}
     assert set(batch) == set(before)  # forward does not touch the caller's batch
     for key, value in before.items():

@@ -40,6 +40,9 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
             (memory: frames x cameras x feature size x 4 bytes) instead of at every step.
         image_size: input size of the ``resnet18`` backbone (the ``encoder`` backbone uses its own).
         image_feature_dim: each camera's features are projected to this size.
+        relative_actions: predict the chunk as offsets from the current state (the action and the state
+            must be the same quantities, as the FR3's joint targets and joint positions are); ``False``
+            predicts absolute actions.
         hidden_dim, n_layers: the MLP from [image features, state] to the action chunk.
         dropout: in the MLP.
         weighting: ``awr`` (progress-weighted) or ``uniform`` (plain behaviour cloning, the baseline).
@@ -78,6 +81,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     cache_features: bool = True
     image_size: int = 96
     image_feature_dim: int = 256
+    relative_actions: bool = True
     hidden_dim: int = 512
     n_layers: int = 3
     dropout: float = 0.1
@@ -150,6 +154,11 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
             )
         if self.action_feature is None:
             raise ValueError("ag2manip_awr needs an 'action' output feature")
+        if self.relative_actions and self.action_feature.shape != self.robot_state_feature.shape:
+            raise ValueError(
+                f"relative_actions needs actions shaped like observation.state ({self.action_feature.shape} "
+                f"vs {self.robot_state_feature.shape}); pass --policy.relative_actions=false"
+            )
         if self.action_limits == "fr3" and self.action_feature.shape != (8,):
             raise ValueError(
                 f"action_limits='fr3' expects 8 actions (fr3_joint1..7.pos, gripper.pos), the dataset has "

@@ -1,8 +1,9 @@
 """``ag2manip_awr``: an action-chunk regressor whose training samples are weighted by how much they move the
 scene toward the goal in the agent-agnostic embedding (advantage-weighted regression, paper Sec. IV-D).
 
-Network: each camera image -> shared backbone -> Linear(image_feature_dim); concatenated with the
-normalised state -> MLP -> chunk_size x action_dim normalised actions.
+Network: each camera image -> shared backbone -> Linear(image_feature_dim) -> LayerNorm; concatenated with
+the normalised state -> MLP -> chunk_size x action_dim normalised actions, by default as offsets from the
+current state (``relative_actions``).
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
     config_class = Ag2ManipAWRConfig
     name = "ag2manip_awr"
 
-    def __init__(self, config: Ag2ManipAWRConfig, dataset_meta=None, **kwargs):
+    def __init__(self, config: Ag2ManipAWRConfig, dataset_meta=None, dataset_stats=None, **kwargs):
         super().__init__(config)
         config.validate_features()
         self.config = config
@@ -93,9 +94,22 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         self.backbone = build_backbone(config)
         if config.freeze_backbone:
             self.backbone.requires_grad_(False)
-        self.image_proj = nn.Linear(self.backbone.out_dim, config.image_feature_dim)
+        # Embedding norms differ by encoder; the LayerNorm puts every backbone's features on one scale.
+        self.image_proj = nn.Sequential(
+            nn.Linear(self.backbone.out_dim, config.image_feature_dim), nn.LayerNorm(config.image_feature_dim)
+        )
         state_dim = config.robot_state_feature.shape[0]
         self.action_dim = config.action_feature.shape[0]
+        # The state -> action map in normalised units, for relative actions: a = state + offset. Saved with
+        # the weights (the policy sees only normalised tensors; these undo the two normalisations).
+        for name in ("state_mean", "state_std", "action_mean", "action_std"):
+            self.register_buffer(
+                name, torch.zeros(self.action_dim) if "mean" in name else torch.ones(self.action_dim)
+            )
+        if config.relative_actions and dataset_stats is not None:
+            for prefix, key in (("state", OBS_STATE), ("action", ACTION)):
+                getattr(self, f"{prefix}_mean").copy_(torch.as_tensor(dataset_stats[key]["mean"]).float())
+                getattr(self, f"{prefix}_std").copy_(torch.as_tensor(dataset_stats[key]["std"]).float())
         layers, width = [], len(self.image_keys) * config.image_feature_dim + state_dim
         for _ in range(config.n_layers):
             layers += [nn.Linear(width, config.hidden_dim), nn.GELU(), nn.Dropout(config.dropout)]
@@ -204,7 +218,11 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         if state.ndim == 3:
             state = state[:, -1]
         out = self.head(torch.cat([*features, state], dim=-1))  # (B, chunk_size * action_dim)
-        return out.view(-1, self.config.chunk_size, self.action_dim)
+        out = out.view(-1, self.config.chunk_size, self.action_dim)
+        if self.config.relative_actions:  # the current state, in normalised action units, plus the offsets
+            current = (state * self.state_std + self.state_mean - self.action_mean) / self.action_std
+            out = out + current.unsqueeze(1)
+        return out
 
     def image_features(self, batch: dict[str, Tensor], key: str) -> Tensor:
         """(B, out_dim) backbone features of camera ``key``: from the feature cache while training (the
