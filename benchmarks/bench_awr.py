@@ -125,12 +125,12 @@ def main() -> None:
     meta = LeRobotDatasetMetadata(f"local/{args.dataset.name}", root=args.dataset)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name, (config, flags) in variants(args.encoder, f"{tmp}/cache").items():
+        for i, (name, (config, flags)) in enumerate(variants(args.encoder, f"{tmp}/cache").items()):
             if args.only and not any(s in name for s in args.only.split(",")):
                 continue
             median, p95 = latency(config, meta, args.dataset, args.calls)
             steps = min(args.steps, 20) if "defaults" in name else args.steps  # 3-6 s per step
-            rate = train_rate(flags, args.dataset, steps, args.batch_size, Path(tmp) / name.split()[0])
+            rate = train_rate(flags, args.dataset, steps, args.batch_size, Path(tmp) / f"run{i}")
             rows.append({"policy": name, "train_samples_per_s": rate, "select_ms_median": median,
                          "select_ms_p95": p95})  # fmt: skip
             print(f"{name:40s} train {rate:7.1f} samples/s   select_action {median:6.1f} ms (p95 {p95:.1f})")

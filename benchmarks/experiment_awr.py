@@ -121,6 +121,7 @@ def main() -> None:
     parser.add_argument("--eval_batch", type=int, default=10)
     parser.add_argument("--eval_seed", type=int, default=100_000, help="disjoint from the demos' seeds")
     parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--tag", default="", help="suffix of the run names, for sweeps (e.g. _tau5)")
     parser.add_argument("--results", type=Path, default=Path(__file__).with_name("results_table3.json"))
     args = parser.parse_args()
     work, encoders = args.work_dir, args.encoders_dir
@@ -163,8 +164,8 @@ def main() -> None:
             )  # fmt: skip
 
         for variant in variants:
-            name = f"{task}/{variant}"
-            out = work / "runs" / task / variant
+            name = f"{task}/{variant}{args.tag}"
+            out = work / "runs" / task / f"{variant}{args.tag}"
             if name in results["runs"] and (out / "eval" / "eval_info.json").is_file():
                 print(f"[skip] {name}")
                 continue
@@ -181,7 +182,7 @@ def main() -> None:
                     f"--save_freq={args.steps}", "--log_freq=100", "--num_workers=2", f"--seed={args.seed}",
                     "--wandb.enable=false", f"--output_dir={out / 'train'}",
                 ],
-                logs / f"train_{task}_{variant}.log",
+                logs / f"train_{task}_{variant}{args.tag}.log",
             )  # fmt: skip
             print(f"[run ] eval {name}", flush=True)
             checkpoint = out / "train" / "checkpoints" / "last" / "pretrained_model"
@@ -193,12 +194,14 @@ def main() -> None:
                     f"--eval.n_episodes={args.eval_episodes}", f"--eval.batch_size={args.eval_batch}",
                     f"--seed={args.eval_seed}", "--policy.device=cpu", f"--output_dir={out / 'eval'}",
                 ],
-                logs / f"eval_{task}_{variant}.log",
+                logs / f"eval_{task}_{variant}{args.tag}.log",
             )  # fmt: skip
             info = json.loads((out / "eval" / "eval_info.json").read_text())["overall"]
             results["runs"][name] = {
                 "task": task,
                 "variant": variant,
+                "tag": args.tag,
+                "tau": args.tau,
                 "label": VARIANTS[variant],
                 "success": info["pc_success"],
                 "n_episodes": info["n_episodes"],

@@ -164,13 +164,18 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         weights = awr_weights(table["advantage"].to_numpy(), config.awr_temperature, config.awr_max_weight)
         lookup = torch.ones(int(table["index"].max()) + 1)
         lookup[torch.as_tensor(table["index"].to_numpy())] = torch.as_tensor(weights)
+        # Effective sample size (sum w)^2 / sum w^2 as a fraction of the frames: how much data the weighting
+        # leaves; a large tau trades it for selectivity.
+        ess = weights.sum() ** 2 / (weights**2).sum() / len(weights)
         logger.info(
-            "AWR weights from %s: median %.3f, min %.3f, max %.3f, %.1f %% clipped at w_max",
+            "AWR weights from %s: median %.3f, min %.3f, max %.3f, %.1f %% clipped at w_max, effective "
+            "sample size %.0f %%",
             path,
             np.median(weights),
             weights.min(),
             weights.max(),
             100 * np.mean(weights >= config.awr_max_weight),
+            100 * ess,
         )
         return lookup
 
