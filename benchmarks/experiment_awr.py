@@ -122,7 +122,9 @@ def main() -> None:
     parser.add_argument("--eval_seed", type=int, default=100_000, help="disjoint from the demos' seeds")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--tag", default="", help="suffix of the run names, for sweeps (e.g. _tau5)")
+    parser.add_argument("--extra_flags", default="", help="more lerobot-train flags, space-separated")
     parser.add_argument("--results", type=Path, default=Path(__file__).with_name("results_table3.json"))
+    parser.add_argument("--figures", type=Path, default=Path(__file__).parent.parent / "docs")
     args = parser.parse_args()
     work, encoders = args.work_dir, args.encoders_dir
     tasks, variants = args.tasks.split(","), args.variants.split(",")
@@ -177,7 +179,8 @@ def main() -> None:
             train_s = run(
                 [
                     "lerobot-train", f"--dataset.repo_id=local/{task}", f"--dataset.root={demos}",
-                    *policy_flags(variant, task, work, encoders, args), "--policy.push_to_hub=false",
+                    *policy_flags(variant, task, work, encoders, args), *args.extra_flags.split(),
+                    "--policy.push_to_hub=false",
                     "--policy.device=cpu", f"--steps={args.steps}", f"--batch_size={batch_size}",
                     f"--save_freq={args.steps}", "--log_freq=100", "--num_workers=2", f"--seed={args.seed}",
                     "--wandb.enable=false", f"--output_dir={out / 'train'}",
@@ -202,6 +205,7 @@ def main() -> None:
                 "variant": variant,
                 "tag": args.tag,
                 "tau": args.tau,
+                "extra_flags": args.extra_flags,
                 "label": VARIANTS[variant],
                 "success": info["pc_success"],
                 "n_episodes": info["n_episodes"],
@@ -212,7 +216,67 @@ def main() -> None:
             }
             print(f"       {name}: {info['pc_success']:.0f} % success ({train_s:.0f} s train)", flush=True)
             args.results.write_text(json.dumps(results, indent=2))
-    print(format_table(results, tasks))
+    all_tasks = list(dict.fromkeys(r["task"] for r in results["runs"].values()))
+    print(format_table(results, all_tasks))
+    plot_results(results, all_tasks, args.figures / "table3.png")
+    plot_weights(work, tasks[0], args.tau, args.chunk, args.figures / "awr_weights.png")
+
+
+def plot_results(results: dict, tasks: list[str], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = results["runs"]
+    names = list(dict.fromkeys(k.split("/", 1)[1] for k in runs))
+    fig, ax = plt.subplots(figsize=(2 + 1.6 * len(tasks), 3.2))
+    width = 0.8 / max(len(names), 1)
+    for i, name in enumerate(names):
+        values = [runs.get(f"{t}/{name}", {}).get("success", float("nan")) for t in tasks]
+        label = VARIANTS.get(name[0], name) + (f" {name[1:]}" if len(name) > 1 else "")
+        ax.bar([j + i * width for j in range(len(tasks))], values, width, label=f"({name[0]}) {label}")
+    ax.set_xticks([j + 0.4 - width / 2 for j in range(len(tasks))], tasks)
+    ax.set_ylabel("lerobot-eval success (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1, 1))
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_weights(work: Path, task: str, tau: float, chunk: int, path: Path) -> None:
+    """Progress and AWR weight along every demonstration of ``task`` (the cached table of variant a)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from lerobot_ag2manip.datasets.progress_annotation import progress_advantage
+    from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import awr_weights
+
+    tables = sorted((work / "progress_cache").glob(f"{task}-*.parquet"), key=lambda p: p.stat().st_mtime)
+    summary = json.loads((work / "demos" / task / "summary.json").read_text())
+    if not tables:
+        return
+    table = progress_advantage(pd.read_parquet(tables[0]), chunk)
+    degraded = {r["episode"] for r in summary["episode_records"] if r["suboptimal"]}
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
+    for episode, frames in table.groupby("episode_index"):
+        color = "tab:red" if episode in degraded else "tab:blue"
+        top.plot(frames.frame_index, frames.progress, color=color, alpha=0.5, lw=1)
+        weights = awr_weights(frames.advantage.to_numpy(), tau, 20.0)
+        bottom.plot(frames.frame_index, weights, color=color, alpha=0.4, lw=1)
+    top.set_ylabel("progress p_t")
+    top.set_title(f"{task}: expert (blue) and degraded (red) demonstrations")
+    bottom.set_ylabel(f"AWR weight (tau={tau:g})")
+    bottom.set_yscale("log")
+    bottom.set_xlabel("frame")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def format_table(results: dict, tasks: list[str]) -> str:
