@@ -17,24 +17,42 @@ def run_cli(cmd: list[str], cwd: Path, timeout: float = 600) -> subprocess.Compl
     return proc
 
 
-def train_tiny_act(dataset_root: Path, repo_id: str, output_dir: Path, cwd: Path) -> Path:
-    """A few steps of a very small in-tree ACT with lerobot-train; returns the checkpoint directory."""
-    run_cli(
+TINY_ACT = [
+    "--policy.type=act",
+    "--policy.pretrained_backbone_weights=null",
+    "--policy.dim_model=64",
+    "--policy.n_heads=2",
+    "--policy.dim_feedforward=128",
+    "--policy.n_encoder_layers=1",
+    "--policy.n_decoder_layers=1",
+    "--policy.chunk_size=10",
+    "--policy.n_action_steps=10",
+]
+
+
+def tiny_awr(encoder_dir: Path, cache_dir: Path) -> list[str]:
+    """Flags of a small ag2manip_awr on a saved encoder."""
+    return [
+        "--policy.type=ag2manip_awr",
+        f"--policy.encoder_path={encoder_dir}",
+        f"--policy.progress_cache_dir={cache_dir}",
+        "--policy.hidden_dim=64",
+    ]
+
+
+def train_tiny(
+    dataset_root: Path, repo_id: str, output_dir: Path, cwd: Path, policy_flags: list[str] = TINY_ACT
+) -> tuple[Path, subprocess.CompletedProcess]:
+    """A few steps of a very small policy (in-tree ACT by default) with lerobot-train; returns the
+    checkpoint directory and the finished process (its log)."""
+    proc = run_cli(
         [
             "lerobot-train",
             f"--dataset.repo_id={repo_id}",
             f"--dataset.root={dataset_root}",
-            "--policy.type=act",
+            *policy_flags,
             "--policy.push_to_hub=false",
             "--policy.device=cpu",
-            "--policy.pretrained_backbone_weights=null",
-            "--policy.dim_model=64",
-            "--policy.n_heads=2",
-            "--policy.dim_feedforward=128",
-            "--policy.n_encoder_layers=1",
-            "--policy.n_decoder_layers=1",
-            "--policy.chunk_size=10",
-            "--policy.n_action_steps=10",
             "--batch_size=4",
             "--steps=3",
             "--save_freq=3",
@@ -46,4 +64,4 @@ def train_tiny_act(dataset_root: Path, repo_id: str, output_dir: Path, cwd: Path
     )
     checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
     assert (checkpoint / "model.safetensors").is_file()
-    return checkpoint
+    return checkpoint, proc

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from cli import run_cli
+from cli import TINY_ACT, run_cli, tiny_awr, train_tiny
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
@@ -246,20 +246,8 @@ def test_rabc_reads_our_progress_and_act_gives_per_sample_losses(demos):
 
 @pytest.mark.slow
 def test_lerobot_train_then_lerobot_eval_and_rabc(demos, tmp_path):
-    common = [
-        "--dataset.repo_id=local/data", f"--dataset.root={demos / 'data'}", "--policy.push_to_hub=false",
-        "--policy.device=cpu", "--batch_size=4", "--steps=4", "--save_freq=4", "--num_workers=0",
-        "--wandb.enable=false",
-    ]  # fmt: skip
-    run_cli(
-        [
-            "lerobot-train", "--policy.type=ag2manip_awr", f"--policy.encoder_path={demos / 'encoder'}",
-            f"--policy.progress_cache_dir={tmp_path / 'cache'}", "--policy.hidden_dim=64",
-            *common, f"--output_dir={tmp_path / 'train'}",
-        ],
-        tmp_path,
-    )  # fmt: skip
-    checkpoint = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
+    flags = tiny_awr(demos / "encoder", tmp_path / "cache")
+    checkpoint, _ = train_tiny(demos / "data", "local/data", tmp_path / "train", tmp_path, flags)
     assert json.loads((checkpoint / "config.json").read_text())["encoder_config"]["image_size"] == 64
     run_cli(
         [
@@ -278,14 +266,7 @@ def test_lerobot_train_then_lerobot_eval_and_rabc(demos, tmp_path):
         tmp_path,
     )
     assert pd.read_parquet(demos / "data" / RABC_FILE).columns.tolist()[:2] == ["index", "episode_index"]
-    proc = run_cli(
-        [
-            "lerobot-train", "--policy.type=ag2manip_act", "--policy.pretrained_backbone_weights=null",
-            "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
-            "--policy.n_encoder_layers=1", f"--policy.chunk_size={CHUNK}", f"--policy.n_action_steps={CHUNK}",
-            "--sample_weighting.type=rabc", "--log_freq=1", *common, f"--output_dir={tmp_path / 'rabc'}",
-        ],
-        tmp_path,
-    )  # fmt: skip
+    act = [flag.replace("--policy.type=act", "--policy.type=ag2manip_act") for flag in TINY_ACT]
+    rabc_flags = [*act, "--sample_weighting.type=rabc", "--log_freq=1"]
+    checkpoint, proc = train_tiny(demos / "data", "local/data", tmp_path / "rabc", tmp_path, rabc_flags)
     assert "sample_weight" in proc.stdout + proc.stderr
-    assert (tmp_path / "rabc" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()

@@ -10,10 +10,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from cli import run_cli, train_tiny_act
+from cli import TINY_ACT, run_cli, tiny_awr, train_tiny
 
 from lerobot_ag2manip.cameras.video_file import VideoFileCamera, VideoFileCameraConfig
 from lerobot_ag2manip.datasets.recorder import dataset_features, record
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config, FrankaFR3Error
 from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
@@ -219,8 +221,15 @@ def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_re
 
 
 @pytest.mark.slow
-def test_lerobot_rollout_runs_a_trained_policy(server_ip, sim_recording, tmp_path):
-    checkpoint = train_tiny_act(sim_recording, "local/ag2manip_PushDrawer", tmp_path / "train", tmp_path)
+@pytest.mark.parametrize("policy", ["act", "ag2manip_awr"])
+def test_lerobot_rollout_runs_a_trained_policy(policy, server_ip, sim_recording, tmp_path):
+    flags = TINY_ACT
+    if policy == "ag2manip_awr":
+        random_encoder(EncoderConfig(embedding_dim=32, image_size=48)).save_pretrained(tmp_path / "encoder")
+        flags = tiny_awr(tmp_path / "encoder", tmp_path / "cache")
+    checkpoint, _ = train_tiny(
+        sim_recording, "local/ag2manip_PushDrawer", tmp_path / "train", tmp_path, flags
+    )
     video = tmp_path / "front.mp4"
     _write_video(video, 40)
     proc = run_cli(

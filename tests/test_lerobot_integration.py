@@ -5,7 +5,7 @@ import shutil
 import sys
 
 import pytest
-from cli import run_cli, train_tiny_act
+from cli import run_cli, train_tiny
 
 from lerobot_ag2manip.datasets.recorder import record
 
@@ -47,7 +47,7 @@ def test_env_config_builds_vector_envs():
 def test_lerobot_train_then_lerobot_eval(tmp_path):
     data = tmp_path / "data"
     record("PushDrawer", 2, data, cameras="front", image_height=64, image_width=64, progress=False)
-    checkpoint = train_tiny_act(data, "local/ag2manip_PushDrawer", tmp_path / "train", tmp_path)
+    checkpoint, _ = train_tiny(data, "local/ag2manip_PushDrawer", tmp_path / "train", tmp_path)
     eval_dir = tmp_path / "eval"
     run_cli(
         [
