@@ -1,0 +1,97 @@
+"""The reward of the proxy agent, computed batch-wise across a vector of ``ProxyEnv``s.
+
+Every env renders its agent-free reward image inside ``step`` (``info["reward_image"]``, taken before an
+auto-reset, so the last step of an episode is scored on its own frame); the wrapper encodes all of them in
+one forward pass and applies ``visual_reward`` toward the goal embedding, with beta = S(z_0, z_g) from each
+episode's own start image.
+
+``reward="oracle"`` is a diagnostic only: the same Eq. 4 transform applied to the object's task-space state
+(joint values, free-body centres) against the solved state, with no image involved.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
+from lerobot_ag2manip.encoder.objectives import REWARDS, visual_reward
+
+PROXY_REWARDS = (*REWARDS, "oracle")
+
+
+class VisualRewardVecEnv(VecEnvWrapper):
+    """Replaces the envs' (zero) rewards by the visual reward; ``info["reward"]`` keeps the same value.
+
+    Args:
+        venv: a VecEnv of ``ProxyEnv`` (rendering reward images unless ``reward="oracle"``).
+        encoder: the frozen encoder (``None`` only for the oracle).
+        goal_image: (S, S, 3) uint8 at the encoder's input size.
+        reward: ``shaped`` (Eq. 4), ``similarity``, ``authors`` or the ``oracle`` diagnostic.
+        alpha: Eq. 4's bonus factor for progress past the start.
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        encoder: AgentAgnosticEncoder | None,
+        goal_image: np.ndarray | None,
+        reward: str = "shaped",
+        alpha: float = 3.0,
+    ):
+        super().__init__(venv)
+        if reward not in PROXY_REWARDS:
+            raise ValueError(f"reward={reward!r}: expected one of {PROXY_REWARDS}")
+        self.reward, self.alpha = reward, alpha
+        self.encoder = encoder
+        self.frames_encoded = 0
+        self.z_goal = None
+        if reward != "oracle":
+            if encoder is None or goal_image is None:
+                raise ValueError(f"reward={reward!r} needs an encoder and a goal image")
+            self.z_goal = self._embed(goal_image[None])
+        self.z_start: torch.Tensor | None = None
+
+    def _embed(self, images: np.ndarray) -> torch.Tensor:
+        with torch.no_grad():  # not inference_mode: z_start is updated in place at auto-resets
+            self.frames_encoded += len(images)
+            return self.encoder.embed(images)
+
+    def reset(self):
+        obs = self.venv.reset()
+        if self.reward != "oracle":
+            self.z_start = self._embed(np.stack(self.venv.env_method("start_image")))
+            check_goal_differs(self.z_start, self.z_goal, self.encoder.config.similarity)
+        return obs
+
+    def step_wait(self):
+        obs, _, dones, infos = self.venv.step_wait()
+        if self.reward == "oracle":
+            state = torch.as_tensor(np.stack([i["object_state"] for i in infos]))
+            start = torch.as_tensor(np.stack([i["start_state"] for i in infos]))
+            solved = torch.as_tensor(np.stack([i["solved_state"] for i in infos]))
+            rewards = visual_reward(state, start, solved, "shaped", self.alpha).numpy()
+        else:
+            z = self._embed(np.stack([i["reward_image"] for i in infos]))
+            rewards = visual_reward(z, self.z_start, self.z_goal.expand_as(z), self.reward, self.alpha).numpy()
+            done = np.flatnonzero(dones)
+            if done.size:  # auto-reset envs start a new episode: their beta changes
+                starts = np.stack(self.venv.env_method("start_image", indices=done.tolist()))
+                self.z_start[done] = self._embed(starts)
+        for info, r in zip(infos, rewards, strict=True):
+            info.pop("reward_image", None)  # the monitor and the rollout buffer need not carry images
+            info["reward"] = float(r)
+        return obs, rewards.astype(np.float32), dones, infos
+
+
+def check_goal_differs(z_start: torch.Tensor, z_goal: torch.Tensor, kind: str) -> None:
+    """Refuse a goal whose embedding equals a start's: beta = S(z_0, z_g) = 0 leaves Eq. 4 undefined."""
+    from lerobot_ag2manip.encoder.objectives import similarity
+
+    beta = similarity(z_start, z_goal.expand_as(z_start), kind)
+    if torch.any(beta.abs() < 1e-5):
+        raise ValueError(
+            "the goal image looks exactly like the start image to the encoder (beta = S(z_0, z_g) = 0, Eq. 4 "
+            "would divide by zero): give a goal image of the solved task, not of its start"
+        )

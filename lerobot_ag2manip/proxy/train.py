@@ -1,0 +1,401 @@
+"""Learn a skill from one goal image with the proxy agent: stable-baselines3 PPO on ``ProxyEnv``s rewarded by
+the agent-agnostic encoder (``VisualRewardVecEnv``), then a deterministic evaluation whose best successful
+rollout becomes the proxy trajectory file.
+
+Reference hyper-parameters (the authors' code): 128 envs, 75 steps per iteration, 20 epochs, 32 minibatches,
+clip 0.2, gamma 0.998, lambda 0.95, lr 3e-4, MLP 3x128 ELU. Re-tuned for 2 CPU cores: 16 envs, 10 epochs,
+4 minibatches of 300, gamma 0.99 (the visual reward is dense; a 75-step horizon needs no 0.998).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
+from tqdm import tqdm
+
+from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder
+from lerobot_ag2manip.encoder.objectives import visual_reward
+from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
+from lerobot_ag2manip.proxy.grasps import draw_grasps
+from lerobot_ag2manip.proxy.reward import PROXY_REWARDS, VisualRewardVecEnv, check_goal_differs
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
+from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
+
+log = logging.getLogger(__name__)
+CHECKPOINT = "checkpoint"
+EVAL_SEED_OFFSET = 100_000  # evaluation episodes start from seeds no training env uses
+
+
+@dataclass
+class EncoderArgs:
+    """``--encoder.path``: a saved encoder directory (``ag2manip-pretrain``'s ``encoder/``), a Hub id, or
+    ``random[:SEED]`` (an untrained network: the floor)."""
+
+    path: str | None = None
+
+
+@dataclass
+class PPOArgs:
+    """PPO hyper-parameters (stable-baselines3 names). See the module docstring for the paper's values."""
+
+    n_envs: int = 16
+    n_epochs: int = 10
+    minibatches: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    hidden: tuple[int, ...] = (128, 128, 128)
+
+    def __post_init__(self):
+        if self.n_envs < 1 or self.n_epochs < 1 or self.minibatches < 1:
+            raise ValueError(f"ppo n_envs={self.n_envs}, n_epochs={self.n_epochs}, minibatches={self.minibatches}: expected >= 1")
+
+
+@dataclass
+class TrainProxyConfig:
+    """Flags of ``ag2manip-train-proxy``.
+
+    Attributes:
+        task: the task (see ``ag2manip-record --help`` for the list).
+        camera: the camera whose agent-free image the reward sees.
+        seed: seed of PPO, the envs and the grasp detection scene.
+        encoder: ``--encoder.path`` (see ``EncoderArgs``); not needed for ``--reward=oracle``.
+        reward: ``shaped`` (the paper's Eq. 4, default), ``similarity`` (the ablation), ``authors`` (the
+            public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
+        alpha: Eq. 4's bonus factor.
+        goal_image: the goal image (any size: resized to the encoder's input; it must be RGB). Default: the
+            reward camera's agent-free render of the task's solved state from the ``seed`` scene.
+        output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
+        total_steps: env steps of training at most.
+        max_minutes: wall-clock budget of training (the run stops after the iteration that exceeds it).
+        stop_success_rate: stop early once this share of the last iteration's episodes succeeds (1.01 = never).
+        eval_episodes: deterministic evaluation episodes after training.
+        checkpoint_every: iterations between checkpoints (``output_dir/checkpoint``); a rerun resumes there.
+        resume: continue from ``output_dir/checkpoint`` when it exists.
+        proxy: the proxy agent and episode (``--proxy.episode_steps``, ``--proxy.control_hz``, ...).
+        ppo: PPO hyper-parameters (``--ppo.n_envs``, ...).
+        video_size: side of the rollout video (px).
+        device: where the encoder runs (PPO's small MLP stays on the CPU).
+    """
+
+    task: str = "PushDrawer"
+    camera: str = "front"
+    seed: int = 0
+    encoder: EncoderArgs = field(default_factory=EncoderArgs)
+    reward: str = "shaped"
+    alpha: float = 3.0
+    goal_image: Path | None = None
+    output_dir: Path = Path("outputs/proxy")
+    total_steps: int = 150_000
+    max_minutes: float = 10.0
+    stop_success_rate: float = 0.95
+    eval_episodes: int = 10
+    checkpoint_every: int = 10
+    resume: bool = True
+    proxy: ProxySettings = field(default_factory=ProxySettings)
+    ppo: PPOArgs = field(default_factory=PPOArgs)
+    video_size: int = 256
+    device: str = "cpu"
+
+    def __post_init__(self):
+        if self.reward not in PROXY_REWARDS:
+            raise ValueError(f"reward={self.reward!r}: expected one of {PROXY_REWARDS}")
+        if self.reward != "oracle" and not self.encoder.path:
+            raise ValueError(f"reward={self.reward!r} needs --encoder.path=DIR (a saved encoder) or random")
+        if self.total_steps <= 0 or self.eval_episodes <= 0:
+            raise ValueError(f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0")
+
+
+def read_goal_image(path: Path, size: int) -> np.ndarray:
+    """An RGB goal image resized to the encoder's square input; refuses other channel layouts."""
+    if not path.is_file():
+        raise FileNotFoundError(f"goal_image {path} does not exist")
+    image = Image.open(path)
+    if image.mode != "RGB":
+        raise ValueError(f"goal_image {path} has mode {image.mode} ({len(image.getbands())} channels): expected RGB")
+    width, height = image.size
+    if abs(width / height - 1.0) > 0.05:
+        raise ValueError(
+            f"goal_image {path} is {width}x{height} px: expected a square image like the reward camera's "
+            f"({size}x{size}); crop it rather than stretch it"
+        )
+    if image.size != (size, size):
+        log.warning("goal image %s is %dx%d px: resized to the encoder's %dx%d", path, width, height, size, size)
+        image = image.resize((size, size), Image.BILINEAR)
+    return np.asarray(image)
+
+
+def _load(cfg: TrainProxyConfig) -> AgentAgnosticEncoder | None:
+    if cfg.reward == "oracle":
+        return None
+    try:
+        encoder = load_encoder(cfg.encoder.path, cfg.device)
+    except Exception as err:  # every loader failure reaches the user as one line naming the path
+        raise ValueError(f"--encoder.path={cfg.encoder.path} does not load as an encoder: {err}") from err
+    return encoder.eval()
+
+
+class _Progress(BaseCallback):
+    """Per-iteration metrics, the progress bar, checkpoints and the stopping rules."""
+
+    def __init__(self, cfg: TrainProxyConfig, out: Path, started: float, history: list[dict]):
+        super().__init__()
+        self.cfg, self.out, self.started, self.history = cfg, out, started, history
+        self.bar = tqdm(total=cfg.total_steps, desc=f"PPO {cfg.task}/{cfg.camera}", unit="step")
+        self.episodes: list[dict] = []
+
+    def _on_step(self) -> bool:
+        for info in self.locals["infos"]:
+            if "episode" in info:
+                self.episodes.append({"return": info["episode"]["r"], "success": bool(info.get("is_success"))})
+        return True
+
+    def _on_rollout_end(self) -> None:
+        steps = self.model.num_timesteps
+        # Wall time accumulates over iterations (and over resumed runs, from the checkpoint's history).
+        elapsed = time.perf_counter() - self.started + (self.history[-1]["wall_s"] if self.history else 0.0)
+        done, self.episodes = self.episodes, []
+        row = {
+            "iteration": len(self.history) + 1,
+            "steps": steps,
+            "wall_s": round(elapsed, 2),
+            "episodes": len(done),
+            "mean_return": float(np.mean([e["return"] for e in done])) if done else float("nan"),
+            "success_rate": float(np.mean([e["success"] for e in done])) if done else float("nan"),
+        }
+        self.history.append(row)
+        self.started = time.perf_counter()
+        self.bar.update(steps - self.bar.n)
+        self.bar.set_postfix(ret=f"{row['mean_return']:.1f}", success=f"{row['success_rate']:.2f}")
+        if row["iteration"] % self.cfg.checkpoint_every == 0:
+            save_checkpoint(self.model, self.out, self.history)
+
+    def should_stop(self) -> bool:
+        row = self.history[-1] if self.history else None
+        if row is None:
+            return False
+        return row["wall_s"] >= 60 * self.cfg.max_minutes or row["success_rate"] >= self.cfg.stop_success_rate
+
+
+def save_checkpoint(model: PPO, out: Path, history: list[dict]) -> None:
+    tmp, final = out / f".{CHECKPOINT}.partial", out / CHECKPOINT
+    tmp.mkdir(parents=True, exist_ok=True)
+    model.save(tmp / "policy.zip")
+    model.get_vec_normalize_env().save(str(tmp / "vecnormalize.pkl"))
+    (tmp / "history.json").write_text(json.dumps(history))
+    from lerobot_ag2manip.fileio import swap_into_place
+
+    swap_into_place(tmp, final)
+
+
+def make_envs(cfg: TrainProxyConfig, image_size: int, grasps) -> DummyVecEnv:
+    def make(rank: int):
+        def build():
+            return ProxyEnv(
+                cfg.task, cfg.camera, image_size, cfg.proxy, grasps=grasps, render_reward=cfg.reward != "oracle"
+            )
+
+        return build
+
+    venv = DummyVecEnv([make(i) for i in range(cfg.ppo.n_envs)])
+    venv.seed(cfg.seed)
+    return venv
+
+
+def train_proxy(cfg: TrainProxyConfig) -> dict:
+    """Train, evaluate and write every output; returns the summary."""
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    encoder = _load(cfg)
+    image_size = encoder.config.image_size if encoder is not None else 64
+    # One env up front: it detects (or loads) the grasps and checks the goal before any training starts.
+    probe = ProxyEnv(cfg.task, cfg.camera, image_size, cfg.proxy, grasp_seed=cfg.seed)
+    grasps = probe.grasps
+    goal = read_goal_image(Path(cfg.goal_image), image_size) if cfg.goal_image else probe.goal_image(cfg.seed)
+    if encoder is not None:
+        probe.reset(seed=cfg.seed)
+        with torch.inference_mode():
+            check_goal_differs(encoder.embed(probe.start_image()[None]), encoder.embed(goal[None]), encoder.config.similarity)
+    Image.fromarray(goal).save(out / "goal.png")
+    _save_grasp_picture(probe, cfg, out / "grasps.png")
+    probe.close()
+
+    venv = VisualRewardVecEnv(make_envs(cfg, image_size, grasps), encoder, goal, cfg.reward, cfg.alpha)
+    venv = VecMonitor(venv, info_keywords=("is_success",))
+    history: list[dict] = []
+    checkpoint = out / CHECKPOINT
+    rollout = cfg.ppo.n_envs * cfg.proxy.episode_steps
+    if cfg.resume and (checkpoint / "policy.zip").is_file():
+        venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
+        model = PPO.load(checkpoint / "policy.zip", env=venv, device="cpu")
+        history = json.loads((checkpoint / "history.json").read_text())
+        log.info("resuming from %s at %d steps", checkpoint, model.num_timesteps)
+    else:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=cfg.ppo.gamma)
+        model = PPO(
+            "MlpPolicy",
+            venv,
+            n_steps=cfg.proxy.episode_steps,
+            batch_size=max(1, rollout // cfg.ppo.minibatches),
+            n_epochs=cfg.ppo.n_epochs,
+            learning_rate=cfg.ppo.learning_rate,
+            gamma=cfg.ppo.gamma,
+            gae_lambda=cfg.ppo.gae_lambda,
+            clip_range=cfg.ppo.clip_range,
+            ent_coef=cfg.ppo.ent_coef,
+            policy_kwargs={"net_arch": list(cfg.ppo.hidden), "activation_fn": torch.nn.ELU},
+            seed=cfg.seed,
+            device="cpu",
+            verbose=0,
+        )
+    callback = _Progress(cfg, out, time.perf_counter(), history)
+    reward_env = venv.venv.venv  # VecNormalize -> VecMonitor -> VisualRewardVecEnv
+    while model.num_timesteps < cfg.total_steps and not callback.should_stop():
+        model.learn(rollout, callback=callback, reset_num_timesteps=False, progress_bar=False)
+    callback.bar.close()
+    save_checkpoint(model, out, history)
+    train_wall = history[-1]["wall_s"] if history else 0.0
+    model.save(out / "policy.zip")
+    venv.save(str(out / "vecnormalize.pkl"))
+
+    evaluation = evaluate(model, venv, cfg, image_size, grasps, encoder, goal, out)
+    first = next((row for row in history if row["success_rate"] > 0), None)
+    summary = {
+        "task": cfg.task,
+        "camera": cfg.camera,
+        "seed": cfg.seed,
+        "reward": cfg.reward,
+        "encoder": cfg.encoder.path,
+        "success": evaluation["success_rate"] > 0,
+        "eval_success_rate": evaluation["success_rate"],
+        "eval_episodes": cfg.eval_episodes,
+        "eval_returns": evaluation["returns"],
+        "steps": int(model.num_timesteps),
+        "wall_s": train_wall,
+        "steps_per_s": round(model.num_timesteps / train_wall, 1) if train_wall else None,
+        "frames_encoded": reward_env.frames_encoded,
+        "first_training_success": None if first is None else {"steps": first["steps"], "wall_s": first["wall_s"]},
+        "grasps": len(grasps),
+        "grasp_taken": evaluation["grasp_taken"],
+        "trajectory": evaluation["trajectory"],
+        "config": json.loads(json.dumps(asdict(cfg), default=str)),
+    }
+    _plot_history(history, out / "reward_curve.png", f"{cfg.task} / {cfg.camera} / seed {cfg.seed} ({cfg.reward})")
+    (out / "history.json").write_text(json.dumps(history, indent=1))
+    tmp = out / ".summary.json.partial"
+    tmp.write_text(json.dumps(summary, indent=1))
+    tmp.replace(out / "summary.json")
+    return summary
+
+
+def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, goal, out: Path) -> dict:
+    """Deterministic episodes on fresh seeds; the best successful one (highest return) is written out."""
+    env = ProxyEnv(cfg.task, cfg.camera, image_size, cfg.proxy, grasps=grasps, render_reward=cfg.reward != "oracle")
+    viewer = CameraRenderer(env.model, [cfg.camera], RenderSettings(cfg.video_size, cfg.video_size), [])
+    z_goal = None if encoder is None else encoder.embed(goal[None])
+    best, returns, successes, grasp_taken = None, [], [], []
+    try:
+        for k in tqdm(range(cfg.eval_episodes), desc="evaluation", unit="episode"):
+            seed = EVAL_SEED_OFFSET + 1000 * cfg.seed + k
+            obs, _ = env.reset(seed=seed)
+            recorder, frames, images, infos = TrajectoryRecorder(), [viewer.rgb(env.data, cfg.camera)], [], []
+            recorder.record(env)
+            for _ in range(cfg.proxy.episode_steps):
+                action, _ = model.predict(venv.normalize_obs(obs[None]), deterministic=True)
+                obs, _, _, truncated, info = env.step(action[0])
+                recorder.record(env, action[0])
+                frames.append(viewer.rgb(env.data, cfg.camera))
+                images.append(info.get("reward_image"))
+                infos.append(info)
+                if truncated:
+                    break
+            rewards = _episode_rewards(cfg, encoder, env, z_goal, images, infos)
+            trajectory = recorder.finish(env, seed, rewards, {"reward": cfg.reward})
+            returns.append(float(rewards.sum()))
+            successes.append(trajectory.success)
+            grasp_taken.append(int(trajectory.grasp[-1]))
+            if trajectory.success and (best is None or returns[-1] > best[0]):
+                best = (returns[-1], trajectory, frames)
+    finally:
+        viewer.close()
+        env.close()
+    written = None
+    if best is not None:
+        best[1].save(out / "proxy_trajectory.npz")
+        write_video(best[2], out / "rollout.mp4", fps=cfg.proxy.control_hz)
+        written = {"file": "proxy_trajectory.npz", "seed": best[1].seed, "return": round(best[0], 3),
+                   "success_step": best[1].success_step}
+    return {"success_rate": float(np.mean(successes)), "returns": [round(r, 3) for r in returns],
+            "grasp_taken": grasp_taken, "trajectory": written}
+
+
+def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.ndarray:
+    if cfg.reward == "oracle":
+        state = torch.as_tensor(np.stack([i["object_state"] for i in infos]))
+        start = torch.as_tensor(np.stack([i["start_state"] for i in infos]))
+        solved = torch.as_tensor(np.stack([i["solved_state"] for i in infos]))
+        return visual_reward(state, start, solved, "shaped", cfg.alpha).numpy()
+    with torch.inference_mode():
+        z = encoder.embed(np.stack(images))
+        z0 = encoder.embed(env.start_image()[None]).expand_as(z)
+        return visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha).numpy()
+
+
+def write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:
+    """H.264 MP4 through PyAV (LeRobot's video backend), written to a temporary name first."""
+    import av
+
+    tmp = path.with_name(f".{path.name}.partial.mp4")
+    with av.open(str(tmp), "w") as container:
+        stream = container.add_stream("libx264", rate=fps)
+        stream.height, stream.width = frames[0].shape[:2]
+        stream.pix_fmt = "yuv420p"
+        for frame in frames:
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")))
+        container.mux(stream.encode())
+    tmp.replace(path)
+    return path
+
+
+def _save_grasp_picture(env: ProxyEnv, cfg: TrainProxyConfig, path: Path) -> None:
+    env.reset(seed=cfg.seed)
+    viewer = CameraRenderer(env.model, [cfg.camera], RenderSettings(cfg.video_size, cfg.video_size), [])
+    try:
+        image = viewer.rgb(env.data, cfg.camera, hide_agent=True)
+    finally:
+        viewer.close()
+    Image.fromarray(draw_grasps(image, env.model, env.data, cfg.camera, env.grasps)).save(path)
+
+
+def _plot_history(history: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [row["steps"] for row in history]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(steps, [row["mean_return"] for row in history], color="tab:blue")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("mean episode return (visual reward)", color="tab:blue")
+    twin = ax.twinx()
+    twin.plot(steps, [row["success_rate"] for row in history], color="tab:green")
+    twin.set_ylabel("training success rate", color="tab:green")
+    twin.set_ylim(-0.02, 1.02)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
