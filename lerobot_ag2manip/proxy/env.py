@@ -85,13 +85,18 @@ class ProxySettings:
                 raise ValueError(f"proxy {name}={getattr(self, name)}: expected a positive number")
         if self.control_hz <= 0 or self.episode_steps <= 0:
             raise ValueError(
-                f"control_hz={self.control_hz}, episode_steps={self.episode_steps}: expected positive integers"
+                f"control_hz={self.control_hz}, episode_steps={self.episode_steps}: expected positive ints"
             )
         low, high = np.asarray(self.workspace_low), np.asarray(self.workspace_high)
         if low.shape != (3,) or high.shape != (3,) or np.any(low >= high):
-            raise ValueError(f"workspace {self.workspace_low}..{self.workspace_high}: expected low < high in x, y, z")
+            raise ValueError(
+                f"workspace {self.workspace_low}..{self.workspace_high}: expected low < high in x, y, z"
+            )
         if np.any(np.asarray(self.start) < low) or np.any(np.asarray(self.start) > high):
-            raise ValueError(f"proxy start {self.start} lies outside the workspace {self.workspace_low}..{self.workspace_high}")
+            raise ValueError(
+                f"proxy start {self.start} is outside the workspace "
+                f"{self.workspace_low}..{self.workspace_high}"
+            )
 
 
 def add_proxy(spec: mujoco.MjSpec, settings: ProxySettings, attachable: dict[str, bool]) -> None:
@@ -113,7 +118,9 @@ def add_proxy(spec: mujoco.MjSpec, settings: ProxySettings, attachable: dict[str
     )
     kv = 2.0 * np.sqrt(settings.kp * settings.mass)
     for name in "xyz":
-        actuator = spec.add_actuator(name=f"proxy_{name}", target=f"proxy_{name}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        actuator = spec.add_actuator(
+            name=f"proxy_{name}", target=f"proxy_{name}", trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
         actuator.set_to_position(kp=settings.kp, kv=kv)
     for name, free in attachable.items():
         spec.add_equality(
@@ -174,7 +181,9 @@ class ProxyEnv(gym.Env):
     ):
         self.task_spec = get_task(task)
         if camera not in self.task_spec.cameras:
-            raise ValueError(f"unknown camera {camera!r} for task {task}: expected one of {self.task_spec.cameras}")
+            raise ValueError(
+                f"unknown camera {camera!r} for task {task}: expected one of {self.task_spec.cameras}"
+            )
         self.task, self.camera = self.task_spec.name, camera
         self.settings = settings or ProxySettings()
         self.render_mode = "rgb_array"
@@ -201,7 +210,10 @@ class ProxyEnv(gym.Env):
         self.proxy_actuators = np.array([m.actuator(f"proxy_{n}").id for n in "xyz"])
         self._servo_gain = m.actuator_gainprm[self.proxy_actuators].copy()
         self._servo_bias = m.actuator_biasprm[self.proxy_actuators].copy()
-        self._contype, self._conaffinity = int(m.geom_contype[self.proxy_geom]), int(m.geom_conaffinity[self.proxy_geom])
+        self._contype, self._conaffinity = (
+            int(m.geom_contype[self.proxy_geom]),
+            int(m.geom_conaffinity[self.proxy_geom]),
+        )
         self.attach_eq = {name: m.equality(f"attach_{name}").id for name in self.attachable}
         self.object_body = m.body(self.task_spec.object_body).id
         self.moving_bodies = [m.body(name).id for name in self.attachable]  # dict order: scene order
@@ -299,12 +311,16 @@ class ProxyEnv(gym.Env):
         action = np.clip(action, -1.0, 1.0)
         m, d, s = self.model, self.data, self.settings
         if self.phase == EXPLORATION:
-            self._target = np.clip(self._target + s.max_delta * action, self.workspace_low, self.workspace_high)
+            self._target = np.clip(
+                self._target + s.max_delta * action, self.workspace_low, self.workspace_high
+            )
             d.ctrl[self.proxy_actuators] = self._target
         else:
             force = s.max_force * action
             norm = np.linalg.norm(force)
-            d.xfrc_applied[self.proxy_body, :3] = force if norm <= s.max_force else force * (s.max_force / norm)
+            d.xfrc_applied[self.proxy_body, :3] = (
+                force if norm <= s.max_force else force * (s.max_force / norm)
+            )
         mujoco.mj_step(m, d, nstep=self.n_substeps)
         self.t += 1
         entered = False
@@ -357,7 +373,14 @@ class ProxyEnv(gym.Env):
         the env's state is left untouched."""
         m, saved = self.model, copy.copy(self.data)
         # Resetting places a fixed object by editing the model; put those parameters back afterwards.
-        fields = ("body_pos", "body_quat", "actuator_gainprm", "actuator_biasprm", "geom_contype", "geom_conaffinity")
+        fields = (
+            "body_pos",
+            "body_quat",
+            "actuator_gainprm",
+            "actuator_biasprm",
+            "geom_contype",
+            "geom_conaffinity",
+        )
         params = {name: getattr(m, name).copy() for name in fields}
         try:
             self._reset_state(np.random.default_rng(seed))
@@ -373,7 +396,9 @@ class ProxyEnv(gym.Env):
         each free body (m)."""
         d = self.data
         values = []
-        for adr, width, body in zip(self.objects.qpos_adr, self.objects.qpos_width, self._joint_bodies(), strict=True):
+        for adr, width, body in zip(
+            self.objects.qpos_adr, self.objects.qpos_width, self._joint_bodies(), strict=True
+        ):
             values.extend(d.xipos[body] if width == 7 else d.qpos[adr : adr + width])
         return np.asarray(values, dtype=np.float64)
 
@@ -395,7 +420,10 @@ class ProxyEnv(gym.Env):
         d.ctrl[self.proxy_actuators] = start
         m.actuator_gainprm[self.proxy_actuators] = self._servo_gain
         m.actuator_biasprm[self.proxy_actuators] = self._servo_bias
-        m.geom_contype[self.proxy_geom], m.geom_conaffinity[self.proxy_geom] = self._contype, self._conaffinity
+        m.geom_contype[self.proxy_geom], m.geom_conaffinity[self.proxy_geom] = (
+            self._contype,
+            self._conaffinity,
+        )
         d.eq_active[:] = 0
         self.phase, self.grasp_index, self.t = EXPLORATION, -1, 0
         mujoco.mj_forward(m, d)
@@ -406,7 +434,7 @@ class ProxyEnv(gym.Env):
         grasp = self.grasps[index]
         eq = self.attach_eq[grasp.body]
         if self.attachable[grasp.body]:
-            # Weld: anchor = the grasp point in the object's frame; relpose = the object's pose in the sphere's
+            # Weld: anchor = the grasp point in the object's frame; relpose = the object's pose in the sphere
             # (world-aligned) frame that puts that point on the sphere's centre and keeps today's orientation.
             body = m.body(grasp.body).id
             rot = d.xmat[body].reshape(3, 3)

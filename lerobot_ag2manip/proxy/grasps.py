@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH
 
-GRASP_CACHE_VERSION = 1
+GRASP_CACHE_VERSION = 2
 
 
 @dataclass
@@ -136,8 +136,8 @@ def _camera_views(model: mujoco.MjModel, data: mujoco.MjData, centre: np.ndarray
     return views
 
 
-def _backproject(depth: np.ndarray, glcam, fovy_deg: float) -> np.ndarray:
-    """(H, W, 3) world points of a depth image rendered from the (averaged) OpenGL camera ``glcam``."""
+def _backproject(depth: np.ndarray, glcam, position: np.ndarray, fovy_deg: float) -> np.ndarray:
+    """(H, W, 3) world points of a depth image rendered from ``position`` with ``glcam``'s axes."""
     h, w = depth.shape
     forward = np.asarray(glcam.forward, dtype=float)
     up = np.asarray(glcam.up, dtype=float)
@@ -146,7 +146,7 @@ def _backproject(depth: np.ndarray, glcam, fovy_deg: float) -> np.ndarray:
     ys = (1 - 2 * (np.arange(h) + 0.5) / h) * tan_half
     xs = (2 * (np.arange(w) + 0.5) / w - 1) * tan_half * w / h
     rays = forward + xs[None, :, None] * right + ys[:, None, None] * up  # (H, W, 3), unit depth along axis
-    return np.asarray(glcam.pos, dtype=float) + depth[..., None] * rays
+    return position + depth[..., None] * rays
 
 
 def _normals(points: np.ndarray, geoms: np.ndarray, cam_pos: np.ndarray, max_jump: float = 0.01):
@@ -197,8 +197,10 @@ def fused_point_cloud(
             glcam = renderer.scene.camera[0]
             fovy = model.cam_fovy[cam.fixedcamid] if cam.type == mujoco.mjtCamera.mjCAMERA_FIXED else None
             fovy = model.vis.global_.fovy if fovy is None else fovy
-            # The two eyes of the stereo pair coincide offscreen; average them anyway.
-            glcam_pos = (np.asarray(renderer.scene.camera[0].pos) + np.asarray(renderer.scene.camera[1].pos)) / 2
+            # scene.camera holds the two eyes of a stereo pair (ipd apart); a mono render is from their mean.
+            glcam_pos = (
+                np.asarray(renderer.scene.camera[0].pos) + np.asarray(renderer.scene.camera[1].pos)
+            ) / 2
             renderer.enable_depth_rendering()
             depth = renderer.render().astype(np.float64)
             renderer.disable_depth_rendering()
@@ -207,7 +209,7 @@ def fused_point_cloud(
             renderer.disable_segmentation_rendering()
             geoms = seg[..., 0].astype(np.int64)
             geoms[seg[..., 1] != mujoco.mjtObj.mjOBJ_GEOM] = -1
-            world = _backproject(depth, glcam, fovy)
+            world = _backproject(depth, glcam, glcam_pos, fovy)
             centre_pts, normals, valid = _normals(world, geoms, glcam_pos)
             g = geoms[1:-1, 1:-1][valid]
             pts.append(centre_pts[valid])
@@ -248,21 +250,28 @@ def sample_grasps(cloud: PointCloud, bodies: Sequence[int], settings: GraspSetti
             continue
         tree = cKDTree(cloud.points[on_body])
         picks = rng.choice(on_body, size=min(settings.samples, on_body.size), replace=False)
-        for i, near in zip(picks, tree.query_ball_point(cloud.points[picks], settings.max_width), strict=True):
+        for i, near in zip(
+            picks, tree.query_ball_point(cloud.points[picks], settings.max_width), strict=True
+        ):
             near = on_body[near]
             d = cloud.points[near] - cloud.points[i]
             dist = np.linalg.norm(d, axis=1)
             u = d / np.maximum(dist, 1e-9)[:, None]
             cos_p = -(u @ cloud.normals[i])  # the jaw at p pushes along -n_p, toward q
             cos_q = np.sum(u * cloud.normals[near], axis=1)  # q's outward normal points along u
-            quality = np.where((dist >= settings.min_width) & (cos_p >= cos_cone) & (cos_q >= cos_cone),
-                               np.minimum(cos_p, cos_q), -1.0)
+            quality = np.where(
+                (dist >= settings.min_width) & (cos_p >= cos_cone) & (cos_q >= cos_cone),
+                np.minimum(cos_p, cos_q),
+                -1.0,
+            )
             best = int(np.argmax(quality))
             if quality[best] > 0:
                 pairs.append((float(quality[best]), int(body), int(i), int(near[best])))
     pairs.sort(key=lambda pair: -pair[0])
     # Clearance is tested against a coarser copy of the cloud: a finger box holds tens of its points.
-    coarse = np.unique(np.floor(cloud.points / (2 * settings.voxel)).astype(np.int64), axis=0, return_index=True)[1]
+    coarse = np.unique(
+        np.floor(cloud.points / (2 * settings.voxel)).astype(np.int64), axis=0, return_index=True
+    )[1]
     obstacles = cloud.points[coarse]
     tree = cKDTree(obstacles)
     kept, failed = [], []
@@ -336,7 +345,9 @@ def detect_grasps(
     settings = settings or GraspSettings()
     bodies = movable_bodies(model, exclude_bodies)
     if not bodies:
-        raise ValueError(f"{label}: no movable body (no joint besides the agent's) to find interactable regions on")
+        raise ValueError(
+            f"{label}: no movable body (no joint besides the agent's) to find interactable regions on"
+        )
     geoms = np.flatnonzero(np.isin(model.geom_bodyid, bodies))
     lo = np.min(data.geom_xpos[geoms] - model.geom_rbound[geoms, None], axis=0)
     hi = np.max(data.geom_xpos[geoms] + model.geom_rbound[geoms, None], axis=0)
@@ -345,7 +356,7 @@ def detect_grasps(
     if not raw:
         names = [model.body(b).name for b in bodies]
         raise ValueError(
-            f"{label}: no interactable region found (no antipodal grasp of width <= {settings.max_width} m with "
+            f"{label}: no interactable region found (no antipodal grasp <= {settings.max_width} m wide with "
             f"finger clearance on the movable bodies {names}); the object may be too large or unseen"
         )
     grasps = []
@@ -354,8 +365,15 @@ def detect_grasps(
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, g["rot"].ravel())
         grasps.append(
-            Grasp(model.body(g["body"]).name, pos_local, quat_local, g["pos"].tolist(), quat.tolist(),
-                  round(g["width"], 5), round(g["score"], 4))
+            Grasp(
+                model.body(g["body"]).name,
+                pos_local,
+                quat_local,
+                g["pos"].tolist(),
+                quat.tolist(),
+                round(g["width"], 5),
+                round(g["score"], 4),
+            )
         )
     return grasps
 
@@ -385,7 +403,9 @@ def load_grasps(path: Path) -> list[Grasp]:
     try:
         return [Grasp(**g) for g in json.loads(Path(path).read_text())]
     except (json.JSONDecodeError, TypeError) as err:
-        raise ValueError(f"grasp file {path} is corrupt ({err}); delete it to detect the grasps again") from err
+        raise ValueError(
+            f"grasp file {path} is corrupt ({err}); delete it to detect the grasps again"
+        ) from err
 
 
 def project(model, data, camera: str, points: np.ndarray, height: int, width: int) -> np.ndarray:

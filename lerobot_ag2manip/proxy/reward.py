@@ -74,7 +74,9 @@ class VisualRewardVecEnv(VecEnvWrapper):
             rewards = visual_reward(state, start, solved, "shaped", self.alpha).numpy()
         else:
             z = self._embed(np.stack([i["reward_image"] for i in infos]))
-            rewards = visual_reward(z, self.z_start, self.z_goal.expand_as(z), self.reward, self.alpha).numpy()
+            rewards = visual_reward(
+                z, self.z_start, self.z_goal.expand_as(z), self.reward, self.alpha
+            ).numpy()
             done = np.flatnonzero(dones)
             if done.size:  # auto-reset envs start a new episode: their beta changes
                 starts = np.stack(self.venv.env_method("start_image", indices=done.tolist()))

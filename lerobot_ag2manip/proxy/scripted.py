@@ -34,7 +34,11 @@ class ScriptedProxy:
             velocity = d.qvel[dof : dof + 3]
             mass = m.body_subtreemass[body]
             weight = mass * -m.opt.gravity
-            force = self.position_gain * (target - state) - 2 * np.sqrt(self.position_gain * mass) * velocity + weight
+            force = (
+                self.position_gain * (target - state)
+                - 2 * np.sqrt(self.position_gain * mass) * velocity
+                + weight
+            )
             return np.clip(force / s.max_force, -1.0, 1.0)
         dof = m.jnt_dofadr[joint]
         index = env.objects.joint_names.index(m.joint(joint).name)

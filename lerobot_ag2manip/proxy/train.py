@@ -28,7 +28,7 @@ from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import PROXY_REWARDS, VisualRewardVecEnv, check_goal_differs
-from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
+from lerobot_ag2manip.proxy.trajectory import TrajectoryRecorder
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
 log = logging.getLogger(__name__)
@@ -60,7 +60,10 @@ class PPOArgs:
 
     def __post_init__(self):
         if self.n_envs < 1 or self.n_epochs < 1 or self.minibatches < 1:
-            raise ValueError(f"ppo n_envs={self.n_envs}, n_epochs={self.n_epochs}, minibatches={self.minibatches}: expected >= 1")
+            raise ValueError(
+                f"ppo n_envs={self.n_envs}, n_epochs={self.n_epochs}, minibatches={self.minibatches}: "
+                "expected >= 1"
+            )
 
 
 @dataclass
@@ -80,7 +83,7 @@ class TrainProxyConfig:
         output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
         total_steps: env steps of training at most.
         max_minutes: wall-clock budget of training (the run stops after the iteration that exceeds it).
-        stop_success_rate: stop early once this share of the last iteration's episodes succeeds (1.01 = never).
+        stop_success_rate: stop once this share of the last iteration's episodes succeeds (1.01 = never).
         eval_episodes: deterministic evaluation episodes after training.
         checkpoint_every: iterations between checkpoints (``output_dir/checkpoint``); a rerun resumes there.
         resume: continue from ``output_dir/checkpoint`` when it exists.
@@ -115,7 +118,9 @@ class TrainProxyConfig:
         if self.reward != "oracle" and not self.encoder.path:
             raise ValueError(f"reward={self.reward!r} needs --encoder.path=DIR (a saved encoder) or random")
         if self.total_steps <= 0 or self.eval_episodes <= 0:
-            raise ValueError(f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0")
+            raise ValueError(
+                f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0"
+            )
 
 
 def read_goal_image(path: Path, size: int) -> np.ndarray:
@@ -124,7 +129,9 @@ def read_goal_image(path: Path, size: int) -> np.ndarray:
         raise FileNotFoundError(f"goal_image {path} does not exist")
     image = Image.open(path)
     if image.mode != "RGB":
-        raise ValueError(f"goal_image {path} has mode {image.mode} ({len(image.getbands())} channels): expected RGB")
+        raise ValueError(
+            f"goal_image {path} has mode {image.mode} ({len(image.getbands())} channels): expected RGB"
+        )
     width, height = image.size
     if abs(width / height - 1.0) > 0.05:
         raise ValueError(
@@ -132,9 +139,11 @@ def read_goal_image(path: Path, size: int) -> np.ndarray:
             f"({size}x{size}); crop it rather than stretch it"
         )
     if image.size != (size, size):
-        log.warning("goal image %s is %dx%d px: resized to the encoder's %dx%d", path, width, height, size, size)
+        log.warning(
+            "goal image %s is %dx%d px: resized to the encoder's %dx%d", path, width, height, size, size
+        )
         image = image.resize((size, size), Image.BILINEAR)
-    return np.asarray(image)
+    return np.array(image)
 
 
 def _load(cfg: TrainProxyConfig) -> AgentAgnosticEncoder | None:
@@ -159,7 +168,9 @@ class _Progress(BaseCallback):
     def _on_step(self) -> bool:
         for info in self.locals["infos"]:
             if "episode" in info:
-                self.episodes.append({"return": info["episode"]["r"], "success": bool(info.get("is_success"))})
+                self.episodes.append(
+                    {"return": info["episode"]["r"], "success": bool(info.get("is_success"))}
+                )
         return True
 
     def _on_rollout_end(self) -> None:
@@ -204,7 +215,12 @@ def make_envs(cfg: TrainProxyConfig, image_size: int, grasps) -> DummyVecEnv:
     def make(rank: int):
         def build():
             return ProxyEnv(
-                cfg.task, cfg.camera, image_size, cfg.proxy, grasps=grasps, render_reward=cfg.reward != "oracle"
+                cfg.task,
+                cfg.camera,
+                image_size,
+                cfg.proxy,
+                grasps=grasps,
+                render_reward=cfg.reward != "oracle",
             )
 
         return build
@@ -228,7 +244,9 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
     if encoder is not None:
         probe.reset(seed=cfg.seed)
         with torch.inference_mode():
-            check_goal_differs(encoder.embed(probe.start_image()[None]), encoder.embed(goal[None]), encoder.config.similarity)
+            check_goal_differs(
+                encoder.embed(probe.start_image()[None]), encoder.embed(goal[None]), encoder.config.similarity
+            )
     Image.fromarray(goal).save(out / "goal.png")
     _save_grasp_picture(probe, cfg, out / "grasps.png")
     probe.close()
@@ -287,13 +305,17 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
         "wall_s": train_wall,
         "steps_per_s": round(model.num_timesteps / train_wall, 1) if train_wall else None,
         "frames_encoded": reward_env.frames_encoded,
-        "first_training_success": None if first is None else {"steps": first["steps"], "wall_s": first["wall_s"]},
+        "first_training_success": None
+        if first is None
+        else {"steps": first["steps"], "wall_s": first["wall_s"]},
         "grasps": len(grasps),
         "grasp_taken": evaluation["grasp_taken"],
         "trajectory": evaluation["trajectory"],
         "config": json.loads(json.dumps(asdict(cfg), default=str)),
     }
-    _plot_history(history, out / "reward_curve.png", f"{cfg.task} / {cfg.camera} / seed {cfg.seed} ({cfg.reward})")
+    _plot_history(
+        history, out / "reward_curve.png", f"{cfg.task} / {cfg.camera} / seed {cfg.seed} ({cfg.reward})"
+    )
     (out / "history.json").write_text(json.dumps(history, indent=1))
     tmp = out / ".summary.json.partial"
     tmp.write_text(json.dumps(summary, indent=1))
@@ -303,7 +325,9 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
 
 def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, goal, out: Path) -> dict:
     """Deterministic episodes on fresh seeds; the best successful one (highest return) is written out."""
-    env = ProxyEnv(cfg.task, cfg.camera, image_size, cfg.proxy, grasps=grasps, render_reward=cfg.reward != "oracle")
+    env = ProxyEnv(
+        cfg.task, cfg.camera, image_size, cfg.proxy, grasps=grasps, render_reward=cfg.reward != "oracle"
+    )
     viewer = CameraRenderer(env.model, [cfg.camera], RenderSettings(cfg.video_size, cfg.video_size), [])
     z_goal = None if encoder is None else encoder.embed(goal[None])
     best, returns, successes, grasp_taken = None, [], [], []
@@ -336,10 +360,18 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
     if best is not None:
         best[1].save(out / "proxy_trajectory.npz")
         write_video(best[2], out / "rollout.mp4", fps=cfg.proxy.control_hz)
-        written = {"file": "proxy_trajectory.npz", "seed": best[1].seed, "return": round(best[0], 3),
-                   "success_step": best[1].success_step}
-    return {"success_rate": float(np.mean(successes)), "returns": [round(r, 3) for r in returns],
-            "grasp_taken": grasp_taken, "trajectory": written}
+        written = {
+            "file": "proxy_trajectory.npz",
+            "seed": best[1].seed,
+            "return": round(best[0], 3),
+            "success_step": best[1].success_step,
+        }
+    return {
+        "success_rate": float(np.mean(successes)),
+        "returns": [round(r, 3) for r in returns],
+        "grasp_taken": grasp_taken,
+        "trajectory": written,
+    }
 
 
 def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.ndarray:
@@ -364,7 +396,9 @@ def write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:
         stream.height, stream.width = frames[0].shape[:2]
         stream.pix_fmt = "yuv420p"
         for frame in frames:
-            container.mux(stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")))
+            container.mux(
+                stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24"))
+            )
         container.mux(stream.encode())
     tmp.replace(path)
     return path

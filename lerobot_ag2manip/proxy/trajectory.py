@@ -11,6 +11,7 @@ Stored as one ``.npz`` (arrays + a JSON header), written to a temporary name and
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -19,7 +20,17 @@ import numpy as np
 from lerobot_ag2manip.proxy.grasps import Grasp
 
 TRAJECTORY_VERSION = 1
-ARRAYS = ("sphere_pos", "sphere_quat", "phase", "grasp", "body_pos", "body_quat", "joint_qpos", "actions", "rewards")
+ARRAYS = (
+    "sphere_pos",
+    "sphere_quat",
+    "phase",
+    "grasp",
+    "body_pos",
+    "body_quat",
+    "joint_qpos",
+    "actions",
+    "rewards",
+)
 
 
 @dataclass
@@ -78,7 +89,10 @@ class ProxyTrajectory:
         path.parent.mkdir(parents=True, exist_ok=True)
         header = {
             "version": TRAJECTORY_VERSION,
-            **{k: getattr(self, k) for k in ("task", "camera", "seed", "control_dt", "success", "success_step")},
+            **{
+                k: getattr(self, k)
+                for k in ("task", "camera", "seed", "control_dt", "success", "success_step")
+            },
             "grasps": [asdict(g) for g in self.grasps],
             "body_names": self.body_names,
             "joint_names": self.joint_names,
@@ -99,10 +113,12 @@ class ProxyTrajectory:
             with np.load(path, allow_pickle=False) as npz:
                 header = json.loads(str(npz["header"]))
                 arrays = {k: npz[k] for k in ARRAYS}
-        except (OSError, ValueError, KeyError) as err:
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as err:
             raise ValueError(f"proxy trajectory {path} is not a readable trajectory file ({err})") from err
         if header.get("version") != TRAJECTORY_VERSION:
-            raise ValueError(f"proxy trajectory {path} has version {header.get('version')}: expected {TRAJECTORY_VERSION}")
+            raise ValueError(
+                f"proxy trajectory {path} has version {header.get('version')}: expected {TRAJECTORY_VERSION}"
+            )
         header.pop("version")
         header["grasps"] = [Grasp(**g) for g in header["grasps"]]
         return cls(**header, **arrays)

@@ -1,0 +1,299 @@
+"""The proxy agent: grasp detection, the phase switch, the attached force, reward images, the batched visual
+reward, the trajectory file, PPO and the ``ag2manip-train-proxy`` CLI."""
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+from cli import run_cli
+from PIL import Image
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
+from lerobot_ag2manip.encoder.objectives import visual_reward
+from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, ProxySettings
+from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs
+from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
+from lerobot_ag2manip.proxy.train import EncoderArgs, TrainProxyConfig, read_goal_image, train_proxy
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
+from lerobot_ag2manip.sim.scene import ASSETS_DIR, GRIPPER_MAX_WIDTH
+from lerobot_ag2manip.sim.tasks import register_task_file
+
+TASKS = ["PushDrawer", "CloseCabinet", "PickBag", "MoveBasket"]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("grasp-cache")
+
+
+@pytest.fixture(scope="module")
+def encoder_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("proxy-encoder")
+    random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0).save_pretrained(root / "encoder")
+    return root / "encoder"
+
+
+def make_env(task, cache, **kwargs):
+    return ProxyEnv(task, cache_dir=cache, **kwargs)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_grasps_lie_on_the_moving_body_and_are_cached(task, cache):
+    env = make_env(task, cache, render_reward=False)
+    files = list(cache.glob(f"{task}-seed0-*.json"))
+    assert len(files) == 1
+    assert load_grasps(files[0]) == env.grasps
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    for grasp in env.grasps:
+        assert grasp.body in env.attachable
+        assert 0.006 <= grasp.width <= GRIPPER_MAX_WIDTH + 1e-9
+        pos, rot = grasp.world_pose(m, d)
+        np.testing.assert_allclose(rot.T @ rot, np.eye(3), atol=1e-6)
+        # Both jaw contacts touch the body: each is within 5 mm of one of its geoms.
+        geoms = np.flatnonzero(m.geom_bodyid == m.body(grasp.body).id)
+        m.geom_size[env.proxy_geom, 0] = 1e-4  # the sphere as a probe point
+        for contact in (pos - rot[:, 1] * grasp.width / 2, pos + rot[:, 1] * grasp.width / 2):
+            _place_sphere(env, contact)
+            gap = min(mujoco.mj_geomDistance(m, d, g, env.proxy_geom, 0.1, None) for g in geoms)
+            assert gap < 0.005, (task, grasp, gap)
+        m.geom_size[env.proxy_geom, 0] = env.settings.radius
+    again = make_env(task, cache, render_reward=False)  # from the cache: same grasps, no new file
+    assert again.grasps == env.grasps and len(list(cache.glob(f"{task}-seed0-*.json"))) == 1
+    image = env.render()
+    assert not np.array_equal(draw_grasps(image, m, d, env.camera, env.grasps), image)
+
+
+def _place_sphere(env, point):
+    env.data.qpos[env.proxy_qpos] = point
+    mujoco.mj_kinematics(env.model, env.data)
+
+
+def test_a_scene_without_graspable_objects_is_refused(tmp_path, cache):
+    scene = tmp_path / "big_box.xml"
+    scene.write_text(
+        f"""<mujoco><include file="{ASSETS_DIR / "workspace.xml"}"/><worldbody>
+        <body name="crate" pos="0.55 0 0.151"><freejoint name="crate_free"/>
+        <geom name="crate" type="box" size="0.15 0.15 0.15" mass="2"/></body></worldbody></mujoco>"""
+    )
+    spec = tmp_path / "big_box.yaml"
+    spec.write_text(
+        "name: BigCrate\ndescription: push the crate\nscene: big_box.xml\nepisode_steps: 100\n"
+        "object_body: crate\nobject_joint: crate_free\n"
+        "success: {type: lifted_and_held, body: crate, height: 0.1, hold_s: 0.5}\n"
+        "solved: {bodies: {crate: {offset: [0, 0, 0.1]}}}\n"
+    )
+    register_task_file(spec)
+    with pytest.raises(ValueError, match="no interactable region found"):
+        make_env("BigCrate", cache)
+
+
+def test_phase_switches_and_attaches_exactly_on_entering_a_region(cache):
+    env = make_env("PushDrawer", cache, settings=ProxySettings(max_delta=0.01), render_reward=False)
+    env.reset(seed=3)
+    eq = env.attach_eq["drawer"]
+    r_int = env.settings.interact_radius
+    switched = None
+    for t in range(env.settings.episode_steps):
+        goal = env.grasp_positions()[0]
+        phase_before = env.phase
+        _, _, _, _, info = env.step(np.clip((goal - env.sphere_position()) / 0.01, -1, 1))
+        nearest = np.linalg.norm(env.grasp_positions() - env.sphere_position(), axis=1)
+        if phase_before == EXPLORATION and info["phase"] == EXPLORATION:
+            assert nearest.min() > r_int and env.data.eq_active[eq] == 0
+        if info["entered_interaction"]:
+            assert switched is None, "entered the interaction phase twice"
+            switched = t
+            assert nearest.min() <= r_int and info["phase"] == INTERACTION
+            assert info["grasp"] == int(np.argmin(nearest)) and env.data.eq_active[eq] == 1
+    assert switched is not None and switched > 3  # it had to fly there first
+    # The constraint drew the sphere onto the grasp point (no teleport: it took physics steps).
+    assert np.linalg.norm(env.grasp_positions()[env.grasp_index] - env.sphere_position()) < 0.025
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_the_attached_force_solves_each_task(task, cache):
+    env = make_env(task, cache, render_reward=False)
+    infos = run_scripted_episode(env, seed=5, policy=ScriptedProxy())
+    moved = np.linalg.norm(infos[-1]["object_state"] - infos[-1]["start_state"])
+    assert moved > 0.1 and infos[-1]["is_success"], (task, moved)
+    assert all(i["phase"] == INTERACTION for i in infos[-10:])
+
+
+def test_the_sphere_never_appears_in_reward_images(cache):
+    env = make_env("PickBag", cache)
+    env.reset(seed=0)
+    views, rewards = [], []
+    for point in ([0.45, 0.15, 0.3], [0.45, -0.15, 0.3]):  # free space in the front camera's view
+        _place_sphere(env, point)
+        views.append(env.render())
+        rewards.append(env.reward_image())
+        assert env.renderer.agent_mask(env.data, env.camera).any()
+    assert not np.array_equal(views[0], views[1])
+    np.testing.assert_array_equal(rewards[0], rewards[1])
+
+
+def test_reward_increases_along_a_scripted_successful_trajectory(cache):
+    encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
+    env = make_env("PushDrawer", cache)
+    goal = env.goal_image(seed=0)
+    infos = run_scripted_episode(env, seed=2)
+    assert infos[-1]["is_success"]
+    with torch.no_grad():
+        z = encoder.embed(np.stack([i["reward_image"] for i in infos]))
+        z0, zg = encoder.embed(env.start_image()[None]), encoder.embed(goal[None])
+        reward = visual_reward(z, z0.expand_as(z), zg.expand_as(z), "shaped").numpy()
+    assert abs(reward[0]) < 0.2
+    assert reward[-10:].mean() > reward[:5].mean() + 1.0
+    interaction = [t for t, i in enumerate(infos) if i["phase"] == INTERACTION]
+    assert reward[interaction[0] + 5] > reward[interaction[0] - 1]
+
+
+def test_rewards_are_batched_per_env_with_each_episodes_own_beta(cache):
+    encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
+    grasps = make_env("PushDrawer", cache, render_reward=False).grasps
+    venv = DummyVecEnv([lambda: ProxyEnv("PushDrawer", grasps=grasps) for _ in range(3)])
+    venv.seed(7)
+    probe = venv.envs[0]
+    goal = probe.goal_image(0)
+    wrapped = VisualRewardVecEnv(venv, encoder, goal, "shaped")
+    wrapped.reset()
+    policy = ScriptedProxy()
+    for _ in range(6):
+        _, rewards, _, infos = wrapped.step(np.stack([policy.act(e) for e in venv.envs]))
+        for env, r in zip(venv.envs, rewards, strict=True):
+            with torch.no_grad():
+                z = encoder.embed(env.reward_image()[None])
+                expected = visual_reward(z, encoder.embed(env.start_image()[None]), encoder.embed(goal[None]))
+            assert r == pytest.approx(float(expected), rel=1e-4, abs=1e-5)
+    assert wrapped.frames_encoded == 1 + 3 + 6 * 3 and "reward_image" not in infos[0]
+    starts = wrapped.z_start
+    assert not torch.allclose(starts[0], starts[1])  # different seeds, different starts, different beta
+
+
+def test_trajectory_file_round_trips(tmp_path, cache):
+    env = make_env("CloseCabinet", cache, render_reward=False)
+    policy, recorder = ScriptedProxy(), TrajectoryRecorder()
+    env.reset(seed=4)
+    recorder.record(env)
+    for _ in range(env.settings.episode_steps):
+        action = policy.act(env)
+        env.step(action)
+        recorder.record(env, action)
+    traj = recorder.finish(env, 4, np.linspace(0, 1, env.settings.episode_steps))
+    path = traj.save(tmp_path / "trajectory.npz")
+    loaded = ProxyTrajectory.load(path)
+    for name in ("sphere_pos", "phase", "grasp", "body_pos", "body_quat", "joint_qpos", "actions", "rewards"):
+        np.testing.assert_array_equal(getattr(loaded, name), getattr(traj, name))
+    assert loaded.grasps == env.grasps and loaded.attached_grasp == env.grasps[env.grasp_index]
+    assert loaded.success and loaded.success_step is not None and loaded.body_names == ["door"]
+    assert loaded.joint_qpos[0, 0] > 1.0 and abs(loaded.joint_qpos[-1, 0]) < 0.1  # the door closed
+    (tmp_path / "broken.npz").write_bytes(path.read_bytes()[:100])
+    with pytest.raises(ValueError, match="not a readable trajectory"):
+        ProxyTrajectory.load(tmp_path / "broken.npz")
+    with pytest.raises(ValueError, match="sphere_pos has shape"):
+        ProxyTrajectory(**{**loaded.__dict__, "sphere_pos": loaded.sphere_pos[:-1]})
+
+
+def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, monkeypatch):
+    monkeypatch.setenv("AG2MANIP_CACHE", str(cache.parent))
+    env = make_env("PushDrawer", cache, render_reward=False)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="proxy action"):
+        env.step([np.nan, 0, 0])
+    with pytest.raises(ValueError, match="unknown camera"):
+        ProxyEnv("PushDrawer", camera="top", cache_dir=cache)
+    Image.new("RGBA", (64, 64)).save(tmp_path / "rgba.png")
+    with pytest.raises(ValueError, match="expected RGB"):
+        read_goal_image(tmp_path / "rgba.png", 64)
+    Image.new("RGB", (96, 64)).save(tmp_path / "wide.png")
+    with pytest.raises(ValueError, match="expected a square"):
+        read_goal_image(tmp_path / "wide.png", 64)
+    Image.new("RGB", (128, 128), (10, 20, 30)).save(tmp_path / "big.png")
+    assert read_goal_image(tmp_path / "big.png", 64).shape == (64, 64, 3)
+    z = torch.ones(2, 8)
+    with pytest.raises(ValueError, match="beta"):
+        check_goal_differs(z, z[:1], "l2")
+    with pytest.raises(ValueError, match="needs --encoder.path"):
+        TrainProxyConfig(reward="shaped")
+    with pytest.raises(ValueError, match="does not load"):
+        train_proxy(
+            TrainProxyConfig(encoder=EncoderArgs(str(tmp_path / "nowhere")), output_dir=tmp_path / "o")
+        )
+    # A goal image showing the start itself: refused with the beta explanation, before any PPO step.
+    start = ProxyEnv("PushDrawer", cache_dir=cache)
+    start.reset(seed=0)
+    Image.fromarray(start.start_image()).save(tmp_path / "start.png")
+    with pytest.raises(ValueError, match="beta"):
+        train_proxy(
+            TrainProxyConfig(
+                encoder=EncoderArgs(str(encoder_dir)),
+                goal_image=tmp_path / "start.png",
+                output_dir=tmp_path / "o",
+            )
+        )
+    assert not (tmp_path / "o" / "policy.zip").exists()
+
+
+def test_short_ppo_run_improves_the_return_and_resumes(tmp_path, cache, monkeypatch):
+    """The oracle reward keeps this fast; the visual reward runs through the CLI test below."""
+    monkeypatch.setenv("AG2MANIP_CACHE", str(cache.parent))
+    common = dict(
+        task="PushDrawer",
+        reward="oracle",
+        output_dir=tmp_path / "run",
+        eval_episodes=2,
+        checkpoint_every=1,
+        stop_success_rate=1.01,
+    )
+    first = train_proxy(TrainProxyConfig(total_steps=6000, **common))
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert first["steps"] == 6000 and len(history) == 5
+    second = train_proxy(TrainProxyConfig(total_steps=14400, **common))
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert [row["iteration"] for row in history] == list(range(1, 13))  # resumed, not restarted
+    assert second["steps"] == 14400
+    returns = [row["mean_return"] for row in history]
+    assert np.mean(returns[-3:]) > 2 * np.mean(returns[:2]) + 10, returns
+    assert second["eval_success_rate"] > 0
+    assert ProxyTrajectory.load(tmp_path / "run" / "proxy_trajectory.npz").success
+
+
+@pytest.mark.slow
+def test_train_proxy_cli_with_the_visual_reward(tmp_path, cache, encoder_dir, monkeypatch):
+    monkeypatch.setenv("AG2MANIP_CACHE", str(cache.parent))
+    out = tmp_path / "cli"
+    proc = run_cli(
+        [
+            "ag2manip-train-proxy",
+            "--task=PushDrawer",
+            "--camera=front",
+            "--seed=1",
+            f"--encoder.path={encoder_dir}",
+            f"--output_dir={out}",
+            "--total_steps=2400",
+            "--ppo.n_envs=8",
+            "--eval_episodes=2",
+            "--stop_success_rate=1.01",
+        ],
+        cwd=tmp_path,
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 2400 and summary["reward"] == "shaped" and summary["frames_encoded"] >= 2400
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["task"] == "PushDrawer"
+    for name in (
+        "policy.zip",
+        "vecnormalize.pkl",
+        "reward_curve.png",
+        "grasps.png",
+        "goal.png",
+        "history.json",
+    ):
+        assert (out / name).is_file(), name
+    if summary["trajectory"] is not None:
+        assert ProxyTrajectory.load(out / "proxy_trajectory.npz").success and (out / "rollout.mp4").is_file()
