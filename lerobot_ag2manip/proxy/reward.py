@@ -19,6 +19,14 @@ from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import REWARDS, visual_reward
 
 PROXY_REWARDS = (*REWARDS, "oracle")
+PRECISIONS = ("bf16", "fp32")
+
+
+def embed(encoder: AgentAgnosticEncoder, images: np.ndarray, precision: str = "bf16") -> torch.Tensor:
+    """(N, K) float32 embeddings of uint8 images (N, S, S, 3), under bf16 autocast unless ``fp32``."""
+    # no_grad, not inference_mode: the wrapper updates its start embeddings in place at auto-resets.
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+        return encoder.embed(images).float()
 
 
 class VisualRewardVecEnv(VecEnvWrapper):
@@ -30,6 +38,8 @@ class VisualRewardVecEnv(VecEnvWrapper):
         goal_image: (S, S, 3) uint8 at the encoder's input size.
         reward: ``shaped`` (Eq. 4), ``similarity``, ``authors`` or the ``oracle`` diagnostic.
         alpha: Eq. 4's bonus factor for progress past the start.
+        precision: ``bf16`` (autocast; 2x the fp32 frame rate on this CPU, rewards correlate 0.9998 with
+            fp32 along scripted episodes) or ``fp32``.
     """
 
     def __init__(
@@ -39,10 +49,14 @@ class VisualRewardVecEnv(VecEnvWrapper):
         goal_image: np.ndarray | None,
         reward: str = "shaped",
         alpha: float = 3.0,
+        precision: str = "bf16",
     ):
         super().__init__(venv)
         if reward not in PROXY_REWARDS:
             raise ValueError(f"reward={reward!r}: expected one of {PROXY_REWARDS}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision={precision!r}: expected one of {PRECISIONS}")
+        self.precision = precision
         self.reward, self.alpha = reward, alpha
         self.encoder = encoder
         self.frames_encoded = 0
@@ -54,9 +68,8 @@ class VisualRewardVecEnv(VecEnvWrapper):
         self.z_start: torch.Tensor | None = None
 
     def _embed(self, images: np.ndarray) -> torch.Tensor:
-        with torch.no_grad():  # not inference_mode: z_start is updated in place at auto-resets
-            self.frames_encoded += len(images)
-            return self.encoder.embed(images)
+        self.frames_encoded += len(images)
+        return embed(self.encoder, images, self.precision)
 
     def reset(self):
         obs = self.venv.reset()

@@ -27,7 +27,7 @@ from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load
 from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
-from lerobot_ag2manip.proxy.reward import PROXY_REWARDS, VisualRewardVecEnv, check_goal_differs
+from lerobot_ag2manip.proxy.reward import PROXY_REWARDS, VisualRewardVecEnv, check_goal_differs, embed
 from lerobot_ag2manip.proxy.trajectory import TrajectoryRecorder
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
@@ -78,6 +78,7 @@ class TrainProxyConfig:
         reward: ``shaped`` (the paper's Eq. 4, default), ``similarity`` (the ablation), ``authors`` (the
             public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
         alpha: Eq. 4's bonus factor.
+        reward_precision: ``bf16`` (autocast, 2x faster here) or ``fp32`` for the encoder forward passes.
         goal_image: the goal image (any size: resized to the encoder's input; it must be RGB). Default: the
             reward camera's agent-free render of the task's solved state from the ``seed`` scene.
         output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
@@ -99,6 +100,7 @@ class TrainProxyConfig:
     encoder: EncoderArgs = field(default_factory=EncoderArgs)
     reward: str = "shaped"
     alpha: float = 3.0
+    reward_precision: str = "bf16"
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/proxy")
     total_steps: int = 150_000
@@ -243,15 +245,15 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
     goal = read_goal_image(Path(cfg.goal_image), image_size) if cfg.goal_image else probe.goal_image(cfg.seed)
     if encoder is not None:
         probe.reset(seed=cfg.seed)
-        with torch.inference_mode():
-            check_goal_differs(
-                encoder.embed(probe.start_image()[None]), encoder.embed(goal[None]), encoder.config.similarity
-            )
+        z_start, z_goal = embed(encoder, np.stack([probe.start_image(), goal]), "fp32")
+        check_goal_differs(z_start[None], z_goal[None], encoder.config.similarity)
     Image.fromarray(goal).save(out / "goal.png")
     _save_grasp_picture(probe, cfg, out / "grasps.png")
     probe.close()
 
-    venv = VisualRewardVecEnv(make_envs(cfg, image_size, grasps), encoder, goal, cfg.reward, cfg.alpha)
+    venv = VisualRewardVecEnv(
+        make_envs(cfg, image_size, grasps), encoder, goal, cfg.reward, cfg.alpha, cfg.reward_precision
+    )
     venv = VecMonitor(venv, info_keywords=("is_success",))
     history: list[dict] = []
     checkpoint = out / CHECKPOINT
@@ -289,6 +291,7 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
     model.save(out / "policy.zip")
     venv.save(str(out / "vecnormalize.pkl"))
 
+    venv.close()  # the envs' renderers hold GL contexts
     evaluation = evaluate(model, venv, cfg, image_size, grasps, encoder, goal, out)
     first = next((row for row in history if row["success_rate"] > 0), None)
     summary = {
@@ -329,7 +332,7 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
         cfg.task, cfg.camera, image_size, cfg.proxy, grasps=grasps, render_reward=cfg.reward != "oracle"
     )
     viewer = CameraRenderer(env.model, [cfg.camera], RenderSettings(cfg.video_size, cfg.video_size), [])
-    z_goal = None if encoder is None else encoder.embed(goal[None])
+    z_goal = None if encoder is None else embed(encoder, goal[None], cfg.reward_precision)
     best, returns, successes, grasp_taken = None, [], [], []
     try:
         for k in tqdm(range(cfg.eval_episodes), desc="evaluation", unit="episode"):
@@ -380,10 +383,9 @@ def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.n
         start = torch.as_tensor(np.stack([i["start_state"] for i in infos]))
         solved = torch.as_tensor(np.stack([i["solved_state"] for i in infos]))
         return visual_reward(state, start, solved, "shaped", cfg.alpha).numpy()
-    with torch.inference_mode():
-        z = encoder.embed(np.stack(images))
-        z0 = encoder.embed(env.start_image()[None]).expand_as(z)
-        return visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha).numpy()
+    z = embed(encoder, np.stack(images), cfg.reward_precision)
+    z0 = embed(encoder, env.start_image()[None], cfg.reward_precision).expand_as(z)
+    return visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha).numpy()
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:

@@ -1,0 +1,131 @@
+"""Table I analog, "Ours (Proxy)": proxy-agent PPO success per task, camera and seed, for several reward /
+encoder variants, each cell one real ``ag2manip-train-proxy`` run (deterministic evaluation episodes).
+
+    python benchmarks/experiment_proxy.py --runs_dir /work/table1 \
+      --encoders ours=/work/table2/encoders/tcn/encoder,r3m=/work/table2/encoders/r3m/encoder \
+      --variants ours:shaped,ours:similarity,r3m:shaped --cameras front,left,right --seeds 0,1,2
+
+A cell whose ``summary.json`` exists is read, not rerun, so the script resumes after an interruption.
+Writes the JSON of every cell, a markdown table and a figure (success per task and variant).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+TASKS = ("PushDrawer", "CloseCabinet", "PickBag", "MoveBasket")
+BIN = Path(sys.executable).parent
+
+
+def run_cell(runs_dir: Path, encoder: str, path: str, reward: str, task: str, camera: str, seed: int, args):
+    out = runs_dir / f"{encoder}-{reward}" / f"{task}-{camera}-{seed}"
+    summary = out / "summary.json"
+    if not summary.is_file():
+        cmd = [
+            str(BIN / "ag2manip-train-proxy"), f"--task={task}", f"--camera={camera}", f"--seed={seed}",
+            f"--encoder.path={path}", f"--reward={reward}", f"--output_dir={out}",
+            f"--max_minutes={args.max_minutes}", f"--total_steps={args.total_steps}",
+            f"--eval_episodes={args.eval_episodes}",
+        ]  # fmt: skip
+        env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}
+        start = time.perf_counter()
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if proc.returncode != 0:
+            print(f"FAILED {out}:\n{proc.stderr[-2000:]}", file=sys.stderr)
+            return None
+        print(f"{out.relative_to(runs_dir)}: {time.perf_counter() - start:.0f} s", flush=True)
+    return json.loads(summary.read_text())
+
+
+def table(rows: list[dict], variants: list[str]) -> str:
+    lines = [
+        "| variant | " + " | ".join(TASKS) + " | mean |",
+        "|---|" + "---|" * (len(TASKS) + 1),
+    ]
+    for variant in variants:
+        cells, means = [], []
+        for task in TASKS:
+            runs = [r for r in rows if r["variant"] == variant and r["task"] == task]
+            if not runs:
+                cells.append("—")
+                continue
+            rate = 100 * statistics.mean(r["eval_success_rate"] for r in runs)
+            means.append(rate)
+            cells.append(f"{rate:.0f} % ({len(runs)} runs)")
+        mean = f"{statistics.mean(means):.1f} %" if means else "—"
+        lines.append(f"| {variant} | " + " | ".join(cells) + f" | {mean} |")
+    return "\n".join(lines)
+
+
+def figure(rows: list[dict], variants: list[str], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    width = 0.8 / max(len(variants), 1)
+    for k, variant in enumerate(variants):
+        rates = []
+        for task in TASKS:
+            runs = [r["eval_success_rate"] for r in rows if r["variant"] == variant and r["task"] == task]
+            rates.append(100 * statistics.mean(runs) if runs else np.nan)
+        ax.bar(np.arange(len(TASKS)) + k * width, rates, width, label=variant)
+    ax.set_xticks(np.arange(len(TASKS)) + width * (len(variants) - 1) / 2, TASKS)
+    ax.set_ylabel("proxy success (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8)
+    ax.set_title("Table I analog: proxy agent, deterministic evaluation", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--runs_dir", type=Path, required=True)
+    parser.add_argument("--encoders", required=True, help="name=DIR[,name=DIR...]")
+    parser.add_argument("--variants", default="ours:shaped", help="encoder:reward[,...], in run order")
+    parser.add_argument("--tasks", default=",".join(TASKS))
+    parser.add_argument("--cameras", default="front,left,right")
+    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--max_minutes", type=float, default=10.0)
+    parser.add_argument("--total_steps", type=int, default=150_000)
+    parser.add_argument("--eval_episodes", type=int, default=10)
+    parser.add_argument("--output", type=Path, default=Path("benchmarks/results_table1.json"))
+    parser.add_argument("--figure", type=Path, default=Path("docs/table1.png"))
+    args = parser.parse_args()
+    encoders = dict(item.split("=", 1) for item in args.encoders.split(","))
+    variants = args.variants.split(",")
+    rows = []
+    for seed in (int(s) for s in args.seeds.split(",")):
+        for camera in args.cameras.split(","):
+            for variant in variants:
+                encoder, reward = variant.split(":")
+                for task in args.tasks.split(","):
+                    s = run_cell(args.runs_dir, encoder, encoders[encoder], reward, task, camera, seed, args)
+                    if s is None:
+                        continue
+                    rows.append({"variant": variant, **{k: s[k] for k in (
+                        "task", "camera", "seed", "eval_success_rate", "steps", "wall_s", "steps_per_s",
+                        "first_training_success", "grasp_taken")}})  # fmt: skip
+                    result = {"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows,
+                              "table": table(rows, variants)}  # fmt: skip
+                    args.output.write_text(json.dumps(result, indent=1))
+    print(table(rows, variants))
+    args.figure.parent.mkdir(parents=True, exist_ok=True)
+    figure(rows, variants, args.figure)
+
+
+if __name__ == "__main__":
+    main()
