@@ -207,7 +207,7 @@ def test_start_up_errors_name_the_input(demos, tmp_path):
     with pytest.raises(ValueError, match="shorter than the advantage horizon|fewer frames"):
         make_policy(make_config(demos, chunk_size=500, n_action_steps=1), ds_meta=meta)
     Image.new("RGB", (32, 48)).save(tmp_path / "goal.png")
-    with pytest.raises(ValueError, match="goal image .* is 32x48 px: expected the dataset camera's 64x64"):
+    with pytest.raises(ValueError, match="goal image .* is 32x48 px: expected the camera's 64x64"):
         make_policy(make_config(demos, goal_image=str(tmp_path / "goal.png")), ds_meta=meta)
     pinned = tmp_path / "pinned"
     random_encoder(EncoderConfig(embedding_dim=64, image_size=96, pin_size=True)).save_pretrained(pinned)

@@ -11,6 +11,7 @@ from cli import run_cli
 from PIL import Image
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
@@ -18,7 +19,7 @@ from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, Proxy
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
 from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
-from lerobot_ag2manip.proxy.train import EncoderArgs, TrainProxyConfig, read_goal_image, train_proxy
+from lerobot_ag2manip.proxy.train import EncoderArgs, TrainProxyConfig, train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
 from lerobot_ag2manip.sim.scene import ASSETS_DIR, GRIPPER_MAX_WIDTH
 from lerobot_ag2manip.sim.tasks import register_task_file
@@ -125,6 +126,22 @@ def test_the_attached_force_solves_each_task(task, cache):
     assert all(i["phase"] == INTERACTION for i in infos[-10:])
 
 
+def test_the_proxy_env_is_a_registered_gymnasium_env(cache, monkeypatch):
+    import gymnasium as gym
+
+    monkeypatch.setenv("AG2MANIP_CACHE", str(cache.parent))
+    env = gym.make("Ag2ManipProxy/PushDrawer-v0", cache_dir=cache, render_reward=False)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and obs.shape == (16,)
+    steps = 0
+    truncated = False
+    while not truncated:
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        steps += 1
+    assert steps == 75 and not terminated and info["phase"] in (EXPLORATION, INTERACTION)
+    env.close()
+
+
 def test_the_sphere_never_appears_in_reward_images(cache):
     env = make_env("PickBag", cache)
     env.reset(seed=0)
@@ -210,12 +227,14 @@ def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, mo
         ProxyEnv("PushDrawer", camera="top", cache_dir=cache)
     Image.new("RGBA", (64, 64)).save(tmp_path / "rgba.png")
     with pytest.raises(ValueError, match="expected RGB"):
-        read_goal_image(tmp_path / "rgba.png", 64)
+        read_goal_image(tmp_path / "rgba.png", (64, 64, 3), resize=True)
     Image.new("RGB", (96, 64)).save(tmp_path / "wide.png")
-    with pytest.raises(ValueError, match="expected a square"):
-        read_goal_image(tmp_path / "wide.png", 64)
+    with pytest.raises(ValueError, match="same aspect ratio"):
+        read_goal_image(tmp_path / "wide.png", (64, 64, 3), resize=True)
     Image.new("RGB", (128, 128), (10, 20, 30)).save(tmp_path / "big.png")
-    assert read_goal_image(tmp_path / "big.png", 64).shape == (64, 64, 3)
+    assert read_goal_image(tmp_path / "big.png", (64, 64, 3), resize=True).shape == (64, 64, 3)
+    with pytest.raises(ValueError, match="expected the camera's 64x64"):
+        read_goal_image(tmp_path / "big.png", (64, 64, 3))
     z = torch.ones(2, 8)
     with pytest.raises(ValueError, match="beta"):
         check_goal_differs(z, z[:1], "l2")

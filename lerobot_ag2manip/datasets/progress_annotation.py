@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 from pathlib import Path
 
@@ -27,6 +28,8 @@ from PIL import Image
 from lerobot_ag2manip.encoder.data import camera_keys, load_clips, resize_frames
 from lerobot_ag2manip.encoder.modeling_encoder import WEIGHTS_NAME, AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction, similarity
+
+log = logging.getLogger(__name__)
 
 RABC_FILE = "sarm_progress.parquet"  # the name lerobot-train's RA-BC weighter looks for at the dataset root
 COLUMNS = [
@@ -40,18 +43,31 @@ COLUMNS = [
 ]
 
 
-def read_goal_image(path: str | Path, expected_shape: tuple[int, int, int]) -> np.ndarray:
-    """A goal image file as (H, W, 3) uint8; refuses one whose size differs from the dataset's camera."""
+def read_goal_image(
+    path: str | Path, expected_shape: tuple[int, int, int], resize: bool = False
+) -> np.ndarray:
+    """A goal image file as (H, W, 3) uint8. It must be RGB; one of another size is refused, or with
+    ``resize`` resized when its aspect ratio matches (a crop from another camera would not)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"goal image {path} does not exist")
-    image = np.array(Image.open(path).convert("RGB"))
-    if image.shape != tuple(expected_shape):
+    image = Image.open(path)
+    if image.mode != "RGB":
         raise ValueError(
-            f"goal image {path} is {image.shape[1]}x{image.shape[0]} px: expected the dataset camera's "
-            f"{expected_shape[1]}x{expected_shape[0]} (render or crop it at the recording's size)"
+            f"goal image {path} has mode {image.mode} ({len(image.getbands())} channels): expected RGB"
         )
-    return image
+    height, width = expected_shape[:2]
+    if image.size != (width, height):
+        if not resize or abs(image.width / image.height - width / height) > 0.05 * width / height:
+            raise ValueError(
+                f"goal image {path} is {image.width}x{image.height} px: expected the camera's "
+                f"{width}x{height}{' (or the same aspect ratio)' if resize else ''}; render or crop it at that size"
+            )
+        log.warning(
+            "goal image %s is %dx%d px: resized to %dx%d", path, image.width, image.height, width, height
+        )
+        image = image.resize((width, height), Image.BILINEAR)
+    return np.array(image)
 
 
 def camera_shape(root: Path, camera: str) -> tuple[str, tuple[int, int, int]]:

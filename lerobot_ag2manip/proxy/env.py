@@ -29,6 +29,7 @@ from lerobot_ag2manip.proxy.grasps import (
     detect_grasps,
     grasp_cache_key,
     load_grasps,
+    movable_bodies,
     save_grasps,
 )
 from lerobot_ag2manip.sim.env import SETTLE_SUBSTEPS
@@ -190,8 +191,6 @@ class ProxyEnv(gym.Env):
         s = self.settings
         spec = load_scene_spec(self.task_spec.scene)
         scene_model = spec.compile()
-        from lerobot_ag2manip.proxy.grasps import movable_bodies
-
         free_joint = int(mujoco.mjtJoint.mjJNT_FREE)
         self.attachable = {
             scene_model.body(b).name: int(scene_model.jnt_type[scene_model.body_jntadr[b]]) == free_joint

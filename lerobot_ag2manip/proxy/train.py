@@ -23,6 +23,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 from tqdm import tqdm
 
+from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
@@ -79,7 +80,7 @@ class TrainProxyConfig:
             public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
         alpha: Eq. 4's bonus factor.
         reward_precision: ``bf16`` (autocast, 2x faster here) or ``fp32`` for the encoder forward passes.
-        goal_image: the goal image (any size: resized to the encoder's input; it must be RGB). Default: the
+        goal_image: the goal image (RGB, square; another size is resized to the encoder's input). Default: the
             reward camera's agent-free render of the task's solved state from the ``seed`` scene.
         output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
         total_steps: env steps of training at most.
@@ -123,29 +124,6 @@ class TrainProxyConfig:
             raise ValueError(
                 f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0"
             )
-
-
-def read_goal_image(path: Path, size: int) -> np.ndarray:
-    """An RGB goal image resized to the encoder's square input; refuses other channel layouts."""
-    if not path.is_file():
-        raise FileNotFoundError(f"goal_image {path} does not exist")
-    image = Image.open(path)
-    if image.mode != "RGB":
-        raise ValueError(
-            f"goal_image {path} has mode {image.mode} ({len(image.getbands())} channels): expected RGB"
-        )
-    width, height = image.size
-    if abs(width / height - 1.0) > 0.05:
-        raise ValueError(
-            f"goal_image {path} is {width}x{height} px: expected a square image like the reward camera's "
-            f"({size}x{size}); crop it rather than stretch it"
-        )
-    if image.size != (size, size):
-        log.warning(
-            "goal image %s is %dx%d px: resized to the encoder's %dx%d", path, width, height, size, size
-        )
-        image = image.resize((size, size), Image.BILINEAR)
-    return np.array(image)
 
 
 def _load(cfg: TrainProxyConfig) -> AgentAgnosticEncoder | None:
@@ -242,7 +220,10 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
     # One env up front: it detects (or loads) the grasps and checks the goal before any training starts.
     probe = ProxyEnv(cfg.task, cfg.camera, image_size, cfg.proxy, grasp_seed=cfg.seed)
     grasps = probe.grasps
-    goal = read_goal_image(Path(cfg.goal_image), image_size) if cfg.goal_image else probe.goal_image(cfg.seed)
+    if cfg.goal_image:
+        goal = read_goal_image(cfg.goal_image, (image_size, image_size, 3), resize=True)
+    else:
+        goal = probe.goal_image(cfg.seed)
     if encoder is not None:
         probe.reset(seed=cfg.seed)
         z_start, z_goal = embed(encoder, np.stack([probe.start_image(), goal]), "fp32")
