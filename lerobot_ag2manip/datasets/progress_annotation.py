@@ -59,9 +59,10 @@ def read_goal_image(
     height, width = expected_shape[:2]
     if image.size != (width, height):
         if not resize or abs(image.width / image.height - width / height) > 0.05 * width / height:
+            allowed = " (or the same aspect ratio)" if resize else ""
             raise ValueError(
                 f"goal image {path} is {image.width}x{image.height} px: expected the camera's "
-                f"{width}x{height}{' (or the same aspect ratio)' if resize else ''}; render or crop it at that size"
+                f"{width}x{height}{allowed}; render or crop it at that size"
             )
         log.warning(
             "goal image %s is %dx%d px: resized to %dx%d", path, image.width, image.height, width, height
