@@ -112,6 +112,8 @@ def test_phase_switches_and_attaches_exactly_on_entering_a_region(cache):
             switched = t
             assert nearest.min() <= r_int and info["phase"] == INTERACTION
             assert info["grasp"] == int(np.argmin(nearest)) and env.data.eq_active[eq] == 1
+            # Entered at the physics substep of crossing r_int, not at the end of the control step.
+            assert r_int - 0.002 < env.attach_distance <= r_int
     assert switched is not None and switched > 3  # it had to fly there first
     # The constraint drew the sphere onto the grasp point (no teleport: it took physics steps).
     assert np.linalg.norm(env.grasp_positions()[env.grasp_index] - env.sphere_position()) < 0.025

@@ -47,6 +47,9 @@ from lerobot_ag2manip.sim.tasks import (
 PROXY_BODY = "proxy"
 PROXY_GEOM = "proxy_sphere"
 EXPLORATION, INTERACTION = 0, 1
+# The sphere tracks a target that moves at most max_delta (3 cm) per control step; 10 cm beyond r_int it
+# cannot enter a region within one step, so the entry test may skip that step's substeps.
+ENTRY_CHECK_MARGIN = 0.1
 
 
 @dataclass
@@ -254,6 +257,7 @@ class ProxyEnv(gym.Env):
         n_obs = 7 + 7 + sum(self.objects.qpos_width) + sum(self.objects.dof_width)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), dtype=np.float32)
         self.phase, self.grasp_index, self.t = EXPLORATION, -1, 0
+        self.attach_distance = float("nan")
         self._target = np.zeros(3)
         self._start_image: np.ndarray | None = None
         self._solved_state = self._start_state = np.zeros(0)
@@ -309,26 +313,21 @@ class ProxyEnv(gym.Env):
             raise ValueError(f"proxy action {action.tolist()}: expected finite numbers")
         action = np.clip(action, -1.0, 1.0)
         m, d, s = self.model, self.data, self.settings
+        entered = False
         if self.phase == EXPLORATION:
             self._target = np.clip(
                 self._target + s.max_delta * action, self.workspace_low, self.workspace_high
             )
             d.ctrl[self.proxy_actuators] = self._target
+            entered = self._explore(self.n_substeps)
         else:
             force = s.max_force * action
             norm = np.linalg.norm(force)
             d.xfrc_applied[self.proxy_body, :3] = (
                 force if norm <= s.max_force else force * (s.max_force / norm)
             )
-        mujoco.mj_step(m, d, nstep=self.n_substeps)
+            mujoco.mj_step(m, d, nstep=self.n_substeps)
         self.t += 1
-        entered = False
-        if self.phase == EXPLORATION:
-            dist = np.linalg.norm(self.grasp_positions() - d.xpos[self.proxy_body], axis=1)
-            nearest = int(np.argmin(dist))
-            if dist[nearest] <= s.interact_radius:
-                self._attach(nearest)
-                entered = True
         self._is_success = self.success(m, d, self.control_dt)
         truncated = self.t >= s.episode_steps
         info = {
@@ -425,11 +424,42 @@ class ProxyEnv(gym.Env):
         )
         d.eq_active[:] = 0
         self.phase, self.grasp_index, self.t = EXPLORATION, -1, 0
+        self.attach_distance = float("nan")
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, nstep=SETTLE_SUBSTEPS)
 
-    def _attach(self, index: int) -> None:
+    def _explore(self, n_substeps: int) -> bool:
+        """Advance ``n_substeps`` physics steps; attach at the first substep the sphere is inside a region.
+
+        Far from every region (more than ``ENTRY_CHECK_MARGIN`` beyond r_int, farther than the sphere can
+        travel in one control step) the substeps run in one call; near one, one at a time, so the switch
+        happens at the substep of entry. The rest of that control step runs attached, with no force."""
+        m, d, r_int = self.model, self.data, self.settings.interact_radius
+        if self._nearest_grasp()[1] > r_int + ENTRY_CHECK_MARGIN:
+            mujoco.mj_step(m, d, nstep=n_substeps)
+            index, dist = self._nearest_grasp()
+            if dist > r_int:
+                return False
+            self._attach(index, dist)  # it moved faster than the margin assumes: attach at the step's end
+            return True
+        for done in range(1, n_substeps + 1):
+            mujoco.mj_step(m, d)
+            index, dist = self._nearest_grasp()
+            if dist <= r_int:
+                self._attach(index, dist)
+                if done < n_substeps:
+                    mujoco.mj_step(m, d, nstep=n_substeps - done)
+                return True
+        return False
+
+    def _nearest_grasp(self) -> tuple[int, float]:
+        dist = np.linalg.norm(self.grasp_positions() - self.data.xpos[self.proxy_body], axis=1)
+        index = int(np.argmin(dist))
+        return index, float(dist[index])
+
+    def _attach(self, index: int, distance: float) -> None:
         m, d = self.model, self.data
+        self.attach_distance = distance  # sphere centre to grasp point when the region was entered
         grasp = self.grasps[index]
         eq = self.attach_eq[grasp.body]
         if self.attachable[grasp.body]:
