@@ -15,6 +15,7 @@ and every object joint's qpos and qvel — the paper's robot state r_t and envir
 from __future__ import annotations
 
 import copy
+import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -145,7 +146,7 @@ def _scene_files(task: TaskSpec) -> list[Path]:
 
 @dataclass
 class ObjectState:
-    """Where the object state sits in the observation, and the task-space state the oracle compares."""
+    """Where each object joint's qpos and qvel live in MjData (the observation's environment state)."""
 
     joint_names: list[str] = field(default_factory=list)
     qpos_adr: list[int] = field(default_factory=list)
@@ -267,8 +268,6 @@ class ProxyEnv(gym.Env):
 
     def find_grasps(self, seed: int) -> list[Grasp]:
         """The grasps of this scene in the state ``reset(seed)`` starts in, detected once and cached."""
-        import json
-
         task_text = json.dumps(asdict(self.task_spec), sort_keys=True, default=str)
         key = grasp_cache_key(_scene_files(self.task_spec), task_text, seed, self.grasp_settings)
         path = self.cache_dir / f"{self.task}-seed{seed}-{key}.json"
