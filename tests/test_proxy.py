@@ -144,6 +144,24 @@ def test_the_proxy_env_is_a_registered_gymnasium_env(cache, monkeypatch):
     env.close()
 
 
+def test_static_frames_are_reused_only_while_nothing_moves(cache):
+    env = make_env("MoveBasket", cache)
+    infos = run_scripted_episode(env, seed=1)
+    reference = make_env("MoveBasket", cache, reuse_static_frames=False)
+    policy = ScriptedProxy()
+    reference.reset(seed=1)
+    last = reference.start_image()
+    for info in infos:
+        _, _, _, _, ref = reference.step(policy.act(reference))
+        shown = last if info["reward_image"] is None else info["reward_image"]
+        # A reused frame differs from a fresh render by at most a few pixels' rounding.
+        assert np.mean(shown != ref["reward_image"]) < 0.002
+        last = shown
+    reused = sum(info["reward_image"] is None for info in infos)
+    moving = sum(info["phase"] == INTERACTION for info in infos)
+    assert reused >= 3 and moving > 20  # reused while flying (and at rest on the target), fresh while carried
+
+
 def test_the_sphere_never_appears_in_reward_images(cache):
     env = make_env("PickBag", cache)
     env.reset(seed=0)
@@ -161,6 +179,7 @@ def test_reward_increases_along_a_scripted_successful_trajectory(cache):
     encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
     env = make_env("PushDrawer", cache)
     goal = env.goal_image(seed=0)
+    env.reuse_static_frames = False  # every step's own image
     infos = run_scripted_episode(env, seed=2)
     assert infos[-1]["is_success"]
     with torch.no_grad():
@@ -180,17 +199,19 @@ def test_rewards_are_batched_per_env_with_each_episodes_own_beta(cache):
     venv.seed(7)
     probe = venv.envs[0]
     goal = probe.goal_image(0)
-    wrapped = VisualRewardVecEnv(venv, encoder, goal, "shaped")
+    wrapped = VisualRewardVecEnv(venv, encoder, goal, "shaped", precision="fp32")
     wrapped.reset()
     policy = ScriptedProxy()
-    for _ in range(6):
+    for _ in range(20):  # flying (static frames), then pushing the drawer (fresh ones)
         _, rewards, _, infos = wrapped.step(np.stack([policy.act(e) for e in venv.envs]))
         for env, r in zip(venv.envs, rewards, strict=True):
             with torch.no_grad():
                 z = encoder.embed(env.reward_image()[None])
                 expected = visual_reward(z, encoder.embed(env.start_image()[None]), encoder.embed(goal[None]))
-            assert r == pytest.approx(float(expected), rel=1e-4, abs=1e-5)
-    assert wrapped.frames_encoded == 1 + 3 + 6 * 3 and "reward_image" not in infos[0]
+            # batch vs single forward passes, and a reused frame vs a fresh render of a still scene
+            assert r == pytest.approx(float(expected), rel=1e-3, abs=1e-3)
+    assert "reward_image" not in infos[0]
+    assert 1 + 3 + 3 * 5 < wrapped.frames_encoded < 1 + 3 + 3 * 20  # static frames reused while flying
     starts = wrapped.z_start
     assert not torch.allclose(starts[0], starts[1])  # different seeds, different starts, different beta
 

@@ -51,6 +51,9 @@ EXPLORATION, INTERACTION = 0, 1
 # The sphere tracks a target that moves at most max_delta (3 cm) per control step; 10 cm beyond r_int it
 # cannot enter a region within one step, so the entry test may skip that step's substeps.
 ENTRY_CHECK_MARGIN = 0.1
+# Moving bodies within this (m, and quaternion units) of the last reward image's poses look the same at the
+# reward images' size (a 64 px pixel spans about 1 cm of the table).
+STATIC_TOLERANCE = 1e-5
 
 
 @dataclass
@@ -167,6 +170,9 @@ class ProxyEnv(gym.Env):
         grasp_seed: reset seed of the scene state the grasps are detected in.
         grasp_settings: how grasps are detected.
         render_reward: render the reward image into ``info["reward_image"]`` at every step.
+        reuse_static_frames: when no object moved since the last reward image (every moving body within
+            ``STATIC_TOLERANCE``; the sphere is not in the image), put ``None`` in ``info["reward_image"]``
+            instead of rendering the same picture again: the reward wrapper reuses its last embedding.
         cache_dir: where detected grasps are kept (default ``$AG2MANIP_CACHE/grasps``).
     """
 
@@ -183,6 +189,7 @@ class ProxyEnv(gym.Env):
         grasp_settings: GraspSettings | None = None,
         render_reward: bool = True,
         cache_dir: str | Path | None = None,
+        reuse_static_frames: bool = True,
     ):
         self.task_spec = get_task(task)
         if camera not in self.task_spec.cameras:
@@ -239,6 +246,8 @@ class ProxyEnv(gym.Env):
         self.success = make_success(m, self.task_spec.success)
         self.image_size = image_size
         self.render_reward = render_reward
+        self.reuse_static_frames = reuse_static_frames
+        self._rendered_poses: np.ndarray | None = None  # moving-body poses of the last reward image
         self.renderer = CameraRenderer(
             m, [camera], RenderSettings(image_size, image_size), agent_geoms=[self.proxy_geom]
         )
@@ -301,7 +310,7 @@ class ProxyEnv(gym.Env):
         self._solved_state = self._solved_object_state()
         self._start_state = self.object_state()
         self._is_success = False
-        self._start_image = self.reward_image() if self.render_reward else None
+        self._start_image = self._render_reward_image() if self.render_reward else None
         return self._observation(), {"is_success": False, "phase": self.phase}
 
     def step(self, action):
@@ -339,7 +348,11 @@ class ProxyEnv(gym.Env):
             "start_state": self._start_state,
         }
         if self.render_reward:
-            info["reward_image"] = self.reward_image()
+            static = self.reuse_static_frames and self._rendered_poses is not None
+            static = (
+                static and np.abs(self._moving_body_poses() - self._rendered_poses).max() <= STATIC_TOLERANCE
+            )
+            info["reward_image"] = None if static else self._render_reward_image()
         return self._observation(), 0.0, False, truncated, info
 
     def render(self) -> np.ndarray:
@@ -426,6 +439,14 @@ class ProxyEnv(gym.Env):
         self.attach_distance = float("nan")
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, nstep=SETTLE_SUBSTEPS)
+
+    def _moving_body_poses(self) -> np.ndarray:
+        d = self.data
+        return np.concatenate([d.xpos[self.moving_bodies].ravel(), d.xquat[self.moving_bodies].ravel()])
+
+    def _render_reward_image(self) -> np.ndarray:
+        self._rendered_poses = self._moving_body_poses()
+        return self.reward_image()
 
     def _explore(self, n_substeps: int) -> bool:
         """Advance ``n_substeps`` physics steps; attach at the first substep the sphere is inside a region.

@@ -3,7 +3,8 @@
 Every env renders its agent-free reward image inside ``step`` (``info["reward_image"]``, taken before an
 auto-reset, so the last step of an episode is scored on its own frame); the wrapper encodes all of them in
 one forward pass and applies ``visual_reward`` toward the goal embedding, with beta = S(z_0, z_g) from each
-episode's own start image.
+episode's own start image. An env whose objects did not move since its last image sends ``None`` and its
+last embedding is reused (while the sphere explores, most frames are the start image again).
 
 ``reward="oracle"`` is a diagnostic only: the same Eq. 4 transform applied to the object's task-space state
 (joint values, free-body centres) against the solved state, with no image involved.
@@ -65,7 +66,8 @@ class VisualRewardVecEnv(VecEnvWrapper):
             if encoder is None or goal_image is None:
                 raise ValueError(f"reward={reward!r} needs an encoder and a goal image")
             self.z_goal = self._embed(goal_image[None])
-        self.z_start: torch.Tensor | None = None
+        self.z_start: torch.Tensor | None = None  # (N, K) each episode's start image
+        self.z_last: torch.Tensor | None = None  # (N, K) each env's latest reward image
 
     def _embed(self, images: np.ndarray) -> torch.Tensor:
         self.frames_encoded += len(images)
@@ -76,6 +78,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
         if self.reward != "oracle":
             self.z_start = self._embed(np.stack(self.venv.env_method("start_image")))
             check_goal_differs(self.z_start, self.z_goal, self.encoder.config.similarity)
+            self.z_last = self.z_start.clone()
         return obs
 
     def step_wait(self):
@@ -86,7 +89,10 @@ class VisualRewardVecEnv(VecEnvWrapper):
             solved = torch.as_tensor(np.stack([i["solved_state"] for i in infos]))
             rewards = visual_reward(state, start, solved, "shaped", self.alpha).numpy()
         else:
-            z = self._embed(np.stack([i["reward_image"] for i in infos]))
+            fresh = [k for k, info in enumerate(infos) if info["reward_image"] is not None]
+            if fresh:
+                self.z_last[fresh] = self._embed(np.stack([infos[k]["reward_image"] for k in fresh]))
+            z = self.z_last
             rewards = visual_reward(
                 z, self.z_start, self.z_goal.expand_as(z), self.reward, self.alpha
             ).numpy()
@@ -94,6 +100,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
             if done.size:  # auto-reset envs start a new episode: their beta changes
                 starts = np.stack(self.venv.env_method("start_image", indices=done.tolist()))
                 self.z_start[done] = self._embed(starts)
+                self.z_last[done] = self.z_start[done]
         for info, r in zip(infos, rewards, strict=True):
             info.pop("reward_image", None)  # the monitor and the rollout buffer need not carry images
             info["reward"] = float(r)

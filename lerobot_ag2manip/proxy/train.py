@@ -326,7 +326,9 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
                 obs, _, _, truncated, info = env.step(action[0])
                 recorder.record(env, action[0])
                 frames.append(viewer.rgb(env.data, cfg.camera))
-                images.append(info.get("reward_image"))
+                if cfg.reward != "oracle":  # None: the objects did not move since the last image
+                    image = info["reward_image"]
+                    images.append(image if image is not None else images[-1] if images else env.start_image())
                 infos.append(info)
                 if truncated:
                     break
