@@ -5,7 +5,8 @@ encoder variants, each cell one real ``ag2manip-train-proxy`` run (deterministic
       --encoders ours=/work/table2/encoders/tcn/encoder,r3m=/work/table2/encoders/r3m/encoder \
       --variants ours:shaped,ours:similarity,r3m:shaped --cameras front,left,right --seeds 0,1,2
 
-A cell whose ``summary.json`` exists is read, not rerun, so the script resumes after an interruption.
+A cell whose ``summary.json`` exists is read, not rerun, so the script resumes after an interruption;
+``--collect_only`` tabulates the finished cells and runs none.
 Writes the JSON of every cell, a markdown table and a figure (success per task and variant).
 """
 
@@ -27,6 +28,8 @@ BIN = Path(sys.executable).parent
 def run_cell(runs_dir: Path, encoder: str, path: str, reward: str, task: str, camera: str, seed: int, args):
     out = runs_dir / f"{encoder}-{reward}" / f"{task}-{camera}-{seed}"
     summary = out / "summary.json"
+    if not summary.is_file() and args.collect_only:
+        return None
     if not summary.is_file():
         cmd = [
             str(BIN / "ag2manip-train-proxy"), f"--task={task}", f"--camera={camera}", f"--seed={seed}",
@@ -102,6 +105,7 @@ def main() -> None:
     parser.add_argument("--max_minutes", type=float, default=10.0)
     parser.add_argument("--total_steps", type=int, default=150_000)
     parser.add_argument("--eval_episodes", type=int, default=10)
+    parser.add_argument("--collect_only", action="store_true", help="tabulate the finished cells, run none")
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_table1.json"))
     parser.add_argument("--figure", type=Path, default=Path("docs/table1.png"))
     args = parser.parse_args()
