@@ -5,7 +5,9 @@ Measures, in one run on this machine, per task:
   2. a bare ``mujoco.Renderer`` render of the reward camera, and ``ProxyEnv.step`` with its reward image;
   3. the bare encoder (``embed``) on a batch of ``--n_envs`` reward images, fp32 and bf16 autocast;
   4. the full loop PPO sees: ``--n_envs`` envs in a ``DummyVecEnv`` wrapped by ``VisualRewardVecEnv``
-     (render all, encode in one forward pass, Eq. 4), in env steps/s, with the encoder in fp32 and bf16;
+     (render all, encode in one forward pass, Eq. 4), in env steps/s, with the encoder in fp32 and bf16,
+     every frame rendered and encoded, and (the default) with frames of a still scene reused — under random
+     actions, so the reuse share here is not the one of a training run (``frames_encoded`` in summary.json);
   5. grasp detection (fused depth point cloud + antipodal sampling) without the cache.
 Each rate is the median of ``--repeats`` runs (these machines are noisy). The wall time to first success per
 task comes from the Table I runs (``benchmarks/experiment_proxy.py``).
@@ -76,7 +78,7 @@ def bench_task(task: str, encoder, args) -> dict:
     render_rate = median_rate(bare_render, 300, args.repeats)
     renderer.close()
     plain.close()
-    rendering = ProxyEnv(task, args.camera, size, grasps=None)
+    rendering = ProxyEnv(task, args.camera, size, reuse_static_frames=False)
     rendering.reset(seed=0)
     proxy_render_step = median_rate(env_step(rendering), 300, args.repeats)
     images = np.stack([rendering.reward_image() for _ in range(args.n_envs)])
@@ -91,17 +93,16 @@ def bench_task(task: str, encoder, args) -> dict:
     encode_bf16_rate = median_rate(encode_bf16, 20, args.repeats) * args.n_envs
 
     grasps = ProxyEnv(task, args.camera, size, render_reward=False).grasps
-    venv = DummyVecEnv([lambda: ProxyEnv(task, args.camera, size, grasps=grasps) for _ in range(args.n_envs)])
-    venv.seed(0)
-    goal = venv.envs[0].goal_image(0)
     full = {}
-    for precision in ("fp32", "bf16"):
-        wrapped = VisualRewardVecEnv(venv, encoder, goal, "shaped", precision=precision)
+    for precision, reuse in (("fp32", False), ("bf16", False), ("bf16", True)):
+        make = lambda r=reuse: ProxyEnv(task, args.camera, size, grasps=grasps, reuse_static_frames=r)  # noqa: E731
+        venv = DummyVecEnv([make] * args.n_envs)
+        venv.seed(0)
+        wrapped = VisualRewardVecEnv(venv, encoder, venv.envs[0].goal_image(0), "shaped", precision=precision)
         wrapped.reset()
         step = lambda w=wrapped: w.step(rng.uniform(-1, 1, (args.n_envs, 3)))  # noqa: E731
-        full[precision] = median_rate(step, 40, args.repeats) * args.n_envs
-    venv.close()
-
+        full[precision, reuse] = median_rate(step, 40, args.repeats) * args.n_envs
+        venv.close()
     with tempfile.TemporaryDirectory() as cache:
         start = time.perf_counter()
         detected = ProxyEnv(task, args.camera, size, render_reward=False, cache_dir=cache)
@@ -119,9 +120,10 @@ def bench_task(task: str, encoder, args) -> dict:
         "proxy_env_with_reward_image_steps_per_s": round(proxy_render_step, 1),
         "bare_encoder_frames_per_s_fp32": round(encode_fp32, 1),
         "bare_encoder_frames_per_s_bf16": round(encode_bf16_rate, 1),
-        "visual_reward_vec_env_steps_per_s_fp32": round(full["fp32"], 1),
-        "visual_reward_vec_env_steps_per_s_bf16": round(full["bf16"], 1),
-        "visual_reward_fp32_vs_bare_encoder_fp32": round(full["fp32"] / encode_fp32, 3),
+        "visual_reward_vec_env_steps_per_s_fp32": round(full["fp32", False], 1),
+        "visual_reward_vec_env_steps_per_s_bf16": round(full["bf16", False], 1),
+        "visual_reward_vec_env_steps_per_s_bf16_reuse_static": round(full["bf16", True], 1),
+        "visual_reward_fp32_vs_bare_encoder_fp32": round(full["fp32", False] / encode_fp32, 3),
         "grasp_detection_s": round(detect_s, 2),
         "grasp_env_build_from_cache_s": round(cached_s, 2),
         "grasps": len(detected.grasps),
