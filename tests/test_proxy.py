@@ -126,6 +126,12 @@ def test_the_attached_force_solves_each_task(task, cache):
     moved = np.linalg.norm(infos[-1]["object_state"] - infos[-1]["start_state"])
     assert moved > 0.1 and infos[-1]["is_success"], (task, moved)
     assert all(i["phase"] == INTERACTION for i in infos[-10:])
+    held = env.model.body(env.grasps[env.grasp_index].body).id
+    carried = env.attachable[env.grasps[env.grasp_index].body]  # a free body: weight carried, motion damped
+    assert env.model.body_gravcomp[held] == float(carried)
+    assert env.model.dof_damping[env.proxy_dof].tolist() == [env.settings.carry_damping * carried] * 3
+    env.reset(seed=6)
+    assert env.model.body_gravcomp[held] == 0.0 and not env.model.dof_damping[env.proxy_dof].any()
 
 
 def test_the_proxy_env_is_a_registered_gymnasium_env(cache, monkeypatch):

@@ -66,6 +66,11 @@ class ProxySettings:
         interact_radius: r_int (m): entering this distance of a grasp point starts the interaction phase.
         max_delta: largest position-target move per control step in exploration (m).
         max_force: largest force on the attached object in interaction (N, Euclidean norm).
+        carry_damping: viscous damping (N s/m) on the sphere while it holds a free object, whose weight it
+            also carries (gravity compensation), as a hand would. With both, a force moves a held bag at
+            about F / c (at most 0.4 m/s, like the exploration phase's 3 cm per step) in any direction; with
+            neither, PPO learned to never touch the bag (measured with the oracle reward: 0 % vs 100 %
+            after 20k steps). Doors and drawers hang on their joints and get neither.
         kp: PD stiffness of the slide servos (N/m); damping is critical for ``mass``.
         control_hz: control rate; physics runs at the scene's timestep in between.
         episode_steps: control steps per episode (the paper uses 75).
@@ -79,6 +84,7 @@ class ProxySettings:
     interact_radius: float = 0.10
     max_delta: float = 0.03
     max_force: float = 10.0
+    carry_damping: float = 25.0
     kp: float = 40.0
     control_hz: int = 15
     episode_steps: int = 75
@@ -91,6 +97,8 @@ class ProxySettings:
         for name in ("radius", "mass", "interact_radius", "max_delta", "max_force", "kp"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"proxy {name}={getattr(self, name)}: expected a positive number")
+        if self.carry_damping < 0:
+            raise ValueError(f"proxy carry_damping={self.carry_damping}: expected >= 0")
         if self.control_hz <= 0 or self.episode_steps <= 0:
             raise ValueError(
                 f"control_hz={self.control_hz}, episode_steps={self.episode_steps}: expected positive ints"
@@ -218,6 +226,7 @@ class ProxyEnv(gym.Env):
         self.proxy_qpos = np.array([m.joint(f"proxy_{n}").qposadr[0] for n in "xyz"])
         self.proxy_dof = np.array([m.joint(f"proxy_{n}").dofadr[0] for n in "xyz"])
         self.proxy_actuators = np.array([m.actuator(f"proxy_{n}").id for n in "xyz"])
+        self._gravcomp = m.body_gravcomp.copy()
         self._servo_gain = m.actuator_gainprm[self.proxy_actuators].copy()
         self._servo_bias = m.actuator_biasprm[self.proxy_actuators].copy()
         self._contype, self._conaffinity = (
@@ -390,6 +399,8 @@ class ProxyEnv(gym.Env):
             "actuator_biasprm",
             "geom_contype",
             "geom_conaffinity",
+            "body_gravcomp",
+            "dof_damping",
         )
         params = {name: getattr(m, name).copy() for name in fields}
         try:
@@ -430,6 +441,8 @@ class ProxyEnv(gym.Env):
         d.ctrl[self.proxy_actuators] = start
         m.actuator_gainprm[self.proxy_actuators] = self._servo_gain
         m.actuator_biasprm[self.proxy_actuators] = self._servo_bias
+        m.body_gravcomp[:] = self._gravcomp
+        m.dof_damping[self.proxy_dof] = 0.0
         m.geom_contype[self.proxy_geom], m.geom_conaffinity[self.proxy_geom] = (
             self._contype,
             self._conaffinity,
@@ -491,6 +504,8 @@ class ProxyEnv(gym.Env):
             m.eq_data[eq, 3:6] = -rot @ np.asarray(grasp.pos_local)
             m.eq_data[eq, 6:10] = d.xquat[body]
             m.eq_data[eq, 10] = 1.0
+            m.body_gravcomp[body] = 1.0
+            m.dof_damping[self.proxy_dof] = self.settings.carry_damping
         else:
             # Connect: the sphere's centre (body1 frame origin) meets the grasp point (body2 frame).
             m.eq_data[eq, 0:3] = 0.0

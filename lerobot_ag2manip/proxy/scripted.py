@@ -3,7 +3,7 @@ in tests and benchmarks (a privileged controller, never a training signal).
 
 Exploration: fly to the best grasp. Interaction: a PD law on the object state toward the task's solved state,
 turned into a force at the grasp (through the grasp point's Jacobian for a hinge or slide; directly on the
-centre of mass, plus the body's weight, for a free object).
+centre of mass for a free object, whose weight the env carries).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from lerobot_ag2manip.proxy.env import EXPLORATION, ProxyEnv
 class ScriptedProxy:
     """``act(env) -> (3,)`` action in [-1, 1]. ``grasp``: which grasp to fly to (default: the best)."""
 
-    def __init__(self, grasp: int = 0, joint_gain: float = 8.0, position_gain: float = 12.0):
+    def __init__(self, grasp: int = 0, joint_gain: float = 8.0, position_gain: float = 80.0):
         self.grasp, self.joint_gain, self.position_gain = grasp, joint_gain, position_gain
 
     def act(self, env: ProxyEnv) -> np.ndarray:
@@ -32,13 +32,8 @@ class ScriptedProxy:
         if m.jnt_type[joint] == mujoco.mjtJoint.mjJNT_FREE:
             dof = m.jnt_dofadr[joint]
             velocity = d.qvel[dof : dof + 3]
-            mass = m.body_subtreemass[body]
-            weight = mass * -m.opt.gravity
-            force = (
-                self.position_gain * (target - state)
-                - 2 * np.sqrt(self.position_gain * mass) * velocity
-                + weight
-            )
+            # The env carries the weight and damps the motion (velocity ~ force / carry_damping).
+            force = self.position_gain * (target - state) - 2.0 * velocity
             return np.clip(force / s.max_force, -1.0, 1.0)
         dof = m.jnt_dofadr[joint]
         index = env.objects.joint_names.index(m.joint(joint).name)
