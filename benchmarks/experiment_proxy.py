@@ -92,6 +92,28 @@ def figure(rows: list[dict], variants: list[str], path: Path) -> None:
     plt.close(fig)
 
 
+def rollout_strip(runs_dir: Path, variant: str, path: Path, frames_per_run: int = 6) -> None:
+    """Frames of the best successful rollout per task (the sphere visible), one row per task."""
+    import av
+    import numpy as np
+    from PIL import Image
+
+    rows = []
+    for task in TASKS:
+        runs = sorted((runs_dir / variant.replace(":", "-")).glob(f"{task}-*/rollout.mp4"))
+        if not runs:
+            continue
+        best = max(
+            runs, key=lambda p: json.loads((p.parent / "summary.json").read_text())["eval_success_rate"]
+        )
+        with av.open(str(best)) as container:
+            frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+        picks = np.linspace(0, len(frames) - 1, frames_per_run).round().astype(int)
+        rows.append(np.concatenate([frames[i] for i in picks], axis=1))
+    if rows:
+        Image.fromarray(np.concatenate(rows, axis=0)).save(path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -108,6 +130,7 @@ def main() -> None:
     parser.add_argument("--collect_only", action="store_true", help="tabulate the finished cells, run none")
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_table1.json"))
     parser.add_argument("--figure", type=Path, default=Path("docs/table1.png"))
+    parser.add_argument("--rollouts", type=Path, default=Path("docs/proxy_rollouts.png"))
     args = parser.parse_args()
     encoders = dict(item.split("=", 1) for item in args.encoders.split(","))
     variants = args.variants.split(",")
@@ -129,6 +152,7 @@ def main() -> None:
     print(table(rows, variants))
     args.figure.parent.mkdir(parents=True, exist_ok=True)
     figure(rows, variants, args.figure)
+    rollout_strip(args.runs_dir, variants[0], args.rollouts)
 
 
 if __name__ == "__main__":

@@ -126,6 +126,8 @@ def test_the_attached_force_solves_each_task(task, cache):
     moved = np.linalg.norm(infos[-1]["object_state"] - infos[-1]["start_state"])
     assert moved > 0.1 and infos[-1]["is_success"], (task, moved)
     assert all(i["phase"] == INTERACTION for i in infos[-10:])
+    # The sphere sits on the grasp it holds (weld or connect), not somewhere near it.
+    assert np.linalg.norm(env.grasp_positions()[env.grasp_index] - env.sphere_position()) < 0.02
     held = env.model.body(env.grasps[env.grasp_index].body).id
     carried = env.attachable[env.grasps[env.grasp_index].body]  # a free body: weight carried, motion damped
     assert env.model.body_gravcomp[held] == float(carried)

@@ -496,12 +496,12 @@ class ProxyEnv(gym.Env):
         grasp = self.grasps[index]
         eq = self.attach_eq[grasp.body]
         if self.attachable[grasp.body]:
-            # Weld: anchor = the grasp point in the object's frame; relpose = the object's pose in the sphere
-            # (world-aligned) frame that puts that point on the sphere's centre and keeps today's orientation.
+            # Weld (runtime layout): the point eq_data[3:6] of the sphere (its centre) meets the point
+            # eq_data[0:3] of the object (the grasp), and the object keeps its orientation relative to the
+            # world-aligned sphere (eq_data[6:10]).
             body = m.body(grasp.body).id
-            rot = d.xmat[body].reshape(3, 3)
             m.eq_data[eq, 0:3] = grasp.pos_local
-            m.eq_data[eq, 3:6] = -rot @ np.asarray(grasp.pos_local)
+            m.eq_data[eq, 3:6] = 0.0
             m.eq_data[eq, 6:10] = d.xquat[body]
             m.eq_data[eq, 10] = 1.0
             m.body_gravcomp[body] = 1.0
