@@ -85,7 +85,7 @@ def figure(rows: list[dict], variants: list[str], path: Path) -> None:
     ax.set_xticks(np.arange(len(TASKS)) + width * (len(variants) - 1) / 2, TASKS)
     ax.set_ylabel("proxy success (%)")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")
     ax.set_title("Table I analog: proxy agent, deterministic evaluation", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
