@@ -164,6 +164,7 @@ class ObjectState:
     qpos_width: list[int] = field(default_factory=list)
     dof_adr: list[int] = field(default_factory=list)
     dof_width: list[int] = field(default_factory=list)
+    body: list[int] = field(default_factory=list)  # the body each joint moves
 
 
 class ProxyEnv(gym.Env):
@@ -244,6 +245,7 @@ class ProxyEnv(gym.Env):
                 int(m.jnt_type[j]), (1, 1)
             )
             self.objects.joint_names.append(m.joint(j).name)
+            self.objects.body.append(int(m.jnt_bodyid[j]))
             self.objects.qpos_adr.append(int(m.jnt_qposadr[j]))
             self.objects.qpos_width.append(width[0])
             self.objects.dof_adr.append(int(m.jnt_dofadr[j]))
@@ -418,7 +420,7 @@ class ProxyEnv(gym.Env):
         d = self.data
         values = []
         for adr, width, body in zip(
-            self.objects.qpos_adr, self.objects.qpos_width, self._joint_bodies(), strict=True
+            self.objects.qpos_adr, self.objects.qpos_width, self.objects.body, strict=True
         ):
             values.extend(d.xipos[body] if width == 7 else d.qpos[adr : adr + width])
         return np.asarray(values, dtype=np.float64)
@@ -427,9 +429,6 @@ class ProxyEnv(gym.Env):
         return self.data.xpos[self.proxy_body].copy()
 
     # -- internals --------------------------------------------------------------------------------------
-
-    def _joint_bodies(self) -> list[int]:
-        return [int(self.model.jnt_bodyid[self.model.joint(n).id]) for n in self.objects.joint_names]
 
     def _reset_state(self, rng: np.random.Generator) -> None:
         m, d, s = self.model, self.data, self.settings
