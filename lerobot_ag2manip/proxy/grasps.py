@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH
 
-GRASP_CACHE_VERSION = 2
+GRASP_CACHE_VERSION = 3
 
 
 @dataclass
@@ -100,6 +100,7 @@ class PointCloud:
     normals: np.ndarray  # (N, 3) unit, pointing out of the surface (toward the camera that saw it)
     bodies: np.ndarray  # (N,) body id
     meta: dict = field(default_factory=dict)
+    geoms: np.ndarray | None = None  # (N,) geom id
 
 
 def movable_bodies(model: mujoco.MjModel, exclude: Sequence[int] = ()) -> list[int]:
@@ -190,7 +191,7 @@ def fused_point_cloud(
     option = mujoco.MjvOption()
     for group in hidden_groups:
         option.geomgroup[group] = 0
-    pts, nrm, bod = [], [], []
+    pts, nrm, bod, geo = [], [], [], []
     try:
         for cam in _camera_views(model, data, centre, cameras, settings):
             renderer.update_scene(data, camera=cam, scene_option=option)
@@ -215,12 +216,15 @@ def fused_point_cloud(
             pts.append(centre_pts[valid])
             nrm.append(normals[valid])
             bod.append(model.geom_bodyid[g])
+            geo.append(g)
     finally:
         renderer.close()
     points, normals, bodies = np.concatenate(pts), np.concatenate(nrm), np.concatenate(bod)
     keys = np.floor(points / settings.voxel).astype(np.int64)
     _, first = np.unique(keys, axis=0, return_index=True)
-    return PointCloud(points[first], normals[first], bodies[first], {"views": len(pts)})
+    return PointCloud(
+        points[first], normals[first], bodies[first], {"views": len(pts)}, np.concatenate(geo)[first]
+    )
 
 
 def _approach_directions(axis: np.ndarray, count: int = 12) -> np.ndarray:
@@ -240,7 +244,9 @@ def sample_grasps(cloud: PointCloud, bodies: Sequence[int], settings: GraspSetti
     """Antipodal grasps on ``bodies`` (world frame), best first, as dicts (pos, rot, width, score, body).
 
     Antipodal pairs are cheap and many; the finger clearance test is not. Pairs are tried best cone first and
-    skipped near an already accepted grasp, so the clearance test runs about ``keep`` times per region."""
+    skipped near an already accepted grasp, so the clearance test runs about ``keep`` times per region.
+    Regions take turns (a region is one geom): the k-th best pair of every geom is tried before any geom's
+    (k+1)-th, so flat rims with perfect normals cannot fill every slot and a round handle gets its grasps."""
     rng = np.random.default_rng(settings.seed)
     cos_cone = np.cos(np.arctan(settings.friction))
     pairs = []  # (cone quality, body, i, j)
@@ -267,7 +273,7 @@ def sample_grasps(cloud: PointCloud, bodies: Sequence[int], settings: GraspSetti
             best = int(np.argmax(quality))
             if quality[best] > 0:
                 pairs.append((float(quality[best]), int(body), int(i), int(near[best])))
-    pairs.sort(key=lambda pair: -pair[0])
+    pairs = _round_robin(pairs, cloud.geoms)
     # Clearance is tested against a coarser copy of the cloud: a finger box holds tens of its points.
     coarse = np.unique(
         np.floor(cloud.points / (2 * settings.voxel)).astype(np.int64), axis=0, return_index=True
@@ -292,6 +298,21 @@ def sample_grasps(cloud: PointCloud, bodies: Sequence[int], settings: GraspSetti
             break
     kept.sort(key=lambda g: -g["score"])
     return kept
+
+
+def _round_robin(pairs: list[tuple], geoms: np.ndarray | None) -> list[tuple]:
+    """Pairs ordered by their rank among the pairs of the same geom (of the first point), then by quality."""
+    pairs = sorted(pairs, key=lambda pair: -pair[0])
+    if geoms is None:
+        return pairs
+    rank: dict[int, int] = {}
+    keyed = []
+    for pair in pairs:
+        geom = int(geoms[pair[2]])
+        rank[geom] = rank.get(geom, -1) + 1
+        keyed.append((rank[geom], -pair[0], pair))
+    keyed.sort(key=lambda item: item[:2])
+    return [pair for _, _, pair in keyed]
 
 
 def _fit_fingers(obstacles: np.ndarray, tree: cKDTree, p: np.ndarray, q: np.ndarray, settings: GraspSettings):

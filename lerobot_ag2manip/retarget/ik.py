@@ -1,0 +1,204 @@
+"""Differential IK for the FR3 inside a task's scene, with mink: one TCP ``FrameTask`` and a ``PostureTask``
+toward the home pose, under ``ConfigurationLimit``, ``VelocityLimit`` (the recorder's joint-speed cap) and
+``CollisionAvoidanceLimit`` (arm and hand against the table, the scene and the objects).
+
+The configuration is the whole scene model, so the collision limit sees the objects where they are; every
+degree of freedom that is not an arm joint (fingers, drawers, doors, free objects) is frozen exactly with a
+``DofFreezingTask`` constraint and set from outside (``set_scene_qpos``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mink
+import mujoco
+import numpy as np
+
+from lerobot_ag2manip.proxy.grasps import movable_bodies
+from lerobot_ag2manip.sim.scene import ARM_JOINTS, HOME_ARM_QPOS, RobotIndex
+
+IK_SOLVER = "daqp"
+IK_DAMPING = 1e-3
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid pose: position (3,) m and rotation matrix (3, 3)."""
+
+    pos: np.ndarray
+    rot: np.ndarray
+
+    def __matmul__(self, other: Pose) -> Pose:
+        return Pose(self.pos + self.rot @ other.pos, self.rot @ other.rot)
+
+    def inverse(self) -> Pose:
+        return Pose(-self.rot.T @ self.pos, self.rot.T)
+
+    def se3(self) -> mink.SE3:
+        return mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(self.rot), self.pos)
+
+    @classmethod
+    def from_quat(cls, pos, quat) -> Pose:
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, np.asarray(quat, dtype=float))
+        return cls(np.asarray(pos, dtype=float).copy(), rot.reshape(3, 3))
+
+    def translated(self, offset_local: np.ndarray) -> Pose:
+        """The pose moved by ``offset_local`` expressed in its own frame."""
+        return Pose(self.pos + self.rot @ offset_local, self.rot)
+
+
+def pose_error(a: Pose, b: Pose) -> tuple[float, float]:
+    """(position distance m, rotation angle rad) between two poses."""
+    cos = (np.trace(a.rot.T @ b.rot) - 1.0) / 2.0
+    return float(np.linalg.norm(a.pos - b.pos)), float(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def interpolate_pose(a: Pose, b: Pose, s: float) -> Pose:
+    """Straight line in position, geodesic in rotation."""
+    rel = mink.SO3.from_matrix(a.rot.T @ b.rot).log()
+    rot = a.rot @ mink.SO3.exp(s * rel).as_matrix()
+    return Pose(a.pos + s * (b.pos - a.pos), rot)
+
+
+class ArmIK:
+    """IK for the FR3 of a compiled scene (``model`` holds the robot, ``robot`` indexes it).
+
+    Args:
+        model: the scene model with the FR3 (an ``Ag2ManipEnv``'s model).
+        robot: where the FR3 lives in it.
+        max_joint_speed: joint speed cap (rad/s) of the ``VelocityLimit``.
+        collision_margin: distance (m) the collision limit keeps between the paired geoms.
+        iterations: IK iterations per control step (each integrates ``dt / iterations``).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        robot: RobotIndex,
+        max_joint_speed: float,
+        collision_margin: float = 0.005,
+        iterations: int = 3,
+    ):
+        self.model, self.robot, self.iterations = model, robot, iterations
+        self.configuration = mink.Configuration(model)
+        self.tcp_task = mink.FrameTask("tcp", "site", position_cost=1.0, orientation_cost=1.0, lm_damping=1.0)
+        self.posture_task = mink.PostureTask(model, cost=1e-2)
+        frozen = [dof for dof in range(model.nv) if dof not in set(robot.arm_dof.tolist())]
+        self.freeze = [mink.DofFreezingTask(model, dof_indices=frozen)] if frozen else []
+        self.base_limits = [
+            mink.ConfigurationLimit(model),
+            mink.VelocityLimit(model, dict.fromkeys(ARM_JOINTS, max_joint_speed)),
+        ]
+        robot_bodies = set(robot.agent_bodies.tolist())
+        collides = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+        robot_geoms = [g for g in robot.agent_geoms if collides[g]]
+        self._robot_geoms = set(robot_geoms)
+        hand_bodies = {model.body("hand").id, *(model.jnt_bodyid[j] for j in _finger_joints(model))}
+        self.hand_geoms = [g for g in robot_geoms if model.geom_bodyid[g] in hand_bodies]
+        self.arm_geoms = [g for g in robot_geoms if g not in self.hand_geoms]
+        moving = set(movable_bodies(model, exclude=sorted(robot_bodies)))
+        scene = [g for g in range(model.ngeom) if collides[g] and model.geom_bodyid[g] not in robot_bodies]
+        self.object_geoms = [g for g in scene if model.geom_bodyid[g] in moving]
+        self.static_geoms = [g for g in scene if g not in self.object_geoms]
+        self._collision_margin = collision_margin
+        self._limits = {hand: self._make_limits(hand) for hand in (True, False)}
+        self.hand_avoids_objects = True
+
+    def _make_limits(self, hand_vs_objects: bool) -> list:
+        pairs = [(self.arm_geoms + self.hand_geoms, self.static_geoms)]
+        if self.object_geoms:
+            pairs.append((self.arm_geoms + (self.hand_geoms if hand_vs_objects else []), self.object_geoms))
+        collision = mink.CollisionAvoidanceLimit(
+            self.model,
+            pairs,
+            minimum_distance_from_collisions=self._collision_margin,
+            collision_detection_distance=self._collision_margin + 0.05,
+        )
+        return [*self.base_limits, collision]
+
+    @property
+    def limits(self) -> list:
+        """The limits in force: the hand avoids the objects only while ``hand_avoids_objects``."""
+        return self._limits[self.hand_avoids_objects]
+
+    # -- state ---------------------------------------------------------------------------------------
+
+    def reset(self, qpos: np.ndarray) -> None:
+        """Start from a full scene qpos (the env's, after reset); the posture target is the home pose."""
+        self.configuration.update(np.asarray(qpos, dtype=float).copy())
+        posture = self.configuration.q.copy()
+        posture[self.robot.arm_qpos] = HOME_ARM_QPOS
+        self.posture_task.set_target(posture)
+
+    @property
+    def arm_q(self) -> np.ndarray:
+        return self.configuration.q[self.robot.arm_qpos].copy()
+
+    def set_scene_qpos(self, values: dict[int, np.ndarray]) -> None:
+        """Overwrite frozen qpos entries (address -> values), e.g. an object's recorded joint state."""
+        q = self.configuration.q.copy()
+        for adr, value in values.items():
+            value = np.atleast_1d(value)
+            q[adr : adr + len(value)] = value
+        self.configuration.update(q)
+
+    def tcp_pose(self) -> Pose:
+        d = self.configuration.data
+        site = self.robot.tcp_site
+        return Pose(d.site_xpos[site].copy(), d.site_xmat[site].reshape(3, 3).copy())
+
+    # -- solving -------------------------------------------------------------------------------------
+
+    def step(self, target: Pose, dt: float, limits: list | None = None) -> tuple[float, float]:
+        """One control step of ``dt`` toward ``target`` under the limits; returns the remaining
+        (position, rotation) error."""
+        self.tcp_task.set_target(target.se3())
+        sub_dt = dt / self.iterations  # the velocity limit then bounds the whole control step
+        for _ in range(self.iterations):
+            velocity = mink.solve_ik(
+                self.configuration,
+                [self.tcp_task, self.posture_task],
+                sub_dt,
+                IK_SOLVER,
+                IK_DAMPING,
+                limits=self.limits if limits is None else limits,
+                constraints=self.freeze,
+            )
+            self.configuration.integrate_inplace(velocity, sub_dt)
+        return pose_error(self.tcp_pose(), target)
+
+    def solve(self, target: Pose, iterations: int = 60, tolerance: float = 1e-4) -> tuple[float, float]:
+        """Converge to ``target`` with joint limits only (no speed cap, no collisions): the reachability
+        test of grasp screening. Returns the final (position, rotation) error."""
+        limits = self.base_limits[:1]
+        error = pose_error(self.tcp_pose(), target)
+        for _ in range(iterations // self.iterations):
+            error = self.step(target, 0.1, limits)
+            if error[0] < tolerance and error[1] < 10 * tolerance:
+                break
+        return error
+
+    def penetration(self, allowed_geoms: set[int] = frozenset()) -> float:
+        """Deepest penetration (m) of a robot geom into a geom that is not the robot's and not in
+        ``allowed_geoms`` (what the fingers may touch), in the current configuration; 0 when none."""
+        m, d = self.model, self.configuration.data
+        mujoco.mj_collision(m, d)
+        deepest = 0.0
+        for contact in d.contact[: d.ncon]:
+            g1, g2 = int(contact.geom1), int(contact.geom2)
+            if (g1 in self._robot_geoms) == (g2 in self._robot_geoms):
+                continue
+            if (g2 if g1 in self._robot_geoms else g1) not in allowed_geoms:
+                deepest = max(deepest, -float(contact.dist))
+        return deepest
+
+    def limit_margin(self) -> float:
+        """Smallest distance (rad) of an arm joint to its limits, in the current configuration."""
+        q = self.arm_q
+        return float(min(np.min(q - self.robot.arm_lower), np.min(self.robot.arm_upper - q)))
+
+
+def _finger_joints(model: mujoco.MjModel) -> list[int]:
+    return [model.joint(name).id for name in ("finger_joint1", "finger_joint2")]

@@ -1,0 +1,486 @@
+"""Turn a proxy trajectory into FR3 joint targets (paper Sec. III-D, checked instead of assumed).
+
+The proxy held one grasp of one body and moved that body along a path. The FR3 takes a grasp of the same
+body (the one it can follow best over the whole path, not necessarily the proxy's), then:
+
+    approach  start pose -> pre-grasp (backed off along the approach axis), hand clear of every object
+    descend   pre-grasp -> grasp, fingers open
+    close     the gripper closes to a little under the grasp width
+    follow    the TCP keeps its pose in the held body's frame while the body follows its recorded path
+    hold      stay, so a lift is held and a push settles
+    release   (tasks judged with the object at rest: MoveBasket) open, then retreat along the approach axis
+
+Every control step is one IK step under the joint limits, the joint-speed cap and collision avoidance; a
+segment's clock waits while the TCP lags its target by more than ``lag_tolerance`` (time scaling), so the
+speed cap never has to be broken to keep up.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import mujoco
+import numpy as np
+
+from lerobot_ag2manip.proxy.grasps import Grasp
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
+from lerobot_ag2manip.retarget.ik import ArmIK, Pose, interpolate_pose, pose_error
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.expert import MAX_JOINT_SPEED
+from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH
+
+# Tasks judged with the object at rest and let go of: the FR3 must set it down and open.
+RELEASE_PREDICATES = ("rests_in_zone",)
+# A parallel gripper is symmetric about its approach axis: each grasp is tried as detected and turned by pi.
+_FLIP = Pose(np.zeros(3), np.diag([-1.0, -1.0, 1.0]))
+# Closed Franka fingertips reach about 1 cm either side of the TCP; pushing keeps 3 mm more from the surface.
+PUSH_CLEARANCE = 0.013
+# A robot geom pressed this far (m) into something it may not touch is a collision.
+PENETRATION = 0.003
+
+
+@dataclass
+class RetargetSettings:
+    """How a proxy trajectory becomes FR3 motion.
+
+    Attributes:
+        pregrasp_distance: how far the pre-grasp pose backs off along the approach axis (m).
+        approach_speed: TCP speed from the start pose to the pre-grasp (m/s); rotation at most 1 rad/s.
+        descend_speed: TCP speed from the pre-grasp to the grasp (m/s).
+        close_s: time to close the gripper (s).
+        close_margin: the gripper closes to the grasp width minus this (m), so it squeezes.
+        time_scale: the object's path takes at least ``time_scale`` times the proxy's time.
+        past_success_s: how much of the proxy's path after its first success is followed too (s of proxy
+            time): the predicate first holds at its margin (a drawer 2 cm open), the proxy pushes on.
+        hold_s: time the final pose is held after the path (s).
+        release_s: time to open the gripper where the task needs a release (s).
+        retreat_distance: how far the TCP backs off along the approach axis after a release (m).
+        max_joint_speed: the joint-speed cap of the IK (rad/s): the recorder's, so recordings replay on a real
+            FR3.
+        collision_margin: distance the IK keeps between the robot and the scene (m).
+        lag_tolerance: TCP lag (m) above which a segment's clock waits for the arm.
+        reach_tolerance: a waypoint whose TCP error stays above this (m) is unreachable.
+        rotation_tolerance: the same for the orientation (rad).
+        candidates: grasps planned in full, best screened first, until one is followed without an
+            unreachable waypoint.
+        screen_points: waypoints of the object's path checked per grasp when screening.
+    """
+
+    pregrasp_distance: float = 0.10
+    approach_speed: float = 0.3
+    descend_speed: float = 0.1
+    close_s: float = 0.6
+    close_margin: float = 0.02
+    time_scale: float = 1.0
+    past_success_s: float = 0.5
+    hold_s: float = 0.6
+    release_s: float = 0.5
+    retreat_distance: float = 0.10
+    max_joint_speed: float = MAX_JOINT_SPEED
+    collision_margin: float = 0.005
+    lag_tolerance: float = 0.01
+    reach_tolerance: float = 0.015
+    rotation_tolerance: float = 0.15
+    candidates: int = 4
+    screen_points: int = 6
+
+    def __post_init__(self):
+        for name in (
+            "approach_speed",
+            "descend_speed",
+            "close_s",
+            "time_scale",
+            "max_joint_speed",
+            "lag_tolerance",
+            "reach_tolerance",
+            "rotation_tolerance",
+        ):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"retarget {name}={getattr(self, name)}: expected a positive number")
+        for name in (
+            "pregrasp_distance",
+            "close_margin",
+            "past_success_s",
+            "hold_s",
+            "release_s",
+            "retreat_distance",
+        ):
+            if getattr(self, name) < 0:
+                raise ValueError(f"retarget {name}={getattr(self, name)}: expected >= 0")
+        if self.candidates < 1 or self.screen_points < 1:
+            raise ValueError(
+                f"retarget candidates={self.candidates}, screen_points={self.screen_points}: expected >= 1"
+            )
+
+
+@dataclass
+class Candidate:
+    """One way to hold the body, screened along the object path: a detected grasp (as detected or turned by
+    pi about its approach axis), closed on (``grasp``) or, for doors and drawers, pushed with closed fingers
+    from in front of the grasp point (``push``)."""
+
+    grasp: int
+    flipped: bool
+    mode: str
+    max_position_error: float
+    max_rotation_error: float
+    joint_limit_margin: float
+    penetration_m: float
+    lever_m: float  # horizontal distance of a free body's centre of mass from the grasp (0 otherwise)
+    reachable: bool
+
+    @property
+    def cost(self) -> float:
+        # mm of IK error, a penalty for ending within 0.25 rad of a joint limit, and mm of lever: a parallel
+        # gripper holds a free body against the torque of its weight by pad friction only.
+        return (
+            1000 * self.max_position_error
+            + 40 * max(0.0, 0.25 - self.joint_limit_margin)
+            + 1000 * self.lever_m
+        )
+
+
+@dataclass
+class RetargetPlan:
+    """FR3 actions (N, 8) at the env's control rate and what it took to get them."""
+
+    actions: np.ndarray  # (N, 8) joint targets (rad) + gripper width (m)
+    tcp_targets: np.ndarray  # (N, 3) the TCP target of every step (m)
+    position_error: np.ndarray  # (N,) TCP position error after the step's IK (m)
+    rotation_error: np.ndarray  # (N,) (rad)
+    segments: list[tuple[str, int, int]]  # (name, first step, end step exclusive)
+    grasp: int  # index into the trajectory's grasps
+    flipped: bool
+    mode: str  # "grasp" or "push"
+    proxy_grasp: int
+    held_body: str
+    tcp_in_body: Pose  # the TCP pose in the held body's frame while holding
+    release: bool
+    unreachable: list[dict] = field(default_factory=list)  # {step, segment, distance, rotation}
+    candidates: list[Candidate] = field(default_factory=list)
+
+    def segment(self, name: str) -> tuple[int, int]:
+        for seg, start, end in self.segments:
+            if seg == name:
+                return start, end
+        raise KeyError(f"plan has no segment {name!r}")
+
+    def summary(self) -> dict:
+        return {
+            "steps": len(self.actions),
+            "grasp": self.grasp,
+            "flipped": self.flipped,
+            "mode": self.mode,
+            "proxy_grasp": self.proxy_grasp,
+            "held_body": self.held_body,
+            "release": self.release,
+            "segments": {name: [start, end] for name, start, end in self.segments},
+            "ik_position_error_median_m": float(np.median(self.position_error)),
+            "ik_position_error_max_m": float(np.max(self.position_error)),
+            "ik_rotation_error_max_rad": float(np.max(self.rotation_error)),
+            "unreachable": self.unreachable,
+            "candidates": [asdict(c) for c in self.candidates],
+        }
+
+
+def _min_jerk(s: float) -> float:
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+class Retargeter:
+    """Plans FR3 motion for proxy trajectories of one task, in the scene of ``env`` (an ``Ag2ManipEnv`` of
+    the FR3, reset by the caller with the trajectory's seed before ``plan``)."""
+
+    def __init__(self, env: Ag2ManipEnv, settings: RetargetSettings | None = None):
+        if env.embodiment.name != "fr3":
+            raise ValueError(f"retargeting drives the FR3, not the {env.embodiment.name!r} embodiment")
+        self.env, self.settings = env, settings or RetargetSettings()
+        self.robot = env.embodiment.robot
+        self.ik = ArmIK(env.model, self.robot, self.settings.max_joint_speed, self.settings.collision_margin)
+        self.dt = env.control_dt
+        self.release = env.spec_task.success.get("type") in RELEASE_PREDICATES
+
+    # -- the public entry ----------------------------------------------------------------------------
+
+    def plan(self, trajectory: ProxyTrajectory) -> RetargetPlan:
+        """Plan the FR3's motion for ``trajectory`` (the env must be reset with ``trajectory.seed``)."""
+        self._check(trajectory)
+        path = _ObjectPath(self.env, trajectory, self.settings.past_success_s)
+        candidates = self.screen(trajectory, path)
+        best: RetargetPlan | None = None
+        n = self.settings.candidates
+        tried = [c for c in candidates if c.mode == "grasp"][:n] + [
+            c for c in candidates if c.mode == "push"
+        ][:n]
+        for candidate in tried:
+            plan = self._plan_with(trajectory, path, candidate)
+            plan.candidates = candidates
+            if not plan.unreachable:
+                return plan
+            if best is None or len(plan.unreachable) < len(best.unreachable):
+                best = plan
+        return best
+
+    def screen(self, trajectory: ProxyTrajectory, path: _ObjectPath) -> list[Candidate]:
+        """Every grasp of the held body, both ways round (and pushed, for a door or drawer), checked at the
+        pre-grasp, the grasp and ``screen_points`` waypoints of the path for IK error and for collisions
+        with the scene; reachable ones, grasps before pushes, best first. Raises when none is reachable."""
+        s, ik = self.settings, self.ik
+        out = []
+        rows = np.unique(np.linspace(path.first, path.last, s.screen_points).round().astype(int))
+        modes = ("grasp",) if path.free else ("grasp", "push")
+        for index, grasp in enumerate(trajectory.grasps):
+            if grasp.body != path.body_name:
+                continue
+            for mode in modes:
+                for flipped in (False, True):
+                    tcp_in_body = self._tcp_in_body(grasp, flipped, mode, path)
+                    grasp_pose = path.body_pose(path.first) @ tcp_in_body
+                    pregrasp = grasp_pose.translated(np.array([0, 0, -s.pregrasp_distance]))
+                    waypoints = [(path.first, pregrasp, frozenset()), (path.first, grasp_pose, path.geoms)]
+                    waypoints += [(r, path.body_pose(r) @ tcp_in_body, path.geoms) for r in rows]
+                    ik.reset(self.env.data.qpos)
+                    pos = rot = depth = 0.0
+                    margin = np.inf
+                    for row, target, allowed in waypoints:
+                        ik.set_scene_qpos(path.scene_qpos(row))
+                        error = ik.solve(target)
+                        pos, rot = max(pos, error[0]), max(rot, error[1])
+                        depth = max(depth, ik.penetration(allowed))
+                        margin = min(margin, ik.limit_margin())
+                    reachable = (
+                        pos <= s.reach_tolerance and rot <= s.rotation_tolerance and depth <= PENETRATION
+                    )
+                    lever = path.lever(grasp_pose.pos) if path.free else 0.0
+                    out.append(Candidate(index, flipped, mode, pos, rot, margin, depth, lever, reachable))
+        reachable = sorted((c for c in out if c.reachable), key=lambda c: (c.mode != "grasp", c.cost))
+        if not reachable:
+            nearest = min(out, key=lambda c: c.max_position_error)
+            raise ValueError(
+                f"task {trajectory.task}: no grasp of {path.body_name!r} is within the FR3's reach without a "
+                f"collision along the path of trajectory seed {trajectory.seed} (nearest misses by "
+                f"{nearest.max_position_error:.3f} m, presses {nearest.penetration_m:.3f} m into the scene)"
+            )
+        return reachable
+
+    def _tcp_in_body(self, grasp: Grasp, flipped: bool, mode: str, path: _ObjectPath) -> Pose:
+        """The TCP pose in the held body's frame. Pushing puts the closed fingertips against the surface in
+        front of the grasp point, along the way the grasp point first moved."""
+        pose = Pose.from_quat(grasp.pos_local, grasp.quat_local)
+        pose = pose @ _FLIP if flipped else pose
+        if mode == "push":
+            body = path.body_pose(path.first)
+            direction = path.push_direction(pose.pos)
+            offset = body.rot.T @ (-direction * (grasp.width / 2 + PUSH_CLEARANCE))
+            pose = Pose(pose.pos + offset, pose.rot)
+        return pose
+
+    # -- internals -----------------------------------------------------------------------------------
+
+    def _check(self, trajectory: ProxyTrajectory) -> None:
+        env = self.env
+        if trajectory.task != env.task:
+            raise ValueError(f"proxy trajectory is of task {trajectory.task!r}: expected {env.task!r}")
+        if not (trajectory.phase > 0).any():
+            raise ValueError(
+                f"proxy trajectory (seed {trajectory.seed}) never reaches an interactable region: "
+                "expected an interaction phase to retarget"
+            )
+        bodies = [env.model.body(name).id for name in trajectory.body_names]
+        offset = np.abs(env.data.xpos[bodies] - trajectory.body_pos[0]).max()
+        if offset > 2e-3:
+            raise ValueError(
+                f"the FR3 scene of seed {trajectory.seed} starts {offset:.3f} m from the proxy trajectory's "
+                "start state: expected the env reset with the trajectory's seed"
+            )
+
+    def _plan_with(
+        self, trajectory: ProxyTrajectory, path: _ObjectPath, candidate: Candidate
+    ) -> RetargetPlan:
+        s, ik, env = self.settings, self.ik, self.env
+        grasp = trajectory.grasps[candidate.grasp]
+        tcp_in_body = self._tcp_in_body(grasp, candidate.flipped, candidate.mode, path)
+        push = candidate.mode == "push"
+        ik.reset(env.data.qpos)
+        ik.set_scene_qpos(path.scene_qpos(path.first))
+        rec = _Recorder(self, env.agent_pos()[7])
+        # Pushing closes the fingers on the way; grasping keeps them open until the grasp pose.
+        closed = 0.0 if push else max(0.0, grasp.width - s.close_margin)
+        grasp_pose = path.body_pose(path.first) @ tcp_in_body
+        pregrasp = grasp_pose.translated(np.array([0.0, 0.0, -s.pregrasp_distance]))
+        start = ik.tcp_pose()
+        distance, angle = pose_error(start, pregrasp)
+        ik.hand_avoids_objects = True
+        rec.segment(
+            "approach",
+            _line(start, pregrasp),
+            max(1.0, distance / s.approach_speed, angle),
+            width=_ramp(rec.width, closed) if push else None,
+        )
+        ik.hand_avoids_objects = False
+        descend = max(0.5, s.pregrasp_distance / s.descend_speed)
+        rec.segment("descend", _line(pregrasp, grasp_pose), descend, smooth=False)
+        rec.segment("close", lambda _: grasp_pose, s.close_s, width=_ramp(rec.width, closed))
+
+        def follow(u: float) -> Pose:
+            row = path.first + u * (path.last - path.first)
+            ik.set_scene_qpos(path.scene_qpos(row))
+            return path.body_pose(row) @ tcp_in_body
+
+        duration = max(self.dt, s.time_scale * (path.last - path.first) * trajectory.control_dt)
+        rec.segment("follow", follow, duration, smooth=False)
+        final = follow(1.0)
+        rec.segment("hold", lambda _: final, s.hold_s)
+        if self.release:
+            rec.segment("release", lambda _: final, s.release_s, width=_ramp(closed, GRIPPER_MAX_WIDTH))
+            retreat = final.translated(np.array([0.0, 0.0, -s.retreat_distance]))
+            rec.segment("retreat", _line(final, retreat), max(0.5, s.retreat_distance / s.descend_speed))
+        return rec.finish(
+            grasp=candidate.grasp,
+            flipped=candidate.flipped,
+            mode=candidate.mode,
+            proxy_grasp=path.proxy_grasp,
+            held_body=path.body_name,
+            tcp_in_body=tcp_in_body,
+            release=self.release,
+        )
+
+
+class _Recorder:
+    """Runs segments through the IK, one control step each, and collects the plan."""
+
+    def __init__(self, retargeter: Retargeter, width: float):
+        self.r, self.width = retargeter, float(width)
+        self.actions, self.targets, self.errors, self.segments, self.unreachable = [], [], [], [], []
+
+    def segment(
+        self,
+        name: str,
+        pose_at: Callable[[float], Pose],
+        duration: float,
+        width: Callable[[float], float] | None = None,
+        smooth: bool = True,
+    ) -> None:
+        r, s = self.r, self.r.settings
+        n = max(1, round(duration / r.dt))
+        first, waited, step = len(self.actions), 0, 0
+        while step < n:
+            u = (step + 1) / n
+            target = pose_at(_min_jerk(u) if smooth else u)
+            error = r.ik.step(target, r.dt)
+            if width is not None:
+                self.width = width(u)
+            self._append(target, error)
+            # Time scaling: the clock stands still while the arm lags, up to as many extra steps as planned.
+            if error[0] <= s.lag_tolerance or waited >= n + 20:
+                if error[0] > s.reach_tolerance or error[1] > s.rotation_tolerance:
+                    self._unreachable(name, error)
+                step += 1
+            else:
+                waited += 1
+        self.segments.append((name, first, len(self.actions)))
+
+    def _append(self, target: Pose, error: tuple[float, float]) -> None:
+        self.actions.append(np.append(self.r.ik.arm_q, self.width))
+        self.targets.append(target.pos)
+        self.errors.append(error)
+
+    def _unreachable(self, name: str, error: tuple[float, float]) -> None:
+        self.unreachable.append(
+            {
+                "step": len(self.actions) - 1,
+                "segment": name,
+                "distance_m": round(error[0], 4),
+                "rotation_rad": round(error[1], 4),
+            }
+        )
+
+    def finish(self, **fields) -> RetargetPlan:
+        errors = np.asarray(self.errors)
+        return RetargetPlan(
+            actions=np.asarray(self.actions, dtype=np.float32),
+            tcp_targets=np.asarray(self.targets),
+            position_error=errors[:, 0],
+            rotation_error=errors[:, 1],
+            segments=self.segments,
+            unreachable=self.unreachable,
+            **fields,
+        )
+
+
+class _ObjectPath:
+    """The held body's recorded path, from the row before the proxy attached to ``past_success_s`` after its
+    success row (or the end)."""
+
+    def __init__(self, env: Ag2ManipEnv, trajectory: ProxyTrajectory, past_success_s: float = 0.0):
+        attach = int(np.argmax(trajectory.phase > 0))
+        self.proxy_grasp = int(trajectory.grasp[attach])
+        # The path starts at the state before the attaching step: the constraint that draws the sphere onto
+        # the grasp also pulls a light object toward the sphere within that step.
+        self.first = max(0, attach - 1)
+        self.body_name = trajectory.grasps[self.proxy_grasp].body
+        if trajectory.success_step is None:
+            self.last = trajectory.steps
+        else:
+            extra = round(past_success_s / trajectory.control_dt)
+            self.last = min(trajectory.steps, int(trajectory.success_step) + extra)
+        self.last = max(self.last, self.first)
+        index = trajectory.body_names.index(self.body_name)
+        self.pos, self.quat = trajectory.body_pos[:, index], trajectory.body_quat[:, index]
+        self.qpos = trajectory.joint_qpos
+        m = env.model
+        body = m.body(self.body_name).id
+        self.free = m.body_jntadr[body] >= 0 and m.jnt_type[m.body_jntadr[body]] == mujoco.mjtJoint.mjJNT_FREE
+        self.geoms = frozenset(np.flatnonzero(m.geom_bodyid == body).tolist())
+        self.com_local = m.body_ipos[body].copy()
+        self._columns = []  # (scene qpos address, trajectory column, width)
+        column = 0
+        for name, width in zip(trajectory.joint_names, trajectory.joint_qpos_width, strict=True):
+            self._columns.append((int(m.joint(name).qposadr[0]), column, width))
+            column += width
+
+    def _blend(self, row: float) -> tuple[int, int, float]:
+        low = int(np.floor(row))
+        high = min(low + 1, len(self.pos) - 1)
+        return low, high, row - low
+
+    def lever(self, point: np.ndarray) -> float:
+        """Horizontal distance (m) from a world point to the body's centre of mass, at the first row."""
+        body = self.body_pose(self.first)
+        return float(np.linalg.norm((body.pos + body.rot @ self.com_local - point)[:2]))
+
+    def push_direction(self, point_local: np.ndarray) -> np.ndarray:
+        """Unit world direction in which ``point_local`` (held body frame) first moved by 1 cm or more."""
+        start = self.body_pose(self.first)
+        p0 = start.pos + start.rot @ point_local
+        for row in range(self.first + 1, self.last + 1):
+            pose = self.body_pose(row)
+            moved = pose.pos + pose.rot @ point_local - p0
+            if np.linalg.norm(moved) >= 0.01:
+                return moved / np.linalg.norm(moved)
+        raise ValueError("the held body never moves along the proxy trajectory: there is nothing to push")
+
+    def body_pose(self, row: float) -> Pose:
+        low, high, f = self._blend(row)
+        a, b = Pose.from_quat(self.pos[low], self.quat[low]), Pose.from_quat(self.pos[high], self.quat[high])
+        return interpolate_pose(a, b, f)
+
+    def scene_qpos(self, row: float) -> dict[int, np.ndarray]:
+        low, high, f = self._blend(row)
+        q = (1 - f) * self.qpos[low] + f * self.qpos[high]
+        out = {}
+        for adr, column, width in self._columns:
+            value = q[column : column + width].copy()
+            if width == 7:  # a free joint: keep its quaternion unit length
+                value[3:] /= np.linalg.norm(value[3:])
+            out[adr] = value
+        return out
+
+
+def _line(a: Pose, b: Pose) -> Callable[[float], Pose]:
+    return lambda u: interpolate_pose(a, b, u)
+
+
+def _ramp(a: float, b: float) -> Callable[[float], float]:
+    return lambda u: a + _min_jerk(u) * (b - a)
