@@ -193,7 +193,7 @@ def record(
             ep_seed = seed + ep
             ep_modes = modes if modes and _is_suboptimal(ep_seed, suboptimal_fraction) else ()
             expert.suboptimal = ep_modes
-            records.append(_record_episode(env, expert, dataset, ep, ep_seed, work, masks, agent_hidden))
+            records.append(record_episode(env, expert, dataset, ep, ep_seed, work, masks, agent_hidden))
         dataset.finalize()
         images = work / "images"  # LeRobot's frame staging folder, empty once every video is encoded
         if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
@@ -227,7 +227,18 @@ def record(
         env.close()
 
 
-def _record_episode(env, expert, dataset, episode, seed, root: Path, masks_on: bool, hidden_on: bool):
+def record_episode(
+    env: Ag2ManipEnv,
+    expert,
+    dataset,
+    episode: int,
+    seed: int,
+    root: Path,
+    masks_on: bool = True,
+    hidden_on: bool = False,
+) -> EpisodeRecord:
+    """Play one episode of a scripted agent (``reset(seed)`` / ``act()``) from ``env.reset(seed)`` into
+    ``dataset`` (saved), with its agent masks (and agent-hidden frames) under ``root``."""
     obs, _ = env.reset(seed=seed)
     expert.reset(seed)
     masks: dict[str, list[np.ndarray]] = {cam: [] for cam in env.cameras}

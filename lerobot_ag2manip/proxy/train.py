@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import pickle
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,7 +30,7 @@ from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import PROXY_REWARDS, VisualRewardVecEnv, check_goal_differs, embed
-from lerobot_ag2manip.proxy.trajectory import TrajectoryRecorder
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
 log = logging.getLogger(__name__)
@@ -375,6 +376,7 @@ def write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:
     """H.264 MP4 through PyAV (LeRobot's video backend), written to a temporary name first."""
     import av
 
+    av.logging.set_level(av.logging.ERROR)  # libx264 prints its statistics per file otherwise
     tmp = path.with_name(f".{path.name}.partial.mp4")
     with av.open(str(tmp), "w") as container:
         stream = container.add_stream("libx264", rate=fps)
@@ -418,3 +420,57 @@ def _plot_history(history: list[dict], path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+class ProxyRun:
+    """A finished ``ag2manip-train-proxy`` output directory as a policy: ``act(obs)`` is the deterministic
+    action of the trained PPO policy behind the run's observation normaliser."""
+
+    FILES = ("policy.zip", "vecnormalize.pkl", "summary.json")
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        missing = [name for name in self.FILES if not (self.path / name).is_file()]
+        if missing:
+            raise FileNotFoundError(
+                f"proxy run {self.path} lacks {', '.join(missing)}: "
+                "expected an ag2manip-train-proxy output_dir"
+            )
+        summary = json.loads((self.path / "summary.json").read_text())
+        config = summary.get("config", {})
+        self.task, self.camera, self.seed = summary["task"], summary["camera"], int(summary["seed"])
+        proxy = {k: tuple(v) if isinstance(v, list) else v for k, v in config.get("proxy", {}).items()}
+        self.settings = ProxySettings(**proxy)
+        self.summary = summary
+        self.model = PPO.load(self.path / "policy.zip", device="cpu")
+        with open(self.path / "vecnormalize.pkl", "rb") as f:
+            self.normalizer: VecNormalize = pickle.load(f)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        action, _ = self.model.predict(self.normalizer.normalize_obs(obs[None]), deterministic=True)
+        return action[0]
+
+    def make_env(self, grasps=None) -> ProxyEnv:
+        """A proxy env like the run's (no reward images: retargeting needs none)."""
+        return ProxyEnv(
+            self.task,
+            self.camera,
+            settings=self.settings,
+            grasps=grasps,
+            grasp_seed=self.seed,
+            render_reward=False,
+        )
+
+    def roll_out(self, env: ProxyEnv, seed: int) -> ProxyTrajectory:
+        """One deterministic episode from ``reset(seed)`` as a trajectory (rewards are not computed: NaN)."""
+        obs, _ = env.reset(seed=seed)
+        recorder = TrajectoryRecorder()
+        recorder.record(env)
+        for _ in range(env.settings.episode_steps):
+            action = self.act(obs)
+            obs, _, _, truncated, _ = env.step(action)
+            recorder.record(env, action)
+            if truncated:
+                break
+        steps = len(recorder.rows["actions"])
+        return recorder.finish(env, seed, np.full(steps, np.nan), {"policy": str(self.path)})

@@ -1,0 +1,370 @@
+"""``ag2manip-retarget``: proxy trajectories -> checked FR3 episodes -> a LeRobotDataset.
+
+For every attempt: a proxy trajectory (a rollout of the trained proxy policy from a fresh reset seed, or the
+one file given), a plan (``planner.Retargeter``), the execution check in the FR3 env started from the same
+seed (the same object state as the proxy's), and, for a success (or every attempt with
+``keep_failures``), the episode recorded exactly like ``ag2manip-record`` records the scripted expert.
+
+Layout of ``output_dir``: the LeRobotDataset (``meta/ data/ videos/``), ``agent_masks/``, ``goal_images/``,
+``proxy_trajectories/attempt_XXXXXX.npz`` (every attempt's proxy rollout), ``summary.json``,
+``retarget.mp4`` (one episode: the proxy and the FR3 side by side) and ``object_path.png``.
+Everything is built beside ``output_dir`` and moved into place when finished; ``resume`` continues an
+interrupted run attempt by attempt (attempt ``i`` always uses the same seed).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_ag2manip.datasets.recorder import dataset_features, record_episode, render_goal_images
+from lerobot_ag2manip.fileio import swap_into_place
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
+from lerobot_ag2manip.retarget.execute import FAILURE_REASONS, ExecutionCheck, JointTrajectoryPlayer
+from lerobot_ag2manip.retarget.planner import Retargeter, RetargetPlan, RetargetSettings
+from lerobot_ag2manip.sim.env import Ag2ManipEnv, parse_cameras
+
+log = logging.getLogger(__name__)
+SUMMARY = "summary.json"
+TRAJECTORIES_DIR = "proxy_trajectories"
+# Rollout seeds no proxy training or evaluation episode uses (those start at 0 and 100,000).
+ROLLOUT_SEED_OFFSET = 200_000
+
+
+@dataclass
+class RetargetConfig:
+    """Flags of ``ag2manip-retarget``.
+
+    Attributes:
+        input: a proxy run directory (``ag2manip-train-proxy``'s ``output_dir``) or one trajectory file.
+        output_dir: the dataset root; must not exist unless ``resume`` or ``overwrite``.
+        episodes: proxy rollouts from fresh reset seeds (a run directory only); every successful one is
+            retargeted. Default: 20 for a run directory; a trajectory file is one attempt.
+        task: the expected task; a trajectory of another task is refused (default: the input's).
+        seed: rollout ``i`` starts from seed ``200000 + 1000 * seed + i``.
+        cameras: comma-separated cameras recorded as ``observation.images.<camera>``.
+        image_height, image_width: image size in pixels.
+        fps: control and recording rate of the FR3 env.
+        keep_failures: also record the episodes whose execution failed (marked in summary.json).
+        masks: also store the per-frame agent masks.
+        repo_id: dataset repo id stored in its metadata (default ``local/ag2manip_<Task>_retargeted``).
+        resume: continue an interrupted run in ``output_dir``.
+        overwrite: replace an existing ``output_dir`` (swapped in only once the new one is done).
+        video: write ``retarget.mp4`` and ``object_path.png`` for the first successful episode.
+        video_size: side of the video frames (px).
+        retarget: how trajectories become FR3 motion (``--retarget.pregrasp_distance``, ...).
+    """
+
+    input: Path = Path("outputs/proxy")
+    output_dir: Path = Path("outputs/retarget")
+    episodes: int | None = None
+    task: str | None = None
+    seed: int = 0
+    cameras: str = "front,left,right"
+    image_height: int = 128
+    image_width: int = 128
+    fps: int = 20
+    keep_failures: bool = False
+    masks: bool = True
+    repo_id: str | None = None
+    resume: bool = False
+    overwrite: bool = False
+    video: bool = True
+    video_size: int = 256
+    retarget: RetargetSettings = field(default_factory=RetargetSettings)
+
+    def __post_init__(self):
+        if self.episodes is not None and self.episodes < 1:
+            raise ValueError(f"--episodes={self.episodes}: expected at least 1")
+        if self.fps <= 0:
+            raise ValueError(f"--fps={self.fps}: expected a positive rate")
+        if self.resume and self.overwrite:
+            raise ValueError("--resume and --overwrite contradict each other: pass one")
+
+
+@dataclass
+class Attempt:
+    """One attempt: its proxy rollout, and what the FR3 made of it."""
+
+    attempt: int
+    seed: int
+    proxy_success: bool
+    retargeted: bool = False  # planned and executed (the proxy succeeded)
+    success: bool = False  # the FR3 execution satisfied the task predicate
+    reason: str | None = None
+    episode: int | None = None  # index in the dataset, when recorded
+    plan: dict = field(default_factory=dict)
+    execution: dict = field(default_factory=dict)
+    wall_s: dict = field(default_factory=dict)
+
+
+class _Source:
+    """Where trajectories come from: a trained proxy run (rollouts) or a single file."""
+
+    def __init__(self, cfg: RetargetConfig):
+        path = Path(cfg.input)
+        self.run = None
+        if path.is_dir():
+            from lerobot_ag2manip.proxy.train import ProxyRun
+
+            self.run = ProxyRun(path)
+            self.task = self.run.task
+            self.attempts = 20 if cfg.episodes is None else cfg.episodes
+            trajectory = path / "proxy_trajectory.npz"
+            grasps = ProxyTrajectory.load(trajectory).grasps if trajectory.is_file() else None
+            self.env = self.run.make_env(grasps)
+        elif path.is_file():
+            if cfg.episodes not in (None, 1):
+                raise ValueError(
+                    f"--episodes={cfg.episodes} needs a proxy run directory to roll out: {path} is one "
+                    "trajectory file"
+                )
+            self.trajectory = ProxyTrajectory.load(path)
+            self.task, self.attempts, self.env = self.trajectory.task, 1, None
+        else:
+            raise FileNotFoundError(f"--input={path} does not exist: expected a proxy run directory or .npz")
+        if cfg.task is not None and cfg.task != self.task:
+            raise ValueError(f"--input={path} is a {self.task} trajectory: expected --task={cfg.task}")
+        self.seed = cfg.seed
+
+    def trajectory_for(self, attempt: int) -> ProxyTrajectory:
+        if self.run is None:
+            return self.trajectory
+        return self.run.roll_out(self.env, ROLLOUT_SEED_OFFSET + 1000 * self.seed + attempt)
+
+    def close(self) -> None:
+        if self.env is not None:
+            self.env.close()
+
+
+def retarget(cfg: RetargetConfig) -> dict:
+    """Run every attempt, write the dataset and its summary; returns the summary."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    started = time.perf_counter()
+    source = _Source(cfg)
+    task, cams, out = source.task, parse_cameras(cfg.cameras), Path(cfg.output_dir)
+    repo_id = cfg.repo_id or f"local/ag2manip_{task}_retargeted"
+    identity = {
+        "task": task,
+        "input": str(Path(cfg.input).resolve()),
+        "seed": cfg.seed,
+        "cameras": list(cams),
+        "image_height": cfg.image_height,
+        "image_width": cfg.image_width,
+        "fps": cfg.fps,
+        "keep_failures": cfg.keep_failures,
+        "retarget": asdict(cfg.retarget),
+    }
+    check_env = Ag2ManipEnv(task, obs_type="agent_pos", control_hz=cfg.fps, action_bounds="clip")
+    record_env = Ag2ManipEnv(task, cams, cfg.image_height, cfg.image_width, control_hz=cfg.fps)
+    try:
+        previous = _check_output_dir(out, cfg, identity)
+        work = out.parent / f".{out.name}.partial"
+        if work.exists():
+            shutil.rmtree(work)  # left by an interrupted run: nothing in it was ever moved into place
+        attempts = [Attempt(**a) for a in previous.get("attempts", [])]
+        if len(attempts) >= source.attempts:
+            raise ValueError(
+                f"--resume: {out} already has {len(attempts)} attempts (asked for {source.attempts})"
+            )
+        if previous:
+            shutil.copytree(out, work)
+            dataset = LeRobotDataset.resume(repo_id, root=work)
+        else:
+            work.parent.mkdir(parents=True, exist_ok=True)
+            dataset = LeRobotDataset.create(
+                repo_id,
+                fps=cfg.fps,
+                features=dataset_features(cams, cfg.image_height, cfg.image_width),
+                root=work,
+                robot_type=record_env.embodiment.robot_type,
+            )
+        (work / TRAJECTORIES_DIR).mkdir(exist_ok=True)
+        retargeter = Retargeter(check_env, cfg.retarget)
+        checker = ExecutionCheck(check_env)
+        episodes = sum(a.episode is not None for a in attempts)
+        first_video = None
+        todo = range(len(attempts), source.attempts)
+        for i in tqdm(todo, desc=f"retarget {task}", unit="attempt"):
+            attempt, plan = _attempt(i, source, retargeter, checker, work)
+            if plan is not None and (attempt.success or cfg.keep_failures):
+                t0 = time.perf_counter()
+                player = JointTrajectoryPlayer(plan.actions)
+                recorded = record_episode(
+                    record_env, player, dataset, episodes, attempt.seed, work, cfg.masks
+                )
+                if recorded.success != attempt.success:  # physics is deterministic: a mismatch is a bug
+                    raise RuntimeError(
+                        f"attempt {i}: the recorded replay {'succeeded' if recorded.success else 'failed'} "
+                        "where the execution check did not"
+                    )
+                attempt.episode, episodes = episodes, episodes + 1
+                attempt.wall_s["record"] = round(time.perf_counter() - t0, 3)
+                if attempt.success and first_video is None:
+                    first_video = (attempt, plan)
+            attempts.append(attempt)
+        if episodes == 0:
+            raise RuntimeError(
+                f"no attempt of {task} was retargeted into a successful FR3 episode "
+                f"(failure reasons: {dict(Counter(a.reason for a in attempts))}); nothing was written"
+            )
+        dataset.finalize()
+        images = work / "images"  # LeRobot's frame staging folder, empty once every video is encoded
+        if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
+            shutil.rmtree(images)
+        if not (work / "goal_images").is_dir():
+            render_goal_images(record_env, work / "goal_images", attempts[0].seed)
+        if cfg.video and first_video is not None:
+            from lerobot_ag2manip.retarget.pictures import write_pictures
+
+            attempt, plan = first_video
+            trajectory = ProxyTrajectory.load(work / TRAJECTORIES_DIR / f"attempt_{attempt.attempt:06d}.npz")
+            write_pictures(work, trajectory, plan, cams[0], cfg.video_size, cfg.fps)
+        summary = _summary(identity, repo_id, out, attempts, previous, time.perf_counter() - started)
+        (work / SUMMARY).write_text(json.dumps(summary, indent=2))
+        swap_into_place(work, out)
+        return summary
+    finally:
+        source.close()
+        check_env.close()
+        record_env.close()
+
+
+def _attempt(i: int, source: _Source, retargeter: Retargeter, checker: ExecutionCheck, work: Path):
+    t0 = time.perf_counter()
+    trajectory = source.trajectory_for(i)
+    trajectory.save(work / TRAJECTORIES_DIR / f"attempt_{i:06d}.npz")
+    attempt = Attempt(i, trajectory.seed, bool(trajectory.success), wall_s={"proxy": 0.0})
+    attempt.wall_s["proxy"] = round(time.perf_counter() - t0, 3)
+    if not trajectory.success:
+        return attempt, None
+    t1 = time.perf_counter()
+    retargeter.env.reset(seed=trajectory.seed)
+    try:
+        plan = retargeter.plan(trajectory)
+    except ValueError as err:  # no reachable grasp: an attempt that fails, and says why
+        if source.run is None:
+            raise
+        attempt.retargeted, attempt.reason = True, "unreachable"
+        attempt.plan = {"error": str(err)}
+        return attempt, None
+    t2 = time.perf_counter()
+    report = checker.run(plan, trajectory.seed)
+    attempt.wall_s.update(plan=round(t2 - t1, 3), check=round(time.perf_counter() - t2, 3))
+    attempt.retargeted, attempt.success, attempt.reason = True, report.success, report.reason
+    attempt.plan = plan.summary()
+    attempt.plan["unreachable"] = plan.unreachable[:20]
+    attempt.plan["unreachable_steps"] = len(plan.unreachable)
+    attempt.plan["candidates"] = attempt.plan["candidates"][:8]
+    attempt.plan["ik_position_error_p95_m"] = float(np.percentile(plan.position_error, 95))
+    attempt.execution = {k: v for k, v in asdict(report).items() if k not in ("object_path", "tcp_path")}
+    return attempt, plan
+
+
+def _summary(identity: dict, repo_id: str, out: Path, attempts: list[Attempt], previous: dict, wall: float):
+    n = len(attempts)
+    proxy = sum(a.proxy_success for a in attempts)
+    fr3 = sum(a.success for a in attempts)
+    planned = [a for a in attempts if a.plan.get("steps")]
+    reasons = Counter(a.reason for a in attempts if a.retargeted and not a.success)
+    stage_s = Counter()
+    for a in attempts:
+        stage_s.update(a.wall_s)
+    errors = [a.plan["ik_position_error_median_m"] for a in planned]
+    return {
+        **identity,
+        "repo_id": repo_id,
+        "root": str(out.resolve()),
+        "attempts_total": n,
+        "proxy_successes": proxy,
+        "proxy_success_rate": proxy / n,
+        "retargeted_successes": fr3,
+        "retargeted_success_rate": fr3 / n,
+        "retargeted_success_given_proxy": fr3 / proxy if proxy else None,
+        "loss_points": round(100 * (proxy - fr3) / n, 2),
+        "failure_reasons": {r: reasons.get(r, 0) for r in FAILURE_REASONS},
+        "episodes": sum(a.episode is not None for a in attempts),
+        "ik": {
+            "position_error_median_m": float(np.median(errors)) if errors else None,
+            "position_error_p95_max_m": max(
+                (a.plan["ik_position_error_p95_m"] for a in planned), default=None
+            ),
+            "rotation_error_max_rad": max(
+                (a.plan["ik_rotation_error_max_rad"] for a in planned), default=None
+            ),
+            "unreachable_steps": sum(a.plan.get("unreachable_steps", 0) for a in planned),
+        },
+        "grasps_chosen": [
+            {
+                "attempt": a.attempt,
+                "grasp": a.plan["grasp"],
+                "mode": a.plan["mode"],
+                "proxy_grasp": a.plan["proxy_grasp"],
+            }
+            for a in planned
+        ],
+        "wall_s": {
+            "total": round(previous.get("wall_s", {}).get("total", 0.0) + wall, 2),
+            **{k: round(v, 2) for k, v in stage_s.items()},
+        },
+        # Like ag2manip-record's summary: what each dataset episode is.
+        "episode_records": [
+            {
+                "episode": a.episode,
+                "seed": a.seed,
+                "success": a.success,
+                "frames": a.execution.get("steps"),
+                "suboptimal": [],
+            }
+            for a in attempts
+            if a.episode is not None
+        ],
+        "attempts": [asdict(a) for a in attempts],
+    }
+
+
+def _check_output_dir(out: Path, cfg: RetargetConfig, identity: dict) -> dict:
+    """The previous summary when resuming, {} otherwise; refuses to overwrite unless asked."""
+    exists = out.exists() and any(out.iterdir())
+    if cfg.overwrite and exists and not (out / SUMMARY).is_file():
+        raise FileExistsError(
+            f"--overwrite: {out} is not a retargeted dataset (no {SUMMARY}); refusing to replace it"
+        )
+    if cfg.overwrite or not exists:
+        if cfg.resume:
+            raise FileNotFoundError(f"--resume: {out} holds no retargeted dataset to resume")
+        return {}
+    if not cfg.resume:
+        raise FileExistsError(
+            f"--output_dir={out} exists and is not empty: pass --resume, --overwrite or another dir"
+        )
+    if not (out / SUMMARY).is_file():
+        raise FileNotFoundError(f"--resume: {out} has no {SUMMARY}; it is not a finished retargeted dataset")
+    previous = json.loads((out / SUMMARY).read_text())
+    for key, value in identity.items():
+        if previous.get(key) != value:
+            raise ValueError(f"--resume: {out} was made with {key}={previous.get(key)!r}, not {value!r}")
+    return previous
+
+
+def plan_for(
+    trajectory: ProxyTrajectory, settings: RetargetSettings | None = None
+) -> tuple[RetargetPlan, dict]:
+    """Plan and check one trajectory in a fresh FR3 env (no dataset): (plan, execution report as a dict)."""
+    env = Ag2ManipEnv(trajectory.task, obs_type="agent_pos", action_bounds="clip")
+    try:
+        env.reset(seed=trajectory.seed)
+        plan = Retargeter(env, settings).plan(trajectory)
+        report = ExecutionCheck(env).run(plan, trajectory.seed)
+        return plan, asdict(report)
+    finally:
+        env.close()
