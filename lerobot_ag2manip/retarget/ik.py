@@ -157,19 +157,22 @@ class ArmIK:
         self.tcp_task.set_target(target.se3())
         sub_dt = dt / self.iterations  # the velocity limit then bounds the whole control step
         for _ in range(self.iterations):
-            velocity = mink.solve_ik(
-                self.configuration,
-                [self.tcp_task, self.posture_task],
-                sub_dt,
-                IK_SOLVER,
-                IK_DAMPING,
-                limits=self.limits if limits is None else limits,
-                constraints=self.freeze,
-            )
+            try:
+                velocity = mink.solve_ik(
+                    self.configuration,
+                    [self.tcp_task, self.posture_task],
+                    sub_dt,
+                    IK_SOLVER,
+                    IK_DAMPING,
+                    limits=self.limits if limits is None else limits,
+                    constraints=self.freeze,
+                )
+            except mink.NoSolutionFound:
+                break  # the limits admit no motion from here (e.g. already in contact): stay
             self.configuration.integrate_inplace(velocity, sub_dt)
         return pose_error(self.tcp_pose(), target)
 
-    def solve(self, target: Pose, iterations: int = 60, tolerance: float = 1e-4) -> tuple[float, float]:
+    def solve(self, target: Pose, iterations: int = 60, tolerance: float = 5e-4) -> tuple[float, float]:
         """Converge to ``target`` with joint limits only (no speed cap, no collisions): the reachability
         test of grasp screening. Returns the final (position, rotation) error."""
         limits = self.base_limits[:1]

@@ -249,9 +249,11 @@ class Retargeter:
                         pos, rot = max(pos, error[0]), max(rot, error[1])
                         depth = max(depth, ik.penetration(allowed))
                         margin = min(margin, ik.limit_margin())
-                    reachable = (
-                        pos <= s.reach_tolerance and rot <= s.rotation_tolerance and depth <= PENETRATION
-                    )
+                        reachable = (
+                            pos <= s.reach_tolerance and rot <= s.rotation_tolerance and depth <= PENETRATION
+                        )
+                        if not reachable:
+                            break  # one missed waypoint rules the candidate out
                     lever = path.lever(grasp_pose.pos) if path.free else 0.0
                     out.append(Candidate(index, flipped, mode, pos, rot, margin, depth, lever, reachable))
         reachable = sorted((c for c in out if c.reachable), key=lambda c: (c.mode != "grasp", c.cost))
