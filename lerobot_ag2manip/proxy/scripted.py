@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from lerobot_ag2manip.proxy.env import EXPLORATION, ProxyEnv
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, record_rollout
 
 
 class ScriptedProxy:
@@ -56,3 +57,9 @@ def run_scripted_episode(env: ProxyEnv, seed: int, policy: ScriptedProxy | None 
         if truncated:
             break
     return infos
+
+
+def scripted_trajectory(env: ProxyEnv, seed: int, policy: ScriptedProxy | None = None) -> ProxyTrajectory:
+    """One scripted episode as a proxy trajectory: the privileged reference input of retargeting."""
+    policy = policy or ScriptedProxy()
+    return record_rollout(env, lambda _: policy.act(env), seed, {"policy": "scripted"})

@@ -30,7 +30,7 @@ from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import PROXY_REWARDS, VisualRewardVecEnv, check_goal_differs, embed
-from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder, record_rollout
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
 log = logging.getLogger(__name__)
@@ -462,15 +462,5 @@ class ProxyRun:
         )
 
     def roll_out(self, env: ProxyEnv, seed: int) -> ProxyTrajectory:
-        """One deterministic episode from ``reset(seed)`` as a trajectory (rewards are not computed: NaN)."""
-        obs, _ = env.reset(seed=seed)
-        recorder = TrajectoryRecorder()
-        recorder.record(env)
-        for _ in range(env.settings.episode_steps):
-            action = self.act(obs)
-            obs, _, _, truncated, _ = env.step(action)
-            recorder.record(env, action)
-            if truncated:
-                break
-        steps = len(recorder.rows["actions"])
-        return recorder.finish(env, seed, np.full(steps, np.nan), {"policy": str(self.path)})
+        """One deterministic episode from ``reset(seed)`` as a trajectory."""
+        return record_rollout(env, self.act, seed, {"policy": str(self.path)})

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -177,3 +178,18 @@ class TrajectoryRecorder:
             extra=extra or {},
             **arrays,
         )
+
+
+def record_rollout(env, act: Callable[[np.ndarray], np.ndarray], seed: int, extra: dict | None = None):
+    """One episode of ``act(observation) -> action`` in a ``ProxyEnv`` from ``reset(seed)``, recorded as a
+    ``ProxyTrajectory`` (rewards are not computed here: NaN)."""
+    obs, _ = env.reset(seed=seed)
+    recorder = TrajectoryRecorder()
+    recorder.record(env)
+    for _ in range(env.settings.episode_steps):
+        action = act(obs)
+        obs, _, _, truncated, _ = env.step(action)
+        recorder.record(env, action)
+        if truncated:
+            break
+    return recorder.finish(env, seed, np.full(len(recorder.rows["actions"]), np.nan), extra)

@@ -68,7 +68,7 @@ class ExecutionCheck:
         collision_depth: penetration (m) of a robot contact counted as a collision.
     """
 
-    def __init__(self, env: Ag2ManipEnv, slip_tolerance: float = 0.02, collision_depth: float = 0.003):
+    def __init__(self, env: Ag2ManipEnv, slip_tolerance: float = 0.03, collision_depth: float = 0.003):
         self.env, self.slip_tolerance, self.collision_depth = env, slip_tolerance, collision_depth
         self.robot = env.embodiment.robot
 

@@ -8,8 +8,9 @@ seed (the same object state as the proxy's), and, for a success (or every attemp
 Layout of ``output_dir``: the LeRobotDataset (``meta/ data/ videos/``), ``agent_masks/``, ``goal_images/``,
 ``proxy_trajectories/attempt_XXXXXX.npz`` (every attempt's proxy rollout), ``summary.json``,
 ``retarget.mp4`` (one episode: the proxy and the FR3 side by side) and ``object_path.png``.
-Everything is built beside ``output_dir`` and moved into place when finished; ``resume`` continues an
-interrupted run attempt by attempt (attempt ``i`` always uses the same seed).
+Everything is built beside ``output_dir`` and moved into place when finished, and every
+``CHECKPOINT_EVERY`` attempts on the way (once there is an episode); ``resume`` continues an interrupted run
+from there, attempt by attempt (attempt ``i`` always uses the same seed).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ SUMMARY = "summary.json"
 TRAJECTORIES_DIR = "proxy_trajectories"
 # Rollout seeds no proxy training or evaluation episode uses (those start at 0 and 100,000).
 ROLLOUT_SEED_OFFSET = 200_000
+CHECKPOINT_EVERY = 10  # attempts between finished datasets moved into place
 
 
 @dataclass
@@ -147,8 +149,6 @@ class _Source:
 
 def retarget(cfg: RetargetConfig) -> dict:
     """Run every attempt, write the dataset and its summary; returns the summary."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
     started = time.perf_counter()
     source = _Source(cfg)
     task, cams, out = source.task, parse_cameras(cfg.cameras), Path(cfg.output_dir)
@@ -166,35 +166,20 @@ def retarget(cfg: RetargetConfig) -> dict:
     }
     check_env = Ag2ManipEnv(task, obs_type="agent_pos", control_hz=cfg.fps, action_bounds="clip")
     record_env = Ag2ManipEnv(task, cams, cfg.image_height, cfg.image_width, control_hz=cfg.fps)
+    work = out.parent / f".{out.name}.partial"
     try:
         previous = _check_output_dir(out, cfg, identity)
-        work = out.parent / f".{out.name}.partial"
-        if work.exists():
-            shutil.rmtree(work)  # left by an interrupted run: nothing in it was ever moved into place
         attempts = [Attempt(**a) for a in previous.get("attempts", [])]
         if len(attempts) >= source.attempts:
             raise ValueError(
                 f"--resume: {out} already has {len(attempts)} attempts (asked for {source.attempts})"
             )
-        if previous:
-            shutil.copytree(out, work)
-            dataset = LeRobotDataset.resume(repo_id, root=work)
-        else:
-            work.parent.mkdir(parents=True, exist_ok=True)
-            dataset = LeRobotDataset.create(
-                repo_id,
-                fps=cfg.fps,
-                features=dataset_features(cams, cfg.image_height, cfg.image_width),
-                root=work,
-                robot_type=record_env.embodiment.robot_type,
-            )
-        (work / TRAJECTORIES_DIR).mkdir(exist_ok=True)
+        dataset = _open(work, out if previous else None, repo_id, cfg, cams, record_env)
         retargeter = Retargeter(check_env, cfg.retarget)
         checker = ExecutionCheck(check_env)
         episodes = sum(a.episode is not None for a in attempts)
-        first_video = None
-        todo = range(len(attempts), source.attempts)
-        for i in tqdm(todo, desc=f"retarget {task}", unit="attempt"):
+        since_checkpoint = 0
+        for i in tqdm(range(len(attempts), source.attempts), desc=f"retarget {task}", unit="attempt"):
             attempt, plan = _attempt(i, source, retargeter, checker, work)
             if plan is not None and (attempt.success or cfg.keep_failures):
                 t0 = time.perf_counter()
@@ -209,34 +194,71 @@ def retarget(cfg: RetargetConfig) -> dict:
                     )
                 attempt.episode, episodes = episodes, episodes + 1
                 attempt.wall_s["record"] = round(time.perf_counter() - t0, 3)
-                if attempt.success and first_video is None:
-                    first_video = (attempt, plan)
+                if attempt.success and cfg.video and not (work / "retarget.mp4").is_file():
+                    from lerobot_ag2manip.retarget.pictures import write_pictures
+
+                    trajectory = ProxyTrajectory.load(work / TRAJECTORIES_DIR / f"attempt_{i:06d}.npz")
+                    write_pictures(work, trajectory, plan, cams[0], cfg.video_size, cfg.fps)
             attempts.append(attempt)
+            since_checkpoint += 1
+            last = len(attempts) == source.attempts
+            if episodes and (last or since_checkpoint >= CHECKPOINT_EVERY):
+                # A finished dataset in place: a killed run resumes from here, at most a chunk later.
+                elapsed = time.perf_counter() - started
+                summary = _finish(
+                    work, out, dataset, record_env, identity, repo_id, attempts, previous, elapsed
+                )
+                previous, started, since_checkpoint = summary, time.perf_counter(), 0
+                if not last:
+                    dataset = _open(work, out, repo_id, cfg, cams, record_env)
         if episodes == 0:
             raise RuntimeError(
                 f"no attempt of {task} was retargeted into a successful FR3 episode "
                 f"(failure reasons: {dict(Counter(a.reason for a in attempts))}); nothing was written"
             )
-        dataset.finalize()
-        images = work / "images"  # LeRobot's frame staging folder, empty once every video is encoded
-        if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
-            shutil.rmtree(images)
-        if not (work / "goal_images").is_dir():
-            render_goal_images(record_env, work / "goal_images", attempts[0].seed)
-        if cfg.video and first_video is not None:
-            from lerobot_ag2manip.retarget.pictures import write_pictures
-
-            attempt, plan = first_video
-            trajectory = ProxyTrajectory.load(work / TRAJECTORIES_DIR / f"attempt_{attempt.attempt:06d}.npz")
-            write_pictures(work, trajectory, plan, cams[0], cfg.video_size, cfg.fps)
-        summary = _summary(identity, repo_id, out, attempts, previous, time.perf_counter() - started)
-        (work / SUMMARY).write_text(json.dumps(summary, indent=2))
-        swap_into_place(work, out)
         return summary
     finally:
+        if work.exists():
+            shutil.rmtree(work)  # nothing half-written stays behind; finished chunks are in place
         source.close()
         check_env.close()
         record_env.close()
+
+
+def _open(work: Path, previous: Path | None, repo_id: str, cfg: RetargetConfig, cams, record_env):
+    """A dataset to add episodes to in ``work``: a copy of the finished one at ``previous``, or a new one."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if work.exists():
+        shutil.rmtree(work)  # left by an interrupted run: nothing in it was ever moved into place
+    if previous is not None:
+        shutil.copytree(previous, work)
+        dataset = LeRobotDataset.resume(repo_id, root=work)
+    else:
+        work.parent.mkdir(parents=True, exist_ok=True)
+        dataset = LeRobotDataset.create(
+            repo_id,
+            fps=cfg.fps,
+            features=dataset_features(cams, cfg.image_height, cfg.image_width),
+            root=work,
+            robot_type=record_env.embodiment.robot_type,
+        )
+    (work / TRAJECTORIES_DIR).mkdir(exist_ok=True)
+    return dataset
+
+
+def _finish(work, out, dataset, record_env, identity, repo_id, attempts, previous, elapsed) -> dict:
+    """Finalize the dataset in ``work``, write its summary and move it into place at ``out``."""
+    dataset.finalize()
+    images = work / "images"  # LeRobot's frame staging folder, empty once every video is encoded
+    if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
+        shutil.rmtree(images)
+    if not (work / "goal_images").is_dir():
+        render_goal_images(record_env, work / "goal_images", attempts[0].seed)
+    summary = _summary(identity, repo_id, out, attempts, previous, elapsed)
+    (work / SUMMARY).write_text(json.dumps(summary, indent=2))
+    swap_into_place(work, out)
+    return summary
 
 
 def _attempt(i: int, source: _Source, retargeter: Retargeter, checker: ExecutionCheck, work: Path):
@@ -265,7 +287,6 @@ def _attempt(i: int, source: _Source, retargeter: Retargeter, checker: Execution
     attempt.plan["unreachable"] = plan.unreachable[:20]
     attempt.plan["unreachable_steps"] = len(plan.unreachable)
     attempt.plan["candidates"] = attempt.plan["candidates"][:8]
-    attempt.plan["ik_position_error_p95_m"] = float(np.percentile(plan.position_error, 95))
     attempt.execution = {k: v for k, v in asdict(report).items() if k not in ("object_path", "tcp_path")}
     return attempt, plan
 

@@ -51,6 +51,7 @@ class RetargetSettings:
         close_s: time to close the gripper (s).
         close_margin: the gripper closes to the grasp width minus this (m), so it squeezes.
         time_scale: the object's path takes at least ``time_scale`` times the proxy's time.
+        follow_speed: the TCP's average speed along the object's path at most (m/s).
         past_success_s: how much of the proxy's path after its first success is followed too (s of proxy
             time): the predicate first holds at its margin (a drawer 2 cm open), the proxy pushes on.
         hold_s: time the final pose is held after the path (s).
@@ -73,6 +74,7 @@ class RetargetSettings:
     close_s: float = 0.6
     close_margin: float = 0.02
     time_scale: float = 1.0
+    follow_speed: float = 0.2
     past_success_s: float = 0.5
     hold_s: float = 0.6
     release_s: float = 0.5
@@ -91,6 +93,7 @@ class RetargetSettings:
             "descend_speed",
             "close_s",
             "time_scale",
+            "follow_speed",
             "max_joint_speed",
             "lag_tolerance",
             "reach_tolerance",
@@ -143,12 +146,14 @@ class Candidate:
 
 @dataclass
 class RetargetPlan:
-    """FR3 actions (N, 8) at the env's control rate and what it took to get them."""
+    """FR3 actions (N, 8) at the env's control rate and what it took to get them. IK errors are reported at
+    the waypoints (steps where a segment's clock advanced); in between, the arm was catching up."""
 
     actions: np.ndarray  # (N, 8) joint targets (rad) + gripper width (m)
     tcp_targets: np.ndarray  # (N, 3) the TCP target of every step (m)
     position_error: np.ndarray  # (N,) TCP position error after the step's IK (m)
     rotation_error: np.ndarray  # (N,) (rad)
+    waypoint: np.ndarray  # (N,) bool: the segment's clock advanced (False: it waited for a lagging arm)
     segments: list[tuple[str, int, int]]  # (name, first step, end step exclusive)
     grasp: int  # index into the trajectory's grasps
     flipped: bool
@@ -176,9 +181,11 @@ class RetargetPlan:
             "held_body": self.held_body,
             "release": self.release,
             "segments": {name: [start, end] for name, start, end in self.segments},
-            "ik_position_error_median_m": float(np.median(self.position_error)),
-            "ik_position_error_max_m": float(np.max(self.position_error)),
-            "ik_rotation_error_max_rad": float(np.max(self.rotation_error)),
+            "waited_steps": int(np.count_nonzero(~self.waypoint)),
+            "ik_position_error_median_m": float(np.median(self.position_error[self.waypoint])),
+            "ik_position_error_p95_m": float(np.percentile(self.position_error[self.waypoint], 95)),
+            "ik_position_error_max_m": float(np.max(self.position_error[self.waypoint])),
+            "ik_rotation_error_max_rad": float(np.max(self.rotation_error[self.waypoint])),
             "unreachable": self.unreachable,
             "candidates": [asdict(c) for c in self.candidates],
         }
@@ -330,7 +337,16 @@ class Retargeter:
             ik.set_scene_qpos(path.scene_qpos(row))
             return path.body_pose(row) @ tcp_in_body
 
-        duration = max(self.dt, s.time_scale * (path.last - path.first) * trajectory.control_dt)
+        # The proxy moves things fast (a drawer shut in a third of a second): the arm follows at no more than
+        # follow_speed, so the speed cap rarely has to hold the clock back.
+        rows = np.arange(path.first, path.last + 1)
+        tcp = np.array([(path.body_pose(r) @ tcp_in_body).pos for r in rows])
+        length = float(np.linalg.norm(np.diff(tcp, axis=0), axis=1).sum())
+        duration = max(
+            self.dt,
+            s.time_scale * (path.last - path.first) * trajectory.control_dt,
+            length / s.follow_speed,
+        )
         rec.segment("follow", follow, duration, smooth=False)
         final = follow(1.0)
         rec.segment("hold", lambda _: final, s.hold_s)
@@ -355,6 +371,7 @@ class _Recorder:
     def __init__(self, retargeter: Retargeter, width: float):
         self.r, self.width = retargeter, float(width)
         self.actions, self.targets, self.errors, self.segments, self.unreachable = [], [], [], [], []
+        self.waypoints = []
 
     def segment(
         self,
@@ -375,7 +392,9 @@ class _Recorder:
                 self.width = width(u)
             self._append(target, error)
             # Time scaling: the clock stands still while the arm lags, up to as many extra steps as planned.
-            if error[0] <= s.lag_tolerance or waited >= n + 20:
+            advance = error[0] <= s.lag_tolerance or waited >= n + 20
+            self.waypoints.append(advance)
+            if advance:
                 if error[0] > s.reach_tolerance or error[1] > s.rotation_tolerance:
                     self._unreachable(name, error)
                 step += 1
@@ -405,6 +424,7 @@ class _Recorder:
             tcp_targets=np.asarray(self.targets),
             position_error=errors[:, 0],
             rotation_error=errors[:, 1],
+            waypoint=np.asarray(self.waypoints, dtype=bool),
             segments=self.segments,
             unreachable=self.unreachable,
             **fields,

@@ -1,0 +1,258 @@
+"""Retargeting proxy trajectories to the FR3: the plan, the execution check in the FR3 env, the dataset it
+writes, its bad inputs, and (slow) the whole path from a trained proxy policy to lerobot-train and
+lerobot-replay on franky-sim."""
+
+import json
+import os
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from cli import TINY_ACT, run_cli, train_tiny
+
+from lerobot_ag2manip.proxy.env import ProxyEnv
+from lerobot_ag2manip.proxy.scripted import scripted_trajectory
+from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
+from lerobot_ag2manip.retarget.ik import Pose
+from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
+from lerobot_ag2manip.retarget.planner import Retargeter, RetargetSettings
+from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.expert import MAX_JOINT_SPEED
+from lerobot_ag2manip.sim.scene import fr3_arm_limits
+
+TASKS = ["PushDrawer", "CloseCabinet", "PickBag", "MoveBasket"]
+SEED = 11
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("grasp-cache")
+
+
+@pytest.fixture(scope="module")
+def trajectories(cache):
+    """A scripted (state-based) proxy trajectory of every task."""
+    out = {}
+    for task in TASKS:
+        env = ProxyEnv(task, cache_dir=cache, render_reward=False)
+        out[task] = scripted_trajectory(env, SEED)
+        env.close()
+        assert out[task].success, task
+    return out
+
+
+def _fr3_env(task):
+    return Ag2ManipEnv(task, obs_type="agent_pos", action_bounds="clip")
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_scripted_proxy_trajectory_retargeted_succeeds_on_the_fr3(task, trajectories):
+    trajectory = trajectories[task]
+    plan, report = plan_for(trajectory)
+    assert report["success"], (task, report["reason"], plan.summary())
+    assert not plan.unreachable and not report["collisions"] and report["clamped_actions"] == 0
+    # Joint limits and the recorder's speed cap hold on every step, from the start pose on.
+    low, high = fr3_arm_limits()
+    q = plan.actions[:, :7]
+    assert np.all(q >= low - 1e-9) and np.all(q <= high + 1e-9)
+    env = _fr3_env(task)
+    env.reset(seed=trajectory.seed)
+    start = env.agent_pos()[:7]
+    steps = np.abs(np.diff(np.vstack([start, q]), axis=0))
+    assert steps.max() <= MAX_JOINT_SPEED * env.control_dt + 1e-6
+    assert np.all((plan.actions[:, 7] >= 0) & (plan.actions[:, 7] <= 0.08))
+    # While held, the TCP keeps its pose in the object's frame: in the plan (the IK model follows the
+    # recorded object path) within the lag tolerance at every waypoint, and in the physics within 3 cm.
+    held = slice(plan.segment("follow")[0], plan.segment("hold")[1])
+    assert plan.waypoint[held].sum() >= plan.segment("follow")[1] - plan.segment("follow")[0] - 20
+    assert plan.position_error[held][plan.waypoint[held]].max() <= RetargetSettings().lag_tolerance
+    assert report["max_slip_m"] <= 0.03
+    env.close()
+
+
+def test_fr3_scene_starts_from_the_proxy_rollouts_object_state(trajectories):
+    for task, trajectory in trajectories.items():
+        env = _fr3_env(task)
+        env.reset(seed=trajectory.seed)
+        bodies = [env.model.body(name).id for name in trajectory.body_names]
+        np.testing.assert_allclose(env.data.xpos[bodies], trajectory.body_pos[0], atol=1e-9)
+        env.reset(seed=trajectory.seed + 1)
+        with pytest.raises(ValueError, match="expected the env reset with the trajectory's seed"):
+            Retargeter(env).plan(trajectory)
+        env.close()
+
+
+def test_grasp_choice_follows_the_whole_path(trajectories):
+    """The chosen grasp is the cheapest reachable candidate of the held body, not necessarily the proxy's."""
+    trajectory = trajectories["PickBag"]
+    plan, _ = plan_for(trajectory)
+    assert plan.candidates and all(c.reachable for c in plan.candidates)
+    chosen = next(
+        c for c in plan.candidates if (c.grasp, c.flipped, c.mode) == (plan.grasp, plan.flipped, plan.mode)
+    )
+    assert chosen.cost == min(c.cost for c in plan.candidates)
+    assert trajectory.grasps[plan.grasp].body == plan.held_body == trajectory.grasps[plan.proxy_grasp].body
+
+
+def test_unreachable_waypoints_are_reported_not_raised(trajectories):
+    trajectory = trajectories["PushDrawer"]
+    moved = replace(trajectory, body_pos=trajectory.body_pos.copy())
+    index = moved.body_names.index(trajectories["PushDrawer"].attached_grasp.body)
+    attach = int(np.argmax(moved.phase > 0))
+    moved.body_pos[attach + 3 :, index] += np.array([0.0, 0.0, 0.9])  # the drawer flies out of reach
+    env = _fr3_env("PushDrawer")
+    env.reset(seed=moved.seed)
+    plan = Retargeter(env, RetargetSettings(screen_points=1)).plan(moved)  # screening sees only the start
+    assert plan.unreachable
+    first = plan.unreachable[0]
+    assert first["segment"] == "follow" and first["distance_m"] > RetargetSettings().reach_tolerance
+    follow = plan.segment("follow")
+    assert follow[0] <= first["step"] < follow[1]
+    from lerobot_ag2manip.retarget.execute import ExecutionCheck
+
+    report = ExecutionCheck(env).run(plan, moved.seed)
+    assert not report.success and report.reason == "unreachable"
+    env.close()
+
+
+def test_grasps_all_out_of_reach_is_one_clear_error(trajectories, tmp_path):
+    trajectory = trajectories["PickBag"]
+    far = replace(
+        trajectory, grasps=[replace(g, pos_local=[p + 1.5 for p in g.pos_local]) for g in trajectory.grasps]
+    )
+    path = far.save(tmp_path / "far.npz")
+    with pytest.raises(ValueError, match="within the FR3's reach"):
+        retarget(RetargetConfig(input=path, output_dir=tmp_path / "out", video=False))
+    assert not (tmp_path / "out").exists() and not (tmp_path / ".out.partial").exists()
+
+
+def test_bad_inputs_name_the_input(trajectories, tmp_path):
+    path = trajectories["PushDrawer"].save(tmp_path / "push.npz")
+    with pytest.raises(ValueError, match="is a PushDrawer trajectory: expected --task=PickBag"):
+        retarget(RetargetConfig(input=path, task="PickBag", output_dir=tmp_path / "a"))
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="corrupt.npz is not a readable trajectory file"):
+        retarget(RetargetConfig(input=corrupt, output_dir=tmp_path / "b"))
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        retarget(RetargetConfig(input=tmp_path / "missing.npz", output_dir=tmp_path / "c"))
+    with pytest.raises(ValueError, match="needs a proxy run directory"):
+        retarget(RetargetConfig(input=path, episodes=5, output_dir=tmp_path / "d"))
+    with pytest.raises(FileNotFoundError, match="lacks policy.zip"):
+        retarget(RetargetConfig(input=tmp_path, output_dir=tmp_path / "e"))
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "file").write_text("x")
+    with pytest.raises(FileExistsError, match="exists and is not empty"):
+        retarget(RetargetConfig(input=path, output_dir=tmp_path / "taken"))
+    with pytest.raises(ValueError, match="--episodes=0"):
+        RetargetConfig(episodes=0)
+    for name, value in [("approach_speed", 0.0), ("hold_s", -1.0), ("candidates", 0)]:
+        with pytest.raises(ValueError, match=name):
+            RetargetSettings(**{name: value})
+
+
+def test_pose_algebra():
+    a = Pose.from_quat([0.1, 0.2, 0.3], [np.cos(0.4), 0.0, np.sin(0.4), 0.0])
+    b = Pose.from_quat([-0.3, 0.0, 0.5], [np.cos(0.2), np.sin(0.2), 0.0, 0.0])
+    identity = a @ a.inverse()
+    np.testing.assert_allclose(identity.pos, 0.0, atol=1e-12)
+    np.testing.assert_allclose(identity.rot, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose((a @ b).pos, a.pos + a.rot @ b.pos)
+
+
+def test_trajectory_file_becomes_a_recording_like_ag2manip_record(trajectories, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_ag2manip.datasets.recorder import dataset_features, load_agent_masks
+
+    trajectory = trajectories["PickBag"]
+    path = trajectory.save(tmp_path / "bag.npz")
+    out = tmp_path / "bag_fr3"
+    summary = retarget(
+        RetargetConfig(
+            input=path, output_dir=out, cameras="front", image_height=48, image_width=64, video_size=96
+        )
+    )
+    assert summary["attempts_total"] == 1 and summary["retargeted_successes"] == 1
+    assert summary["loss_points"] == 0.0 and summary["episodes"] == 1
+    assert set(summary["wall_s"]) >= {"total", "proxy", "plan", "check", "record"}
+    dataset = LeRobotDataset("local/ag2manip_PickBag_retargeted", root=out)
+    expected = dataset_features(["front"], 48, 64)
+    for key, feature in expected.items():
+        assert dataset.meta.features[key]["shape"] == tuple(feature["shape"]), key
+        assert dataset.meta.features[key].get("names") == feature["names"], key
+    assert dataset.meta.robot_type == "franka_fr3"
+    frames = summary["episode_records"][0]["frames"]
+    assert dataset.num_episodes == 1 and dataset.num_frames == frames
+    item = dataset[0]
+    assert item["task"] == "pick up the bag by its handle"
+    assert load_agent_masks(out, 0)["front"].shape == (frames, 48, 64)
+    for cam in ("front", "left", "right"):
+        assert (out / "goal_images" / f"{cam}_agent_hidden.png").is_file()
+    assert (out / "retarget.mp4").stat().st_size > 0 and (out / "object_path.png").is_file()
+    assert ProxyTrajectory.load(out / "proxy_trajectories" / "attempt_000000.npz").seed == trajectory.seed
+    # The recorded actions are the plan's, and replaying them reproduces the recorded states.
+    actions = np.stack([dataset[i]["action"].numpy() for i in range(frames)])
+    env = _fr3_env("PickBag")
+    env.reset(seed=trajectory.seed)
+    for i in range(frames):
+        np.testing.assert_allclose(dataset[i]["observation.state"].numpy(), env.agent_pos(), atol=1e-5)
+        env.step(actions[i])
+    assert env.is_success
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def proxy_run(tmp_path_factory, cache):
+    """A proxy policy trained on PushDrawer with the (fast, state-based) oracle reward."""
+    out = tmp_path_factory.mktemp("proxy") / "run"
+    os.environ["AG2MANIP_CACHE"] = str(cache.parent)
+    try:
+        summary = train_proxy(
+            TrainProxyConfig(
+                task="PushDrawer", reward="oracle", output_dir=out, total_steps=14400, eval_episodes=2
+            )
+        )
+    finally:
+        os.environ.pop("AG2MANIP_CACHE")
+    assert summary["eval_success_rate"] > 0
+    return out
+
+
+@pytest.mark.slow
+def test_trained_proxy_rollouts_to_a_dataset_that_trains_resumes_and_replays(proxy_run, tmp_path):
+    out = tmp_path / "fr3"
+    common = ["ag2manip-retarget", f"--input={proxy_run}", f"--output_dir={out}", "--cameras=front"]
+    common += ["--image_height=48", "--image_width=64", "--video=false", "--keep_failures=true"]
+    run_cli([*common, "--episodes=2"], tmp_path)
+    first = json.loads((out / "summary.json").read_text())
+    assert first["attempts_total"] == 2
+    proc = run_cli([*common, "--episodes=3", "--resume=true"], tmp_path)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["attempts_total"] == 3 and summary["attempts"][:2] == first["attempts"]
+    assert [a["seed"] for a in summary["attempts"]] == [200_000, 200_001, 200_002]
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["attempts_total"] == 3
+    assert summary["proxy_successes"] >= 1 and summary["episodes"] == summary["proxy_successes"]
+    loss = 100 * (summary["proxy_successes"] - summary["retargeted_successes"]) / 3
+    assert summary["loss_points"] == pytest.approx(loss, abs=0.01)
+    repo = "local/ag2manip_PushDrawer_retargeted"
+    train_tiny(out, repo, tmp_path / "act", tmp_path, TINY_ACT)
+    server = FrankySimServer(f"127.0.0.{150 + os.getpid() % 50}")
+    server.start()
+    try:
+        proc = run_cli(
+            [
+                "lerobot-replay",
+                "--robot.type=franka_fr3",
+                f"--robot.ip={server.ip}",
+                f"--dataset.repo_id={repo}",
+                f"--dataset.root={out}",
+                "--dataset.episode=0",
+            ],
+            tmp_path,
+        )
+    finally:
+        server.stop()
+    assert "connected to" in proc.stderr
