@@ -20,6 +20,7 @@ from lerobot_ag2manip.sim.scene import ARM_JOINTS, HOME_ARM_QPOS, RobotIndex
 
 IK_SOLVER = "daqp"
 IK_DAMPING = 1e-3
+SOLVE_STRIDE = 0.02  # m between the intermediate targets of ArmIK.solve
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,7 @@ class ArmIK:
         self.tcp_task = mink.FrameTask("tcp", "site", position_cost=1.0, orientation_cost=1.0, lm_damping=1.0)
         self.posture_task = mink.PostureTask(model, cost=1e-2)
         frozen = [dof for dof in range(model.nv) if dof not in set(robot.arm_dof.tolist())]
+        self._frozen_qpos = np.setdiff1d(np.arange(model.nq), robot.arm_qpos)
         self.freeze = [mink.DofFreezingTask(model, dof_indices=frozen)] if frozen else []
         self.base_limits = [
             mink.ConfigurationLimit(model),
@@ -103,6 +105,13 @@ class ArmIK:
         self.object_geoms = [g for g in scene if model.geom_bodyid[g] in moving]
         self.static_geoms = [g for g in scene if g not in self.object_geoms]
         self._collision_margin = collision_margin
+        # Recorded object states may sit a hair outside their joint's range (a slammed drawer at -6 mm); a
+        # frozen joint outside its range makes the configuration limit infeasible, so they are clipped.
+        self._qpos_low, self._qpos_high = np.full(model.nq, -np.inf), np.full(model.nq, np.inf)
+        for j in np.flatnonzero(model.jnt_limited):
+            if int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+                adr = model.jnt_qposadr[j]
+                self._qpos_low[adr], self._qpos_high[adr] = model.jnt_range[j]
         self._limits = {hand: self._make_limits(hand) for hand in (True, False)}
         self.hand_avoids_objects = True
 
@@ -142,6 +151,8 @@ class ArmIK:
         for adr, value in values.items():
             value = np.atleast_1d(value)
             q[adr : adr + len(value)] = value
+        frozen = self._frozen_qpos
+        q[frozen] = np.clip(q[frozen], self._qpos_low[frozen], self._qpos_high[frozen])
         self.configuration.update(q)
 
     def tcp_pose(self) -> Pose:
@@ -174,8 +185,16 @@ class ArmIK:
 
     def solve(self, target: Pose, iterations: int = 60, tolerance: float = 5e-4) -> tuple[float, float]:
         """Converge to ``target`` with joint limits only (no speed cap, no collisions): the reachability
-        test of grasp screening. Returns the final (position, rotation) error."""
+        test of grasp screening. Returns the final (position, rotation) error.
+
+        The frame task's Levenberg-Marquardt damping grows with the error, so a far target is approached
+        through intermediate poses at most ``SOLVE_STRIDE`` apart first."""
         limits = self.base_limits[:1]
+        start = self.tcp_pose()
+        distance, angle = pose_error(start, target)
+        legs = int(np.ceil(max(distance / SOLVE_STRIDE, angle / (10 * SOLVE_STRIDE))))
+        for k in range(1, legs):
+            self.step(interpolate_pose(start, target, k / legs), 0.1, limits)
         error = pose_error(self.tcp_pose(), target)
         for _ in range(iterations // self.iterations):
             error = self.step(target, 0.1, limits)
