@@ -197,9 +197,11 @@ class ArmIK:
             self.step(interpolate_pose(start, target, k / legs), 0.1, limits)
         error = pose_error(self.tcp_pose(), target)
         for _ in range(iterations // self.iterations):
-            error = self.step(target, 0.1, limits)
+            previous, error = error, self.step(target, 0.1, limits)
             if error[0] < tolerance and error[1] < 10 * tolerance:
                 break
+            if previous[0] - error[0] < 0.01 * tolerance and previous[1] - error[1] < 0.1 * tolerance:
+                break  # settled: what is left is the posture task's pull or the edge of the workspace
         return error
 
     def penetration(self, allowed_geoms: set[int] = frozenset()) -> float:

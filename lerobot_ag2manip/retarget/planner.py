@@ -214,57 +214,59 @@ class Retargeter:
         """Plan the FR3's motion for ``trajectory`` (the env must be reset with ``trajectory.seed``)."""
         self._check(trajectory)
         path = _ObjectPath(self.env, trajectory, self.settings.past_success_s)
-        candidates = self.screen(trajectory, path)
         best: RetargetPlan | None = None
-        n = self.settings.candidates
-        tried = [c for c in candidates if c.mode == "grasp"][:n] + [
-            c for c in candidates if c.mode == "push"
-        ][:n]
-        for candidate in tried:
-            plan = self._plan_with(trajectory, path, candidate)
-            plan.candidates = candidates
-            if not plan.unreachable:
-                return plan
-            if best is None or len(plan.unreachable) < len(best.unreachable):
-                best = plan
+        screened: list[Candidate] = []
+        # Pushing is the fallback for doors and drawers: screened only when no grasp can be followed.
+        modes = ("grasp",) if path.free else ("grasp", "push")
+        for mode in modes:
+            candidates = self.screen(trajectory, path, mode, must_reach=mode == modes[-1] and not screened)
+            screened += candidates
+            for candidate in candidates[: self.settings.candidates]:
+                plan = self._plan_with(trajectory, path, candidate)
+                plan.candidates = screened
+                if not plan.unreachable:
+                    return plan
+                if best is None or len(plan.unreachable) < len(best.unreachable):
+                    best = plan
         return best
 
-    def screen(self, trajectory: ProxyTrajectory, path: _ObjectPath) -> list[Candidate]:
-        """Every grasp of the held body, both ways round (and pushed, for a door or drawer), checked at the
-        pre-grasp, the grasp and ``screen_points`` waypoints of the path for IK error and for collisions
-        with the scene; reachable ones, grasps before pushes, best first. Raises when none is reachable."""
+    def screen(
+        self, trajectory: ProxyTrajectory, path: _ObjectPath, mode: str = "grasp", must_reach: bool = True
+    ) -> list[Candidate]:
+        """Every grasp of the held body, both ways round, held in ``mode`` (``grasp`` or ``push``), checked
+        at the pre-grasp, the grasp and ``screen_points`` waypoints of the path for IK error and for
+        collisions with the scene; the reachable ones, best first. With ``must_reach``, raises when none
+        is."""
         s, ik = self.settings, self.ik
         out = []
         rows = np.unique(np.linspace(path.first, path.last, s.screen_points).round().astype(int))
-        modes = ("grasp",) if path.free else ("grasp", "push")
         for index, grasp in enumerate(trajectory.grasps):
             if grasp.body != path.body_name:
                 continue
-            for mode in modes:
-                for flipped in (False, True):
-                    tcp_in_body = self._tcp_in_body(grasp, flipped, mode, path)
-                    grasp_pose = path.body_pose(path.first) @ tcp_in_body
-                    pregrasp = grasp_pose.translated(np.array([0, 0, -s.pregrasp_distance]))
-                    waypoints = [(path.first, pregrasp, frozenset()), (path.first, grasp_pose, path.geoms)]
-                    waypoints += [(r, path.body_pose(r) @ tcp_in_body, path.geoms) for r in rows]
-                    ik.reset(self.env.data.qpos)
-                    pos = rot = depth = 0.0
-                    margin = np.inf
-                    for row, target, allowed in waypoints:
-                        ik.set_scene_qpos(path.scene_qpos(row))
-                        error = ik.solve(target)
-                        pos, rot = max(pos, error[0]), max(rot, error[1])
-                        depth = max(depth, ik.penetration(allowed))
-                        margin = min(margin, ik.limit_margin())
-                        reachable = (
-                            pos <= s.reach_tolerance and rot <= s.rotation_tolerance and depth <= PENETRATION
-                        )
-                        if not reachable:
-                            break  # one missed waypoint rules the candidate out
-                    lever = path.lever(grasp_pose.pos) if path.free else 0.0
-                    out.append(Candidate(index, flipped, mode, pos, rot, margin, depth, lever, reachable))
-        reachable = sorted((c for c in out if c.reachable), key=lambda c: (c.mode != "grasp", c.cost))
-        if not reachable:
+            for flipped in (False, True):
+                tcp_in_body = self._tcp_in_body(grasp, flipped, mode, path)
+                grasp_pose = path.body_pose(path.first) @ tcp_in_body
+                pregrasp = grasp_pose.translated(np.array([0, 0, -s.pregrasp_distance]))
+                waypoints = [(path.first, pregrasp, frozenset()), (path.first, grasp_pose, path.geoms)]
+                waypoints += [(r, path.body_pose(r) @ tcp_in_body, path.geoms) for r in rows]
+                ik.reset(self.env.data.qpos)
+                pos = rot = depth = 0.0
+                margin = np.inf
+                for row, target, allowed in waypoints:
+                    ik.set_scene_qpos(path.scene_qpos(row))
+                    error = ik.solve(target)
+                    pos, rot = max(pos, error[0]), max(rot, error[1])
+                    depth = max(depth, ik.penetration(allowed))
+                    margin = min(margin, ik.limit_margin())
+                    reachable = (
+                        pos <= s.reach_tolerance and rot <= s.rotation_tolerance and depth <= PENETRATION
+                    )
+                    if not reachable:
+                        break  # one missed waypoint rules the candidate out
+                lever = path.lever(grasp_pose.pos) if path.free else 0.0
+                out.append(Candidate(index, flipped, mode, pos, rot, margin, depth, lever, reachable))
+        reachable = sorted((c for c in out if c.reachable), key=lambda c: c.cost)
+        if not reachable and must_reach:
             nearest = min(out, key=lambda c: c.max_position_error)
             raise ValueError(
                 f"task {trajectory.task}: no grasp of {path.body_name!r} is within the FR3's reach without a "
