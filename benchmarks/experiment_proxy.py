@@ -1,13 +1,17 @@
-"""Table I analog, "Ours (Proxy)": proxy-agent PPO success per task, camera and seed, for several reward /
-encoder variants, each cell one real ``ag2manip-train-proxy`` run (deterministic evaluation episodes).
+"""Table I analog: "Ours (Proxy)" (proxy-agent PPO success) and "Ours" (the same skill retargeted to the FR3)
+per task, camera and seed, for several reward / encoder variants. Each cell is one real
+``ag2manip-train-proxy`` run (deterministic evaluation episodes), then, with ``--retarget_episodes N``, one
+``ag2manip-retarget`` run that rolls the trained policy out from N fresh seeds and checks every successful
+rollout on the FR3 (proxy and FR3 success on the same rollouts, so their difference is the retargeting loss).
 
     python benchmarks/experiment_proxy.py --runs_dir /work/table1 \
-      --encoders ours=/work/table2/encoders/tcn/encoder,r3m=/work/table2/encoders/r3m/encoder \
-      --variants ours:shaped,ours:similarity,r3m:shaped --cameras front,left,right --seeds 0,1,2
+      --encoders ours=/work/table2/encoders/tcn/encoder,r3m=/work/table2/encoders/r3m/encoder,random=random:0 \
+      --variants ours:shaped,random:shaped,ours:similarity,r3m:shaped --cameras front,left,right \
+      --seeds 0,1,2 --retarget_episodes 10
 
-A cell whose ``summary.json`` exists is read, not rerun, so the script resumes after an interruption;
-``--collect_only`` tabulates the finished cells and runs none.
-Writes the JSON of every cell, a markdown table and a figure (success per task and variant).
+A cell whose ``summary.json`` exists is read, not rerun, so the script resumes after an interruption (cell by
+cell); ``--collect_only`` tabulates the finished cells and runs none.
+Writes the JSON of every cell, markdown tables and a figure (success per task and variant).
 """
 
 from __future__ import annotations
@@ -44,26 +48,76 @@ def run_cell(runs_dir: Path, encoder: str, path: str, reward: str, task: str, ca
             print(f"FAILED {out}:\n{proc.stderr[-2000:]}", file=sys.stderr)
             return None
         print(f"{out.relative_to(runs_dir)}: {time.perf_counter() - start:.0f} s", flush=True)
-    return json.loads(summary.read_text())
+    result = json.loads(summary.read_text())
+    if args.retarget_episodes:
+        result["retarget"] = retarget_cell(out, args)
+    return result
 
 
-def table(rows: list[dict], variants: list[str]) -> str:
+def retarget_cell(cell: Path, args) -> dict | None:
+    """The cell's policy retargeted to the FR3 on ``--retarget_episodes`` fresh rollouts (a small dataset:
+    the front camera at 64 px, no masks, no video: only the success counts are wanted here)."""
+    out = cell / "retarget"
+    summary = out / "summary.json"
+    if not summary.is_file() and not args.collect_only:
+        cmd = [
+            str(BIN / "ag2manip-retarget"), f"--input={cell}", f"--output_dir={out}",
+            f"--episodes={args.retarget_episodes}", "--cameras=front", "--image_height=64",
+            "--image_width=64", "--masks=false", "--video=false", "--overwrite=true",
+        ]  # fmt: skip
+        env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if proc.returncode != 0:  # no successful rollout at all: nothing to retarget
+            last = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
+            return {"attempts_total": args.retarget_episodes, "error": last[-300:]}
+    if not summary.is_file():
+        return None
+    s = json.loads(summary.read_text())
+    keys = (
+        "attempts_total",
+        "proxy_success_rate",
+        "retargeted_success_rate",
+        "loss_points",
+        "failure_reasons",
+    )
+    return {k: s[k] for k in keys}
+
+
+def _rate(row: dict, metric: str) -> float | None:
+    if metric == "proxy":
+        return row["eval_success_rate"]
+    retargeted = row.get("retarget")
+    if not retargeted:
+        return None
+    return retargeted.get("retargeted_success_rate", 0.0)  # an error means no rollout could be retargeted
+
+
+def table(rows: list[dict], variants: list[str], metric: str = "proxy") -> str:
+    """Success per variant and camera (mean +- std over seeds, number of runs), ``metric`` = ``proxy`` (the
+    proxy's evaluation) or ``fr3`` (retargeted)."""
     lines = [
-        "| variant | " + " | ".join(TASKS) + " | mean |",
-        "|---|" + "---|" * (len(TASKS) + 1),
+        "| variant | camera | " + " | ".join(TASKS) + " | mean over tasks |",
+        "|---|---|" + "---|" * (len(TASKS) + 1),
     ]
     for variant in variants:
-        cells, means = [], []
-        for task in TASKS:
-            runs = [r for r in rows if r["variant"] == variant and r["task"] == task]
-            if not runs:
-                cells.append("—")
-                continue
-            rate = 100 * statistics.mean(r["eval_success_rate"] for r in runs)
-            means.append(rate)
-            cells.append(f"{rate:.0f} % ({len(runs)} runs)")
-        mean = f"{statistics.mean(means):.1f} %" if means else "—"
-        lines.append(f"| {variant} | " + " | ".join(cells) + f" | {mean} |")
+        cameras = sorted({r["camera"] for r in rows if r["variant"] == variant})
+        for camera in [*cameras, "all"] if len(cameras) > 1 else cameras:
+            cells, means = [], []
+            for task in TASKS:
+                runs = [
+                    _rate(r, metric)
+                    for r in rows
+                    if r["variant"] == variant and r["task"] == task and camera in ("all", r["camera"])
+                ]
+                runs = [100 * x for x in runs if x is not None]
+                if not runs:
+                    cells.append("—")
+                    continue
+                means.append(statistics.mean(runs))
+                spread = f" ± {statistics.stdev(runs):.0f}" if len(runs) > 1 else ""
+                cells.append(f"{means[-1]:.0f}{spread} % ({len(runs)})")
+            mean = f"**{statistics.mean(means):.1f} %**" if len(means) == len(TASKS) else "—"
+            lines.append(f"| {variant} | {camera} | " + " | ".join(cells) + f" | {mean} |")
     return "\n".join(lines)
 
 
@@ -127,6 +181,7 @@ def main() -> None:
     parser.add_argument("--max_minutes", type=float, default=10.0)
     parser.add_argument("--total_steps", type=int, default=150_000)
     parser.add_argument("--eval_episodes", type=int, default=10)
+    parser.add_argument("--retarget_episodes", type=int, default=0, help="FR3 rollouts per cell (0: none)")
     parser.add_argument("--collect_only", action="store_true", help="tabulate the finished cells, run none")
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_table1.json"))
     parser.add_argument("--figure", type=Path, default=Path("docs/table1.png"))
@@ -143,13 +198,14 @@ def main() -> None:
                     s = run_cell(args.runs_dir, encoder, encoders[encoder], reward, task, camera, seed, args)
                     if s is None:
                         continue
-                    rows.append({"variant": variant, **{k: s[k] for k in (
+                    rows.append({"variant": variant, "retarget": s.get("retarget"), **{k: s[k] for k in (
                         "task", "camera", "seed", "eval_success_rate", "steps", "wall_s", "steps_per_s",
                         "first_training_success", "grasp_taken")}})  # fmt: skip
                     result = {"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows,
-                              "table": table(rows, variants)}  # fmt: skip
+                              "table": table(rows, variants), "table_fr3": table(rows, variants, "fr3")}  # fmt: skip
                     args.output.write_text(json.dumps(result, indent=1))
     print(table(rows, variants))
+    print(table(rows, variants, "fr3"))
     args.figure.parent.mkdir(parents=True, exist_ok=True)
     figure(rows, variants, args.figure)
     rollout_strip(args.runs_dir, variants[0], args.rollouts)
