@@ -5,7 +5,7 @@ per task, camera and seed, for several reward / encoder variants. Each cell is o
 rollout on the FR3 (proxy and FR3 success on the same rollouts, so their difference is the retargeting loss).
 
     python benchmarks/experiment_proxy.py --runs_dir /work/table1 \
-      --encoders ours=/work/table2/encoders/tcn/encoder,r3m=/work/table2/encoders/r3m/encoder,random=random:0 \
+      --encoders ours=/work/table2/encoders/tcn/encoder,r3m=/work/table2/encoders/r3m/encoder,random=random \
       --variants ours:shaped,random:shaped,ours:similarity,r3m:shaped --cameras front,left,right \
       --seeds 0,1,2 --retarget_episodes 10
 
@@ -202,7 +202,8 @@ def main() -> None:
                         "task", "camera", "seed", "eval_success_rate", "steps", "wall_s", "steps_per_s",
                         "first_training_success", "grasp_taken")}})  # fmt: skip
                     result = {"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows,
-                              "table": table(rows, variants), "table_fr3": table(rows, variants, "fr3")}  # fmt: skip
+                              "table": table(rows, variants),
+                              "table_fr3": table(rows, variants, "fr3")}  # fmt: skip
                     args.output.write_text(json.dumps(result, indent=1))
     print(table(rows, variants))
     print(table(rows, variants, "fr3"))
