@@ -220,8 +220,9 @@ def test_rewards_are_batched_per_env_with_each_episodes_own_beta(cache):
             with torch.no_grad():
                 z = encoder.embed(env.reward_image()[None])
                 expected = visual_reward(z, encoder.embed(env.start_image()[None]), encoder.embed(goal[None]))
-            # batch vs single forward passes, and a reused frame vs a fresh render of a still scene
-            assert r == pytest.approx(float(expected), rel=1e-3, abs=1e-3)
+            # batch vs single forward passes, and a reused frame vs a fresh render of a still scene (bodies
+            # within STATIC_TOLERANCE = 10 um: a pixel edge may still flip, ~0.1 % of the shaped reward)
+            assert r == pytest.approx(float(expected), rel=5e-3, abs=1e-3)
     assert "reward_image" not in infos[0]
     assert 1 + 3 + 3 * 5 < wrapped.frames_encoded < 1 + 3 + 3 * 20  # static frames reused while flying
     starts = wrapped.z_start
