@@ -8,8 +8,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from cli import TINY_ACT, run_cli, train_tiny
+from cli import TINY_ACT, run_cli, tiny_awr, train_tiny
 
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.scripted import scripted_trajectory
 from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy
@@ -132,6 +134,12 @@ def test_bad_inputs_name_the_input(trajectories, tmp_path):
     path = trajectories["PushDrawer"].save(tmp_path / "push.npz")
     with pytest.raises(ValueError, match="is a PushDrawer trajectory: expected --task=PickBag"):
         retarget(RetargetConfig(input=path, task="PickBag", output_dir=tmp_path / "a"))
+    with np.load(path) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    header = json.loads(str(arrays.pop("header")))
+    np.savez(tmp_path / "old.npz", header=np.array(json.dumps({**header, "version": 0})), **arrays)
+    with pytest.raises(ValueError, match="old.npz has version 0: expected 1"):
+        retarget(RetargetConfig(input=tmp_path / "old.npz", output_dir=tmp_path / "v"))
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"not a zip file")
     with pytest.raises(ValueError, match="corrupt.npz is not a readable trajectory file"):
@@ -223,6 +231,8 @@ def proxy_run(tmp_path_factory, cache):
 
 @pytest.mark.slow
 def test_trained_proxy_rollouts_to_a_dataset_that_trains_resumes_and_replays(proxy_run, tmp_path):
+    """Rollouts of a trained policy, resumed attempt by attempt; lerobot-train (ACT and ag2manip_awr) and
+    lerobot-replay on franky-sim take the dataset as it is."""
     out = tmp_path / "fr3"
     common = ["ag2manip-retarget", f"--input={proxy_run}", f"--output_dir={out}", "--cameras=front"]
     common += ["--image_height=48", "--image_width=64", "--video=false", "--keep_failures=true"]
@@ -239,6 +249,8 @@ def test_trained_proxy_rollouts_to_a_dataset_that_trains_resumes_and_replays(pro
     assert summary["loss_points"] == pytest.approx(loss, abs=0.01)
     repo = "local/ag2manip_PushDrawer_retargeted"
     train_tiny(out, repo, tmp_path / "act", tmp_path, TINY_ACT)
+    random_encoder(EncoderConfig(embedding_dim=32, image_size=48)).save_pretrained(tmp_path / "encoder")
+    train_tiny(out, repo, tmp_path / "awr", tmp_path, tiny_awr(tmp_path / "encoder", tmp_path / "cache"))
     server = FrankySimServer(f"127.0.0.{150 + os.getpid() % 50}")
     server.start()
     try:
