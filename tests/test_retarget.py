@@ -74,6 +74,13 @@ def test_scripted_proxy_trajectory_retargeted_succeeds_on_the_fr3(task, trajecto
     env.close()
 
 
+@pytest.mark.parametrize("task", ["PushDrawer", "CloseCabinet"])
+def test_doors_and_drawers_can_be_pushed_with_closed_fingers(task, trajectories):
+    plan, report = plan_for(trajectories[task], RetargetSettings(holds=("push",)))
+    assert plan.mode == "push" and np.all(plan.actions[plan.segment("descend")[0] :, 7] == 0.0)
+    assert report["success"], report["reason"]
+
+
 def test_fr3_scene_starts_from_the_proxy_rollouts_object_state(trajectories):
     for task, trajectory in trajectories.items():
         env = _fr3_env(task)
@@ -156,7 +163,7 @@ def test_bad_inputs_name_the_input(trajectories, tmp_path):
         retarget(RetargetConfig(input=path, output_dir=tmp_path / "taken"))
     with pytest.raises(ValueError, match="--episodes=0"):
         RetargetConfig(episodes=0)
-    for name, value in [("approach_speed", 0.0), ("hold_s", -1.0), ("candidates", 0)]:
+    for name, value in [("approach_speed", 0.0), ("hold_s", -1.0), ("candidates", 0), ("holds", ("pull",))]:
         with pytest.raises(ValueError, match=name):
             RetargetSettings(**{name: value})
 

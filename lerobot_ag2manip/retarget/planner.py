@@ -65,6 +65,9 @@ class RetargetSettings:
         rotation_tolerance: the same for the orientation (rad).
         candidates: grasps planned in full, best screened first, until one is followed without an
             unreachable waypoint.
+        holds: how doors and drawers may be held, in order of preference: ``grasp`` (close the gripper on a
+            detected grasp) and ``push`` (closed fingers against the surface in front of it). Free objects
+            are always grasped.
         screen_points: waypoints of the object's path checked per grasp when screening.
     """
 
@@ -86,6 +89,7 @@ class RetargetSettings:
     rotation_tolerance: float = 0.15
     candidates: int = 4
     screen_points: int = 6
+    holds: tuple[str, ...] = ("grasp", "push")
 
     def __post_init__(self):
         for name in (
@@ -111,6 +115,8 @@ class RetargetSettings:
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"retarget {name}={getattr(self, name)}: expected >= 0")
+        if not self.holds or set(self.holds) - {"grasp", "push"}:
+            raise ValueError(f"retarget holds={self.holds}: expected 'grasp' and/or 'push'")
         if self.candidates < 1 or self.screen_points < 1:
             raise ValueError(
                 f"retarget candidates={self.candidates}, screen_points={self.screen_points}: expected >= 1"
@@ -217,7 +223,7 @@ class Retargeter:
         best: RetargetPlan | None = None
         screened: list[Candidate] = []
         # Pushing is the fallback for doors and drawers: screened only when no grasp can be followed.
-        modes = ("grasp",) if path.free else ("grasp", "push")
+        modes = ("grasp",) if path.free else self.settings.holds
         for mode in modes:
             candidates = self.screen(trajectory, path, mode, must_reach=mode == modes[-1] and not screened)
             screened += candidates
