@@ -149,6 +149,9 @@ class _Source:
 
 def retarget(cfg: RetargetConfig) -> dict:
     """Run every attempt, write the dataset and its summary; returns the summary."""
+    import datasets
+
+    datasets.disable_progress_bars()  # one bar (the attempts), not one per dataset write
     started = time.perf_counter()
     source = _Source(cfg)
     task, cams, out = source.task, parse_cameras(cfg.cameras), Path(cfg.output_dir)
