@@ -144,7 +144,6 @@ def record(
     embodiment: str = "fr3",
 ) -> dict:
     """Record ``episodes`` scripted episodes of ``task`` into ``output_dir``; returns the summary dict."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     if episodes < 1:
         raise ValueError(f"episodes={episodes}: expected at least 1")
@@ -167,25 +166,19 @@ def record(
             output_dir, resume, overwrite, task, cams, image_height, image_width, fps, embodiment
         )
         work = output_dir.parent / f".{output_dir.name}.partial"
-        if work.exists():
-            shutil.rmtree(work)  # left by an interrupted run: nothing in it was ever moved into place
         records = [EpisodeRecord(**r) for r in previous.get("episode_records", [])]
         if len(records) >= episodes:
             raise ValueError(
                 f"--resume: {output_dir} already has {len(records)} episodes (asked for {episodes})"
             )
-        if previous:
-            shutil.copytree(output_dir, work)
-            dataset = LeRobotDataset.resume(repo_id, root=work)
-        else:
-            work.parent.mkdir(parents=True, exist_ok=True)
-            dataset = LeRobotDataset.create(
-                repo_id,
-                fps=fps,
-                features=dataset_features(cams, image_height, image_width, env.state_names, env.action_names),
-                root=work,
-                robot_type=env.embodiment.robot_type,
-            )
+        dataset = open_recording(
+            work,
+            repo_id,
+            fps,
+            dataset_features(cams, image_height, image_width, env.state_names, env.action_names),
+            env.embodiment.robot_type,
+            output_dir if previous else None,
+        )
         expert = scripted_agent(env, suboptimal=modes)
         start = time.perf_counter()
         todo = range(len(records), episodes)
@@ -194,10 +187,7 @@ def record(
             ep_modes = modes if modes and _is_suboptimal(ep_seed, suboptimal_fraction) else ()
             expert.suboptimal = ep_modes
             records.append(record_episode(env, expert, dataset, ep, ep_seed, work, masks, agent_hidden))
-        dataset.finalize()
-        images = work / "images"  # LeRobot's frame staging folder, empty once every video is encoded
-        if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
-            shutil.rmtree(images)
+        finalize_recording(dataset, work)
         if not (work / GOALS_DIR).is_dir():
             render_goal_images(env, work / GOALS_DIR, seed)
         summary = {
@@ -225,6 +215,31 @@ def record(
         return summary
     finally:
         env.close()
+
+
+def open_recording(
+    work: Path, repo_id: str, fps: int, features: dict, robot_type: str, resume_from: Path | None = None
+):
+    """A LeRobotDataset to add episodes to, built at ``work``: a copy of the finished recording
+    ``resume_from``, or a new one. A ``work`` left by an interrupted run is discarded first (nothing in it
+    was ever moved into place)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if work.exists():
+        shutil.rmtree(work)
+    if resume_from is not None:
+        shutil.copytree(resume_from, work)
+        return LeRobotDataset.resume(repo_id, root=work)
+    work.parent.mkdir(parents=True, exist_ok=True)
+    return LeRobotDataset.create(repo_id, fps=fps, features=features, root=work, robot_type=robot_type)
+
+
+def finalize_recording(dataset, work: Path) -> None:
+    """``dataset.finalize()`` and the removal of LeRobot's frame staging folder once it is empty."""
+    dataset.finalize()
+    images = work / "images"
+    if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
+        shutil.rmtree(images)
 
 
 def record_episode(

@@ -26,7 +26,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_ag2manip.datasets.recorder import dataset_features, record_episode, render_goal_images
+from lerobot_ag2manip.datasets.recorder import (
+    dataset_features,
+    finalize_recording,
+    open_recording,
+    record_episode,
+    render_goal_images,
+)
 from lerobot_ag2manip.fileio import swap_into_place
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.execute import FAILURE_REASONS, ExecutionCheck, JointTrajectoryPlayer
@@ -229,33 +235,16 @@ def retarget(cfg: RetargetConfig) -> dict:
 
 
 def _open(work: Path, previous: Path | None, repo_id: str, cfg: RetargetConfig, cams, record_env):
-    """A dataset to add episodes to in ``work``: a copy of the finished one at ``previous``, or a new one."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    if work.exists():
-        shutil.rmtree(work)  # left by an interrupted run: nothing in it was ever moved into place
-    if previous is not None:
-        shutil.copytree(previous, work)
-        dataset = LeRobotDataset.resume(repo_id, root=work)
-    else:
-        work.parent.mkdir(parents=True, exist_ok=True)
-        dataset = LeRobotDataset.create(
-            repo_id,
-            fps=cfg.fps,
-            features=dataset_features(cams, cfg.image_height, cfg.image_width),
-            root=work,
-            robot_type=record_env.embodiment.robot_type,
-        )
+    """The dataset to add episodes to (``open_recording``), with the folder of the proxy rollouts."""
+    features = dataset_features(cams, cfg.image_height, cfg.image_width)
+    dataset = open_recording(work, repo_id, cfg.fps, features, record_env.embodiment.robot_type, previous)
     (work / TRAJECTORIES_DIR).mkdir(exist_ok=True)
     return dataset
 
 
 def _finish(work, out, dataset, record_env, identity, repo_id, attempts, previous, elapsed) -> dict:
     """Finalize the dataset in ``work``, write its summary and move it into place at ``out``."""
-    dataset.finalize()
-    images = work / "images"  # LeRobot's frame staging folder, empty once every video is encoded
-    if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
-        shutil.rmtree(images)
+    finalize_recording(dataset, work)
     if not (work / "goal_images").is_dir():
         render_goal_images(record_env, work / "goal_images", attempts[0].seed)
     summary = _summary(identity, repo_id, out, attempts, previous, elapsed)
