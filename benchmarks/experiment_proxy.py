@@ -122,25 +122,30 @@ def table(rows: list[dict], variants: list[str], metric: str = "proxy") -> str:
 
 
 def figure(rows: list[dict], variants: list[str], path: Path) -> None:
+    """Success per task and variant (mean over the finished cells): the proxy, and retargeted to the FR3."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, ax = plt.subplots(figsize=(7, 3.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.4), sharey=True)
     width = 0.8 / max(len(variants), 1)
-    for k, variant in enumerate(variants):
-        rates = []
-        for task in TASKS:
-            runs = [r["eval_success_rate"] for r in rows if r["variant"] == variant and r["task"] == task]
-            rates.append(100 * statistics.mean(runs) if runs else np.nan)
-        ax.bar(np.arange(len(TASKS)) + k * width, rates, width, label=variant)
-    ax.set_xticks(np.arange(len(TASKS)) + width * (len(variants) - 1) / 2, TASKS)
-    ax.set_ylabel("proxy success (%)")
-    ax.set_ylim(0, 105)
-    ax.legend(fontsize=8, loc="upper right")
-    ax.set_title("Table I analog: proxy agent, deterministic evaluation", fontsize=9)
+    for ax, metric, title in zip(
+        axes, ("proxy", "fr3"), ("Ours (Proxy): proxy agent", "Ours: retargeted to the FR3"), strict=True
+    ):
+        for k, variant in enumerate(variants):
+            rates = []
+            for task in TASKS:
+                runs = [_rate(r, metric) for r in rows if r["variant"] == variant and r["task"] == task]
+                runs = [x for x in runs if x is not None]
+                rates.append(100 * statistics.mean(runs) if runs else np.nan)
+            ax.bar(np.arange(len(TASKS)) + k * width, rates, width, label=variant)
+        ax.set_xticks(np.arange(len(TASKS)) + width * (len(variants) - 1) / 2, TASKS, fontsize=8)
+        ax.set_ylim(0, 105)
+        ax.set_title(f"Table I analog, {title}", fontsize=9)
+    axes[0].set_ylabel("success (%)")
+    axes[1].legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
