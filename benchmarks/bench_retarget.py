@@ -219,14 +219,16 @@ def main() -> None:
     tasks = args.tasks.split(",")
     results = json.loads(args.output.read_text()) if args.output.is_file() else {}
     results["machine"] = {"cpus": os.cpu_count()}
-    if "ik" in sections:
-        results["ik"] = [bench_ik(task, args.repeats) for task in tasks]
-    if "scripted" in sections:
-        results["scripted"] = [bench_scripted(task, args.scripted_seeds) for task in tasks]
-    if "trained" in sections:
-        results["trained"] = [
-            bench_trained(task, args.work_dir, args.episodes, args.proxy_minutes) for task in tasks
-        ]
+    runs = {
+        "ik": lambda task: bench_ik(task, args.repeats),
+        "scripted": lambda task: bench_scripted(task, args.scripted_seeds),
+        "trained": lambda task: bench_trained(task, args.work_dir, args.episodes, args.proxy_minutes),
+    }
+    for section in sections:
+        # a rerun of some tasks replaces their rows and keeps the others'
+        rows = {row["task"]: row for row in results.get(section, [])}
+        rows.update({task: runs[section](task) for task in tasks})
+        results[section] = [rows[task] for task in TASKS if task in rows]
     args.output.write_text(json.dumps(results, indent=1))
     for section in ("ik", "scripted", "trained"):
         for row in results.get(section, []):
