@@ -69,9 +69,11 @@ def retarget_cell(cell: Path, args) -> dict | None:
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if proc.returncode != 0:  # no successful rollout at all: nothing to retarget
             last = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
-            return {"attempts_total": args.retarget_episodes, "error": last[-300:]}
+            failed = {"attempts_total": args.retarget_episodes, "error": last[-300:]}
+            (cell / "retarget_failed.json").write_text(json.dumps(failed))
     if not summary.is_file():
-        return None
+        failed = cell / "retarget_failed.json"
+        return json.loads(failed.read_text()) if failed.is_file() else None
     s = json.loads(summary.read_text())
     keys = (
         "attempts_total",
@@ -118,6 +120,32 @@ def table(rows: list[dict], variants: list[str], metric: str = "proxy") -> str:
                 cells.append(f"{means[-1]:.0f}{spread} % ({len(runs)})")
             mean = f"**{statistics.mean(means):.1f} %**" if len(means) == len(TASKS) else "—"
             lines.append(f"| {variant} | {camera} | " + " | ".join(cells) + f" | {mean} |")
+    return "\n".join(lines)
+
+
+def cells_table(rows: list[dict]) -> str:
+    """Every finished cell: proxy evaluation, training, steps to the first successful training episode, and
+    its retargeting (proxy and FR3 success on the same fresh rollouts, the loss, failure reasons)."""
+    lines = [
+        "| variant | task | camera | seed | proxy eval | steps | wall s | first success (steps) "
+        "| rollouts: proxy / FR3 | loss | FR3 failures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        first = r["first_training_success"]
+        first = f"{first['wall_s']:.0f} s ({first['steps']:,})" if first else "—"
+        rt = r.get("retarget") or {}
+        if "retargeted_success_rate" in rt:
+            fails = ", ".join(f"{k} {v}" for k, v in rt["failure_reasons"].items() if v) or "—"
+            rollouts = f"{100 * rt['proxy_success_rate']:.0f} / {100 * rt['retargeted_success_rate']:.0f} %"
+            loss = f"{rt['loss_points']:.0f}"
+        else:
+            rollouts, loss, fails = ("0 / 0 %", "—", "no successful rollout") if rt else ("—", "—", "—")
+        cell = f"| {r['variant']} | {r['task']} | {r['camera']} | {r['seed']} "
+        lines.append(
+            f"{cell}| {100 * r['eval_success_rate']:.0f} % | {r['steps']:,} | {r['wall_s']:.0f} | {first} "
+            f"| {rollouts} | {loss} | {fails} |"
+        )
     return "\n".join(lines)
 
 
@@ -208,10 +236,12 @@ def main() -> None:
                         "first_training_success", "grasp_taken")}})  # fmt: skip
                     result = {"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows,
                               "table": table(rows, variants),
-                              "table_fr3": table(rows, variants, "fr3")}  # fmt: skip
+                              "table_fr3": table(rows, variants, "fr3"),
+                              "cells": cells_table(rows)}  # fmt: skip
                     args.output.write_text(json.dumps(result, indent=1))
     print(table(rows, variants))
     print(table(rows, variants, "fr3"))
+    print(cells_table(rows))
     args.figure.parent.mkdir(parents=True, exist_ok=True)
     figure(rows, variants, args.figure)
     rollout_strip(args.runs_dir, variants[0], args.rollouts)
