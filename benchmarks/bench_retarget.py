@@ -182,7 +182,11 @@ def bench_trained(task: str, work: Path, episodes: int, proxy_minutes: float) ->
         )
     proxy = json.loads((run / "summary.json").read_text())
     out = work / "retarget" / task
-    summary = retarget(RetargetConfig(input=run, output_dir=out, episodes=episodes, overwrite=True))
+    proxy_row = {k: proxy[k] for k in ("reward", "eval_success_rate", "steps", "wall_s")}
+    try:
+        summary = retarget(RetargetConfig(input=run, output_dir=out, episodes=episodes, overwrite=True))
+    except RuntimeError as err:  # the proxy never succeeded: nothing to retarget
+        return {"task": task, "proxy": proxy_row, "error": str(err)}
     keys = (
         "attempts_total",
         "proxy_success_rate",
@@ -196,7 +200,7 @@ def bench_trained(task: str, work: Path, episodes: int, proxy_minutes: float) ->
     )
     return {
         "task": task,
-        "proxy": {k: proxy[k] for k in ("reward", "eval_success_rate", "steps", "wall_s")},
+        "proxy": proxy_row,
         **{k: summary[k] for k in keys},
         "seconds_per_episode": round(summary["wall_s"]["total"] / max(summary["episodes"], 1), 2),
     }
@@ -225,11 +229,12 @@ def main() -> None:
         "trained": lambda task: bench_trained(task, args.work_dir, args.episodes, args.proxy_minutes),
     }
     for section in sections:
-        # a rerun of some tasks replaces their rows and keeps the others'
+        # a rerun of some tasks replaces their rows and keeps the others'; written after every row
         rows = {row["task"]: row for row in results.get(section, [])}
-        rows.update({task: runs[section](task) for task in tasks})
-        results[section] = [rows[task] for task in TASKS if task in rows]
-    args.output.write_text(json.dumps(results, indent=1))
+        for task in tasks:
+            rows[task] = runs[section](task)
+            results[section] = [rows[t] for t in TASKS if t in rows]
+            args.output.write_text(json.dumps(results, indent=1))
     for section in ("ik", "scripted", "trained"):
         for row in results.get(section, []):
             print(section, json.dumps({k: v for k, v in row.items() if k != "episodes"}))

@@ -221,9 +221,11 @@ def retarget(cfg: RetargetConfig) -> dict:
                 if not last:
                     dataset = _open(work, out, repo_id, cfg, cams, record_env)
         if episodes == 0:
+            proxy = sum(a.proxy_success for a in attempts)
+            reasons = dict(Counter(a.reason for a in attempts if a.retargeted))
             raise RuntimeError(
-                f"no attempt of {task} was retargeted into a successful FR3 episode "
-                f"(failure reasons: {dict(Counter(a.reason for a in attempts))}); nothing was written"
+                f"no attempt of {task} became a successful FR3 episode: the proxy succeeded in {proxy} of "
+                f"{len(attempts)} rollouts (FR3 failure reasons: {reasons}); nothing was written"
             )
         return summary
     finally:
