@@ -168,7 +168,9 @@ def figure(rows: list[dict], variants: list[str], path: Path) -> None:
                 runs = [_rate(r, metric) for r in rows if r["variant"] == variant and r["task"] == task]
                 runs = [x for x in runs if x is not None]
                 rates.append(100 * statistics.mean(runs) if runs else np.nan)
-            ax.bar(np.arange(len(TASKS)) + k * width, rates, width, label=variant)
+            cameras = sorted({r["camera"] for r in rows if r["variant"] == variant})
+            label = f"{variant} (mean over {', '.join(cameras)})"
+            ax.bar(np.arange(len(TASKS)) + k * width, rates, width, label=label)
         ax.set_xticks(np.arange(len(TASKS)) + width * (len(variants) - 1) / 2, TASKS, fontsize=8)
         ax.set_ylim(0, 105)
         ax.set_title(f"Table I analog, {title}", fontsize=9)
