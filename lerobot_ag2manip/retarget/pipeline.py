@@ -173,6 +173,7 @@ def retarget(cfg: RetargetConfig) -> dict:
         "keep_failures": cfg.keep_failures,
         "retarget": asdict(cfg.retarget),
     }
+    identity = json.loads(json.dumps(identity))  # as summary.json holds it (tuples become lists)
     check_env = Ag2ManipEnv(task, obs_type="agent_pos", control_hz=cfg.fps, action_bounds="clip")
     record_env = Ag2ManipEnv(task, cams, cfg.image_height, cfg.image_width, control_hz=cfg.fps)
     work = out.parent / f".{out.name}.partial"
