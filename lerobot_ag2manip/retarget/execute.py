@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.retarget.ik import Pose
+from lerobot_ag2manip.retarget.ik import Pose, robot_contacts
 from lerobot_ag2manip.retarget.planner import RetargetPlan
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 
@@ -85,7 +85,7 @@ class ExecutionCheck:
         low, high = env.action_space.low, env.action_space.high
         collisions, clamped, slip, success = [], 0, 0.0, False
         object_path, tcp_path = [d.xpos[held].copy()], [d.site_xpos[self.robot.tcp_site].copy()]
-        previous = np.append(d.qpos[self.robot.arm_qpos], env.agent_pos()[7])
+        previous = d.qpos[self.robot.arm_qpos].copy()
         max_step, reference, steps = 0.0, None, 0
         for t in range(env.spec_task.episode_steps):
             action = player.act()
@@ -137,23 +137,17 @@ class ExecutionCheck:
         return Pose(d.xpos[body].copy(), d.xmat[body].reshape(3, 3).copy()).inverse() @ tcp
 
     def _collisions(self, t: int, robot_geoms: set, allowed: set, most: int) -> list[dict]:
-        m, d = self.env.model, self.env.data
+        m = self.env.model
         out = []
-        for contact in d.contact[: d.ncon]:
-            if contact.dist > -self.collision_depth:
-                continue
-            g1, g2 = int(contact.geom1), int(contact.geom2)
-            if (g1 in robot_geoms) == (g2 in robot_geoms):
-                continue  # not a robot contact, or the robot touching itself
-            ours, other = (g1, g2) if g1 in robot_geoms else (g2, g1)
-            if other in allowed:
+        for ours, other, depth in robot_contacts(self.env.data, robot_geoms, allowed):
+            if depth < self.collision_depth:
                 continue
             out.append(
                 {
                     "step": t,
                     "robot_geom": _geom_name(m, ours),
                     "other_geom": _geom_name(m, other),
-                    "depth_m": round(-float(contact.dist), 4),
+                    "depth_m": round(depth, 4),
                 }
             )
             if len(out) >= most:

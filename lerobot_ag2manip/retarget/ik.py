@@ -209,19 +209,26 @@ class ArmIK:
         ``allowed_geoms`` (what the fingers may touch), in the current configuration; 0 when none."""
         m, d = self.model, self.configuration.data
         mujoco.mj_collision(m, d)
-        deepest = 0.0
-        for contact in d.contact[: d.ncon]:
-            g1, g2 = int(contact.geom1), int(contact.geom2)
-            if (g1 in self._robot_geoms) == (g2 in self._robot_geoms):
-                continue
-            if (g2 if g1 in self._robot_geoms else g1) not in allowed_geoms:
-                deepest = max(deepest, -float(contact.dist))
-        return deepest
+        return max(
+            (depth for _, _, depth in robot_contacts(d, self._robot_geoms, allowed_geoms)), default=0.0
+        )
 
     def limit_margin(self) -> float:
         """Smallest distance (rad) of an arm joint to its limits, in the current configuration."""
         q = self.arm_q
         return float(min(np.min(q - self.robot.arm_lower), np.min(self.robot.arm_upper - q)))
+
+
+def robot_contacts(data: mujoco.MjData, robot_geoms: set[int], allowed_geoms: set[int] = frozenset()):
+    """(robot geom, other geom, penetration depth m) of every penetrating contact between the robot and a
+    geom that is neither the robot's nor in ``allowed_geoms``."""
+    for contact in data.contact[: data.ncon]:
+        g1, g2 = int(contact.geom1), int(contact.geom2)
+        if (g1 in robot_geoms) == (g2 in robot_geoms) or contact.dist >= 0:
+            continue  # not a robot contact, the robot touching itself, or not penetrating
+        ours, other = (g1, g2) if g1 in robot_geoms else (g2, g1)
+        if other not in allowed_geoms:
+            yield ours, other, -float(contact.dist)
 
 
 def _finger_joints(model: mujoco.MjModel) -> list[int]:

@@ -260,7 +260,7 @@ def _attempt(i: int, source: _Source, retargeter: Retargeter, checker: Execution
     t0 = time.perf_counter()
     trajectory = source.trajectory_for(i)
     trajectory.save(work / TRAJECTORIES_DIR / f"attempt_{i:06d}.npz")
-    attempt = Attempt(i, trajectory.seed, bool(trajectory.success), wall_s={"proxy": 0.0})
+    attempt = Attempt(i, trajectory.seed, bool(trajectory.success))
     attempt.wall_s["proxy"] = round(time.perf_counter() - t0, 3)
     if not trajectory.success:
         return attempt, None
