@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -28,3 +29,27 @@ def write_dir(target: Path, write: Callable[[Path], object]) -> None:
     tmp.mkdir(parents=True)
     write(tmp)
     swap_into_place(tmp, target)
+
+
+def file_sha256(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def quiet_dataset_writes() -> None:
+    """One progress bar per job, not one per dataset write: LeRobot's parquet reader turns ``datasets``'
+    "Map:" bars back on after every read (``SuppressProgressBars.__exit__``), so pin them off for this
+    process, and keep libav from printing a line per encoded video (x264 statistics, "moov atom")."""
+    import warnings
+
+    import av
+    import datasets
+    from datasets.utils import tqdm as datasets_tqdm
+
+    datasets.disable_progress_bars()
+    datasets_tqdm.HF_DATASETS_DISABLE_PROGRESS_BARS = True  # what enable_progress_bars() defers to
+    warnings.filterwarnings("ignore", message="Cannot enable progress bars")
+    av.logging.set_level(av.logging.ERROR)

@@ -24,9 +24,10 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from lerobot_ag2manip.datasets.inpaint import CLASSICAL_INPAINTERS, dilate_masks, file_sha256, load_inpainter
+from lerobot_ag2manip.datasets.inpaint import CLASSICAL_INPAINTERS, dilate_masks, load_inpainter
 from lerobot_ag2manip.datasets.recorder import load_agent_masks
 from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
+from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes
 
 METADATA = "ag2manip_mask.json"
 PREVIEWS_DIR = "previews"
@@ -109,6 +110,7 @@ def make_agent_agnostic(
     ``inpainter_checkpoint`` onto ``device``); ``resume`` continues an interrupted job on the same input."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    quiet_dataset_writes()
     input_root, output_dir = Path(input_root), Path(output_dir)
     fill = load_inpainter(inpainter, inpainter_checkpoint, device)
     if masker == "simulation":

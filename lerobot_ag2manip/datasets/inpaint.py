@@ -10,7 +10,6 @@ learned video inpainter (E2FGVI, ProPainter, ...) plugged in as ``module:factory
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import importlib.util
 from collections.abc import Callable
@@ -216,11 +215,3 @@ def _import_module(module_name: str, spec: str):
         return importlib.import_module(module_name)
     except ImportError as err:
         raise ImportError(f"inpainter={spec!r}: cannot import {module_name} ({err})") from err
-
-
-def file_sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()

@@ -28,6 +28,7 @@ from PIL import Image
 from lerobot_ag2manip.encoder.data import camera_keys, load_clips, resize_frames
 from lerobot_ag2manip.encoder.modeling_encoder import WEIGHTS_NAME, AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction, similarity
+from lerobot_ag2manip.fileio import file_sha256
 
 log = logging.getLogger(__name__)
 
@@ -44,31 +45,40 @@ COLUMNS = [
 
 
 def read_goal_image(
-    path: str | Path, expected_shape: tuple[int, int, int], resize: bool = False
+    path: str | Path, expected_shape: tuple[int, int, int], resize: bool = False, crop: bool = False
 ) -> np.ndarray:
     """A goal image file as (H, W, 3) uint8. It must be RGB; one of another size is refused, or with
-    ``resize`` resized when its aspect ratio matches (a crop from another camera would not)."""
+    ``resize`` resized when its aspect ratio matches (a crop from another camera would not), or with
+    ``crop`` centre-cropped to the expected aspect ratio and resized (for a user's own photo)."""
+    from lerobot_ag2manip.datasets.convert import fit
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"goal image {path} does not exist")
-    image = Image.open(path)
+    try:
+        image = Image.open(path)
+        image.load()
+    except (OSError, SyntaxError) as err:  # PIL's UnidentifiedImageError is an OSError
+        raise ValueError(f"goal image {path} cannot be read as an image ({err})") from None
     if image.mode != "RGB":
         raise ValueError(
             f"goal image {path} has mode {image.mode} ({len(image.getbands())} channels): expected RGB"
         )
     height, width = expected_shape[:2]
-    if image.size != (width, height):
-        if not resize or abs(image.width / image.height - width / height) > 0.05 * width / height:
-            allowed = " (or the same aspect ratio)" if resize else ""
-            raise ValueError(
-                f"goal image {path} is {image.width}x{image.height} px: expected the camera's "
-                f"{width}x{height}{allowed}; render or crop it at that size"
-            )
+    if image.size == (width, height):
+        return np.array(image)
+    same_aspect = abs(image.width / image.height - width / height) <= 0.05 * width / height
+    if crop or (resize and same_aspect):
+        how = "resized" if same_aspect else "centre-cropped and resized"
         log.warning(
-            "goal image %s is %dx%d px: resized to %dx%d", path, image.width, image.height, width, height
+            "goal image %s is %dx%d px: %s to %dx%d", path, image.width, image.height, how, width, height
         )
-        image = image.resize((width, height), Image.BILINEAR)
-    return np.array(image)
+        return fit(np.array(image), height, width)
+    allowed = " (or the same aspect ratio)" if resize else ""
+    raise ValueError(
+        f"goal image {path} is {image.width}x{image.height} px: expected the camera's "
+        f"{width}x{height}{allowed}; render or crop it at that size"
+    )
 
 
 def camera_shape(root: Path, camera: str) -> tuple[str, tuple[int, int, int]]:
@@ -179,8 +189,6 @@ def cached_progress(
 ) -> tuple[pd.DataFrame, Path]:
     """``annotate_progress`` computed once per (dataset content, encoder weights, camera, goal image) and
     kept in ``cache_dir``: a changed dataset or encoder gets a new key, so a stale table is never read."""
-    from lerobot_ag2manip.datasets.inpaint import file_sha256
-
     root, encoder_dir = Path(root), Path(encoder_path)
     if not (encoder_dir / WEIGHTS_NAME).is_file():
         raise FileNotFoundError(

@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video otherwise
 
-from lerobot_ag2manip.fileio import swap_into_place
+from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES, Ag2ManipEnv, parse_cameras
 from lerobot_ag2manip.sim.expert import parse_suboptimal, run_expert_episode, scripted_agent
 
@@ -110,6 +110,12 @@ def render_goal_images(env: Ag2ManipEnv, output_dir: Path, seed: int) -> list[Pa
         raise RuntimeError(
             f"the {env.task} {env.embodiment.name} script did not reach the solved state with seed {seed}"
         )
+    return save_goal_images(env, output_dir)
+
+
+def save_goal_images(env: Ag2ManipEnv, output_dir: Path) -> list[Path]:
+    """Every camera's view of the env's current (solved) state, ``<camera>_agent.png`` with the agent
+    visible and ``<camera>_agent_hidden.png`` without it."""
     output_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for cam in env.spec_task.cameras:
@@ -144,6 +150,7 @@ def record(
     embodiment: str = "fr3",
 ) -> dict:
     """Record ``episodes`` scripted episodes of ``task`` into ``output_dir``; returns the summary dict."""
+    quiet_dataset_writes()
 
     if episodes < 1:
         raise ValueError(f"episodes={episodes}: expected at least 1")

@@ -18,6 +18,10 @@ from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
+PROVENANCE_NAME = "provenance.json"
+# The shipped default (tools/ship_default_encoder.py builds it; provenance.json says from what and how).
+DEFAULT_ENCODER_DIR = Path(__file__).parent / "default"
+DEFAULT_ENCODER = "default"
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -150,12 +154,36 @@ def random_encoder(config: EncoderConfig | None = None, seed: int = 0) -> AgentA
         torch.random.set_rng_state(generator_state)
 
 
+def default_encoder_dir() -> Path:
+    """The shipped default encoder's folder, after checking its files against ``provenance.json`` (a clone
+    without its large files, or a truncated download, is named instead of failing later)."""
+    from lerobot_ag2manip.fileio import file_sha256
+
+    provenance_file = DEFAULT_ENCODER_DIR / PROVENANCE_NAME
+    if not provenance_file.is_file():
+        raise FileNotFoundError(f"the default encoder is missing: no {provenance_file}")
+    for name, expected in json.loads(provenance_file.read_text())["sha256"].items():
+        file = DEFAULT_ENCODER_DIR / name
+        if not file.is_file() or file_sha256(file) != expected:
+            raise ValueError(
+                f"the default encoder's {file} is missing or altered (its SHA-256 is not the one in "
+                f"{provenance_file}); reinstall the package or rebuild it with tools/ship_default_encoder.py"
+            )
+    return DEFAULT_ENCODER_DIR
+
+
+def resolve_encoder_path(spec: str | Path) -> str | Path:
+    """``default`` -> the shipped encoder's folder (checked); anything else unchanged."""
+    return default_encoder_dir() if str(spec) == DEFAULT_ENCODER else spec
+
+
 def load_encoder(spec: str | Path, device: str = "cpu") -> AgentAgnosticEncoder:
-    """``random`` / ``random:<seed>``: the untrained floor; else a path or Hub id for ``from_pretrained``."""
+    """``random`` / ``random:<seed>``: the untrained floor; ``default``: the shipped encoder; else a path or
+    Hub id for ``from_pretrained``."""
     text = str(spec)
     if text == "random" or text.startswith("random:"):
         return random_encoder(seed=int(text.split(":")[1]) if ":" in text else 0).to(device)
-    return AgentAgnosticEncoder.from_pretrained(spec, device)
+    return AgentAgnosticEncoder.from_pretrained(resolve_encoder_path(spec), device)
 
 
 def _read_state_dict(path: Path) -> dict:

@@ -27,6 +27,7 @@ from tqdm import tqdm
 from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
+from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import PROXY_REWARDS, VisualRewardVecEnv, check_goal_differs, embed
@@ -187,8 +188,6 @@ def save_checkpoint(model: PPO, out: Path, history: list[dict]) -> None:
     model.save(tmp / "policy.zip")
     model.get_vec_normalize_env().save(str(tmp / "vecnormalize.pkl"))
     (tmp / "history.json").write_text(json.dumps(history))
-    from lerobot_ag2manip.fileio import swap_into_place
-
     swap_into_place(tmp, final)
 
 
@@ -376,7 +375,7 @@ def write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:
     """H.264 MP4 through PyAV (LeRobot's video backend), written to a temporary name first."""
     import av
 
-    av.logging.set_level(av.logging.ERROR)  # libx264 prints its statistics per file otherwise
+    quiet_dataset_writes()  # libx264 prints its statistics per file otherwise
     tmp = path.with_name(f".{path.name}.partial.mp4")
     with av.open(str(tmp), "w") as container:
         stream = container.add_stream("libx264", rate=fps)

@@ -31,9 +31,9 @@ from lerobot_ag2manip.datasets.recorder import (
     finalize_recording,
     open_recording,
     record_episode,
-    render_goal_images,
+    save_goal_images,
 )
-from lerobot_ag2manip.fileio import swap_into_place
+from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.execute import FAILURE_REASONS, ExecutionCheck, JointTrajectoryPlayer
 from lerobot_ag2manip.retarget.planner import Retargeter, RetargetPlan, RetargetSettings
@@ -45,6 +45,10 @@ TRAJECTORIES_DIR = "proxy_trajectories"
 # Rollout seeds no proxy training or evaluation episode uses (those start at 0 and 100,000).
 ROLLOUT_SEED_OFFSET = 200_000
 CHECKPOINT_EVERY = 10  # attempts between finished datasets moved into place
+
+
+class NoSuccessfulEpisodeError(RuntimeError):
+    """Every attempt failed (in the proxy or on the FR3): there is no dataset to write."""
 
 
 @dataclass
@@ -155,9 +159,7 @@ class _Source:
 
 def retarget(cfg: RetargetConfig) -> dict:
     """Run every attempt, write the dataset and its summary; returns the summary."""
-    import datasets
-
-    datasets.disable_progress_bars()  # one bar (the attempts), not one per dataset write
+    quiet_dataset_writes()
     started = time.perf_counter()
     source = _Source(cfg)
     task, cams, out = source.task, parse_cameras(cfg.cameras), Path(cfg.output_dir)
@@ -203,6 +205,9 @@ def retarget(cfg: RetargetConfig) -> dict:
                         "where the execution check did not"
                     )
                 attempt.episode, episodes = episodes, episodes + 1
+                if attempt.success and not (work / "goal_images").is_dir():
+                    # The FR3's own solved state: no scripted expert needed, so a task of one's own works.
+                    save_goal_images(record_env, work / "goal_images")
                 attempt.wall_s["record"] = round(time.perf_counter() - t0, 3)
                 if attempt.success and cfg.video and not (work / "retarget.mp4").is_file():
                     from lerobot_ag2manip.retarget.pictures import write_pictures
@@ -224,7 +229,7 @@ def retarget(cfg: RetargetConfig) -> dict:
         if episodes == 0:
             proxy = sum(a.proxy_success for a in attempts)
             reasons = dict(Counter(a.reason for a in attempts if a.retargeted))
-            raise RuntimeError(
+            raise NoSuccessfulEpisodeError(
                 f"no attempt of {task} became a successful FR3 episode: the proxy succeeded in {proxy} of "
                 f"{len(attempts)} rollouts (FR3 failure reasons: {reasons}); nothing was written"
             )
@@ -248,8 +253,6 @@ def _open(work: Path, previous: Path | None, repo_id: str, cfg: RetargetConfig, 
 def _finish(work, out, dataset, record_env, identity, repo_id, attempts, previous, elapsed) -> dict:
     """Finalize the dataset in ``work``, write its summary and move it into place at ``out``."""
     finalize_recording(dataset, work)
-    if not (work / "goal_images").is_dir():
-        render_goal_images(record_env, work / "goal_images", attempts[0].seed)
     summary = _summary(identity, repo_id, out, attempts, previous, elapsed)
     (work / SUMMARY).write_text(json.dumps(summary, indent=2))
     swap_into_place(work, out)

@@ -8,10 +8,10 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from lerobot_ag2manip.sim import gym_id
+from lerobot_ag2manip.sim import gym_id, register_envs
 from lerobot_ag2manip.sim.env import ACTION_NAMES, parse_cameras
 from lerobot_ag2manip.sim.render import RenderSettings
-from lerobot_ag2manip.sim.tasks import get_task
+from lerobot_ag2manip.sim.tasks import get_task, register_task_file
 
 
 @EnvConfig.register_subclass("ag2manip")
@@ -21,6 +21,8 @@ class Ag2ManipEnvConfig(EnvConfig):
 
     Attributes:
         task: PushDrawer, CloseCabinet, PickBag or MoveBasket (or any task registered from a YAML spec).
+        task_file: a task YAML of your own (``register_task_file``); its task replaces ``task``, so that
+            ``lerobot-eval --env.type=ag2manip --env.task_file=my_task.yaml`` needs no code.
         fps: control rate in Hz (also the rate datasets are recorded at).
         camera: observation camera(s), comma-separated: any of front, left, right.
         observation_height, observation_width: image size in pixels.
@@ -32,6 +34,7 @@ class Ag2ManipEnvConfig(EnvConfig):
     """
 
     task: str | None = "PushDrawer"
+    task_file: str | None = None
     fps: int = 20
     camera: str = "front"
     observation_height: int = 128
@@ -45,6 +48,9 @@ class Ag2ManipEnvConfig(EnvConfig):
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
+        if self.task_file is not None:
+            self.task = register_task_file(self.task_file).name
+            register_envs()
         spec = get_task(self.task)
         cameras = parse_cameras(self.camera)
         for cam in cameras:

@@ -1,0 +1,159 @@
+"""Flags of ``ag2manip-learn``: goal image -> proxy skill -> FR3 dataset -> ag2manip_awr -> lerobot-eval."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lerobot_ag2manip.proxy.env import ProxySettings
+from lerobot_ag2manip.proxy.reward import PROXY_REWARDS
+from lerobot_ag2manip.proxy.train import PPOArgs
+from lerobot_ag2manip.retarget.planner import RetargetSettings
+
+
+@dataclass
+class ProxyStage:
+    """Stage 2, the proxy skill (``ag2manip-train-proxy``'s code).
+
+    Attributes:
+        reward: ``shaped`` (the paper's Eq. 4), ``similarity``, ``authors`` or ``oracle`` (a state-based
+            diagnostic: the skill is then not learned from the goal image).
+        max_minutes: wall-clock budget of PPO; training also stops once ``stop_success_rate`` of an
+            iteration's episodes succeed.
+        total_steps: env steps of PPO at most.
+        stop_success_rate: see ``max_minutes``.
+        eval_episodes: deterministic evaluation episodes; none succeeding stops the run here.
+        agent: the proxy agent and its episode (``--proxy.agent.episode_steps``, ...).
+        ppo: PPO hyper-parameters (``--proxy.ppo.n_envs``, ...).
+    """
+
+    reward: str = "shaped"
+    max_minutes: float = 5.0
+    total_steps: int = 150_000
+    stop_success_rate: float = 0.95
+    eval_episodes: int = 10
+    agent: ProxySettings = field(default_factory=ProxySettings)
+    ppo: PPOArgs = field(default_factory=PPOArgs)
+
+    def __post_init__(self):
+        if self.reward not in PROXY_REWARDS:
+            raise ValueError(f"proxy.reward={self.reward!r}: expected one of {PROXY_REWARDS}")
+        if self.max_minutes <= 0 or self.total_steps <= 0 or self.eval_episodes <= 0:
+            raise ValueError(
+                f"proxy.max_minutes={self.max_minutes}, proxy.total_steps={self.total_steps}, "
+                f"proxy.eval_episodes={self.eval_episodes}: expected > 0"
+            )
+
+
+@dataclass
+class PolicyStage:
+    """Stage 5, ``ag2manip_awr`` trained by LeRobot's ``lerobot-train`` (a normal LeRobot checkpoint).
+
+    Attributes:
+        steps: optimisation steps.
+        batch_size: samples per step.
+        weighting: ``awr`` (weights from the encoder's progress toward the goal image) or ``uniform``
+            (plain behaviour cloning).
+        awr_temperature: tau of the advantage weights.
+        learning_rate: AdamW's learning rate (the Table III runs used 1e-3).
+        chunk_size: actions predicted per call (also the advantage horizon).
+        n_action_steps: actions executed per predicted chunk.
+        save_freq: steps between checkpoints (a killed run resumes from the last one).
+        num_workers: data-loader processes.
+        seed: lerobot-train's seed.
+        extra_args: more ``lerobot-train`` flags, space-separated (e.g. ``--policy.hidden_dim=256``).
+    """
+
+    steps: int = 3000
+    batch_size: int = 32
+    weighting: str = "awr"
+    awr_temperature: float = 30.0
+    learning_rate: float = 1e-3
+    chunk_size: int = 10
+    n_action_steps: int = 5
+    save_freq: int = 1000
+    num_workers: int = 2
+    seed: int = 1000
+    extra_args: str = ""
+
+    def __post_init__(self):
+        if self.steps < 1 or self.batch_size < 1 or self.save_freq < 1:
+            raise ValueError(
+                f"policy.steps={self.steps}, policy.batch_size={self.batch_size}, "
+                f"policy.save_freq={self.save_freq}: expected >= 1"
+            )
+        if self.weighting not in ("awr", "uniform"):
+            raise ValueError(f"policy.weighting={self.weighting!r}: expected 'awr' or 'uniform'")
+
+
+@dataclass
+class EvalStage:
+    """Stage 6, ``lerobot-eval --env.type=ag2manip`` on seeds no earlier stage used.
+
+    Attributes:
+        episodes: evaluation episodes.
+        batch_size: envs stepped together (LeRobot's ``--eval.batch_size``).
+        seed: the first episode's reset seed (episode ``i`` uses ``seed + i``); proxy training uses seeds
+            from 0, its evaluation from 100,000 and the retargeting rollouts from 200,000.
+    """
+
+    episodes: int = 20
+    batch_size: int = 10
+    seed: int = 300_000
+
+    def __post_init__(self):
+        if self.episodes < 1 or self.batch_size < 1:
+            raise ValueError(
+                f"eval.episodes={self.episodes}, eval.batch_size={self.batch_size}: expected >= 1"
+            )
+
+
+@dataclass
+class LearnConfig:
+    """Flags of ``ag2manip-learn``.
+
+    Attributes:
+        task: a built-in task (PushDrawer, CloseCabinet, PickBag, MoveBasket).
+        task_file: a task YAML of your own (its MJCF beside it); its task replaces ``task``.
+        goal_image: the goal image (RGB, any size: centre-cropped and resized with a warning). Default: the
+            task's rendered agent-free goal image (the solved state from the ``seed`` scene).
+        camera: the camera the reward and the policy see (one of the task's cameras).
+        image_size: side of the policy's camera images (px) in the dataset and in evaluation.
+        encoder_path: a saved encoder (``ag2manip-pretrain``'s ``encoder/``); default: the shipped one
+            (``lerobot_ag2manip/encoder/default``, see its ``provenance.json``).
+        output_dir: every stage's output, ``summary.json`` and ``report.html``.
+        seed: seed of the proxy's PPO and of the retargeting rollouts.
+        episodes: FR3 episodes wanted in the retargeted dataset.
+        max_attempts: proxy rollouts tried at most to get them (default 3 x ``episodes``).
+        device: where the encoder, the policy's training and its evaluation run (``cpu``, ``cuda``).
+        proxy: stage 2 (``--proxy.max_minutes``, ...).
+        retarget: stage 3 (``--retarget.follow_speed``, ...).
+        policy: stage 5 (``--policy.steps``, ...).
+        eval: stage 6 (``--eval.episodes``, ...).
+    """
+
+    task: str = "PushDrawer"
+    task_file: Path | None = None
+    goal_image: Path | None = None
+    camera: str = "front"
+    image_size: int = 96
+    encoder_path: str | None = None
+    output_dir: Path = Path("outputs/learn")
+    seed: int = 0
+    episodes: int = 20
+    max_attempts: int | None = None
+    device: str = "cpu"
+    proxy: ProxyStage = field(default_factory=ProxyStage)
+    retarget: RetargetSettings = field(default_factory=RetargetSettings)
+    policy: PolicyStage = field(default_factory=PolicyStage)
+    eval: EvalStage = field(default_factory=EvalStage)
+
+    def __post_init__(self):
+        if not 32 <= self.image_size <= 512:
+            raise ValueError(f"image_size={self.image_size}: expected 32 to 512 px")
+        if self.episodes < 1:
+            raise ValueError(f"episodes={self.episodes}: expected at least 1")
+        if self.max_attempts is None:
+            self.max_attempts = 3 * self.episodes
+        if self.max_attempts < self.episodes:
+            raise ValueError(f"max_attempts={self.max_attempts}: expected at least episodes={self.episodes}")

@@ -1,0 +1,516 @@
+"""``ag2manip-learn``: from one goal image to a trained, evaluated LeRobot policy, in six stages.
+
+1. goal      the goal image at the encoder's and the policy's sizes (a user's centre-cropped and resized,
+             or the task's agent-free render of its solved state)
+2. proxy     PPO on the proxy agent rewarded by the encoder's progress toward it (``train_proxy``)
+3. retarget  rollouts of that skill turned into checked FR3 episodes, a LeRobotDataset (``retarget``)
+4. mask      its agent-agnostic copy, on which the encoder measures progress (``make_agent_agnostic``)
+5. train     ``ag2manip_awr`` by LeRobot's ``lerobot-train``, weighted by progress toward the goal image
+6. eval      LeRobot's ``lerobot-eval --env.type=ag2manip`` on seeds no stage used
+
+then ``summary.json`` and ``report.html``. Layout of ``output_dir``: ``goal/ proxy/ dataset/
+dataset_agnostic/ train/ eval/ logs/ report/ state/``. Every stage is skipped when done with the same
+settings and continued from its own checkpoint when interrupted (``stages.StageBook``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import shutil
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from tqdm import tqdm
+
+from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
+from lerobot_ag2manip.encoder.modeling_encoder import WEIGHTS_NAME, AgentAgnosticEncoder, default_encoder_dir
+from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes
+from lerobot_ag2manip.learn.config import LearnConfig
+from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
+from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError, settings_key
+from lerobot_ag2manip.sim import register_envs
+from lerobot_ag2manip.sim.tasks import TaskSpec, get_task, register_task_file
+
+log = logging.getLogger(__name__)
+SUMMARY = "summary.json"
+REPORT = "report.html"
+STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
+# Seconds per unit on 2 CPU cores (BENCHMARKS.md, "One command"), for the plan printed at the start.
+ESTIMATE_S = {"retarget_episode": 4.0, "mask_episode": 0.3, "train_step": 0.1, "train_start": 40.0}
+ESTIMATE_S |= {"eval_episode": 3.0, "eval_start": 25.0, "proxy_eval": 20.0}
+
+
+class LearnInputError(ValueError):
+    """A flag names something that does not exist or cannot be used (checked before any stage runs)."""
+
+
+class LearnRun:
+    """One ``ag2manip-learn`` run: the resolved inputs (checked before any stage starts) and its paths."""
+
+    def __init__(self, cfg: LearnConfig):
+        self.cfg = cfg
+        self.out = Path(cfg.output_dir)
+        try:
+            self.spec = self._task()
+            if cfg.camera not in self.spec.cameras:
+                raise ValueError(
+                    f"camera={cfg.camera!r}: task {self.spec.name} has cameras {self.spec.cameras}"
+                )
+            self.encoder_dir, self.encoder = self._encoder()
+            if cfg.goal_image is not None:  # read once here so that a bad file fails before any work
+                read_goal_image(cfg.goal_image, (cfg.image_size, cfg.image_size, 3), crop=True)
+        except (OSError, ValueError) as err:
+            raise LearnInputError(str(err)) from None
+        self.encoder_sha256 = file_sha256(self.encoder_dir / WEIGHTS_NAME)
+        paths = ("goal", "proxy", "dataset", "dataset_agnostic", "train", "eval", "logs", "report")
+        self.dirs = {name: self.out / name for name in paths}
+        self.book = StageBook(self.out)
+        self.stages: dict[str, Stage] = {}
+
+    @property
+    def task(self) -> str:
+        return self.spec.name
+
+    def _task(self) -> TaskSpec:
+        if self.cfg.task_file is None:
+            return get_task(self.cfg.task)
+        path = Path(self.cfg.task_file)
+        if not path.is_file():
+            raise FileNotFoundError(f"task_file={path} does not exist: expected a task YAML")
+        spec = register_task_file(path)
+        register_envs()
+        return spec
+
+    def _encoder(self) -> tuple[Path, AgentAgnosticEncoder]:
+        if self.cfg.encoder_path is None:
+            directory = default_encoder_dir()
+        else:
+            directory = Path(self.cfg.encoder_path)
+        try:
+            encoder = AgentAgnosticEncoder.from_pretrained(directory)
+        except (OSError, ValueError) as err:
+            raise ValueError(f"encoder_path={directory} does not load as an encoder: {err}") from None
+        if not directory.is_dir():  # a Hub id: use the downloaded folder from here on
+            from huggingface_hub import snapshot_download
+
+            directory = Path(snapshot_download(str(directory)))
+        return directory, encoder
+
+    def open(self, name: str, settings: dict, outputs: list[str]) -> Stage:
+        """A stage's record; its settings carry the previous stage's key (see ``stages``)."""
+        previous = STAGES[STAGES.index(name) - 1] if name != STAGES[0] else None
+        upstream = self.stages[previous].key if previous else None
+        stage = self.book.open(name, {**settings, "upstream": upstream}, [self.dirs[o] for o in outputs])
+        self.stages[name] = stage
+        return stage
+
+
+def learn(cfg: LearnConfig) -> dict:
+    """Run (or continue) every stage, then write ``summary.json`` and ``report.html``; returns the
+    summary. A stage whose result cannot feed the next raises ``StageError`` after the report is written."""
+    quiet_dataset_writes()
+    started = time.perf_counter()
+    run = LearnRun(cfg)
+    run.out.mkdir(parents=True, exist_ok=True)
+    _print_plan(run)
+    steps = [_goal, _proxy, _retarget, _mask, _train, _eval]
+    failure = None
+    try:
+        for number, step in enumerate(steps, start=1):
+            step(run, number)
+    except StageError as err:
+        failure = str(err)
+    finally:
+        from lerobot_ag2manip.learn.report import write_report
+
+        summary = _summary(run, time.perf_counter() - started, failure)
+        write_report(run, summary)
+        _write_json(run.out / SUMMARY, summary)
+    tqdm.write(f"summary: {run.out / SUMMARY}\nreport:  {run.out / REPORT}")
+    if failure:
+        raise StageError(failure)
+    return summary
+
+
+# -- the stages ---------------------------------------------------------------------------------------------
+
+
+def _goal(run: LearnRun, number: int) -> None:
+    cfg = run.cfg
+    sizes = {"policy": cfg.image_size, "proxy": run.encoder.config.image_size}
+    source = None if cfg.goal_image is None else file_sha256(cfg.goal_image)
+    settings = {
+        "task": run.task,
+        "camera": cfg.camera,
+        "seed": cfg.seed,
+        "sizes": sizes,
+        "goal_sha256": source,
+    }
+    stage = run.open("goal", settings, ["goal"])
+
+    def work(resume: bool) -> dict:
+        goal_dir = run.dirs["goal"]
+        goal_dir.mkdir(parents=True, exist_ok=True)
+        for name, size in sizes.items():
+            if cfg.goal_image is not None:
+                image = read_goal_image(cfg.goal_image, (size, size, 3), crop=True)
+            else:
+                image = _rendered_goal(run, size)
+            Image.fromarray(image).save(goal_dir / f"{name}.png")
+        return {"source": str(cfg.goal_image) if cfg.goal_image else "rendered", "sizes": sizes}
+
+    _run_stage(run, stage, number, "goal image", work)
+
+
+def _rendered_goal(run: LearnRun, size: int) -> np.ndarray:
+    from lerobot_ag2manip.proxy.env import ProxyEnv
+
+    env = ProxyEnv(run.task, run.cfg.camera, size, run.cfg.proxy.agent, grasp_seed=run.cfg.seed)
+    try:
+        return env.goal_image(run.cfg.seed)
+    finally:
+        env.close()
+
+
+def _proxy(run: LearnRun, number: int) -> None:
+    from lerobot_ag2manip.proxy.train import EncoderArgs, TrainProxyConfig, train_proxy
+
+    cfg = run.cfg
+    settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **asdict(cfg.proxy)}
+    stage = run.open("proxy", settings, ["proxy"])
+
+    def work(resume: bool) -> dict:
+        summary = train_proxy(
+            TrainProxyConfig(
+                task=run.task,
+                camera=cfg.camera,
+                seed=cfg.seed,
+                encoder=EncoderArgs(str(run.encoder_dir)),
+                reward=cfg.proxy.reward,
+                goal_image=run.dirs["goal"] / "proxy.png",
+                output_dir=run.dirs["proxy"],
+                total_steps=cfg.proxy.total_steps,
+                max_minutes=cfg.proxy.max_minutes,
+                stop_success_rate=cfg.proxy.stop_success_rate,
+                eval_episodes=cfg.proxy.eval_episodes,
+                resume=True,
+                proxy=cfg.proxy.agent,
+                ppo=cfg.proxy.ppo,
+                device=cfg.device,
+            )
+        )
+        keys = (
+            "eval_success_rate",
+            "eval_episodes",
+            "steps",
+            "steps_per_s",
+            "first_training_success",
+            "grasps",
+        )
+        return {**{k: summary[k] for k in keys}, "train_wall_s": summary["wall_s"]}
+
+    result = _run_stage(run, stage, number, f"proxy skill (PPO, at most {cfg.proxy.max_minutes:g} min)", work)
+    if result["eval_success_rate"] == 0:
+        raise StageError(
+            f"proxy: none of {result['eval_episodes']} evaluation episodes succeeded after {result['steps']} "
+            f"PPO steps: the skill was not learned from this goal image (try --proxy.max_minutes, another "
+            "--camera or --seed)"
+        )
+
+
+def _retarget(run: LearnRun, number: int) -> None:
+    cfg = run.cfg
+    settings = {
+        "episodes": cfg.episodes,
+        "max_attempts": cfg.max_attempts,
+        "image_size": cfg.image_size,
+        "retarget": asdict(cfg.retarget),
+    }
+    stage = run.open("retarget", settings, ["dataset"])
+
+    def work(resume: bool) -> dict:
+        summary = _retarget_until_enough(run)
+        keys = ("attempts_total", "proxy_success_rate", "retargeted_success_rate", "loss_points")
+        keys += ("retargeted_success_given_proxy", "failure_reasons", "episodes", "repo_id")
+        result = {k: summary[k] for k in keys}
+        result["frames"] = sum(e["frames"] for e in summary["episode_records"])
+        result["retarget_wall_s"] = summary["wall_s"]
+        if summary["episodes"] < cfg.episodes:
+            log.warning(
+                "retarget: %d of the %d episodes asked for after %d attempts (--max_attempts)",
+                summary["episodes"],
+                cfg.episodes,
+                summary["attempts_total"],
+            )
+        return result
+
+    _run_stage(run, stage, number, f"retarget to the FR3 ({cfg.episodes} episodes)", work)
+
+
+def _retarget_until_enough(run: LearnRun) -> dict:
+    """``retarget`` from the proxy run, extended attempt by attempt (resumed) until the dataset has
+    ``episodes`` episodes or ``max_attempts`` rollouts were tried."""
+    from lerobot_ag2manip.retarget.pipeline import NoSuccessfulEpisodeError, RetargetConfig, retarget
+
+    cfg, dataset = run.cfg, run.dirs["dataset"]
+    summary_file = dataset / "summary.json"
+    summary = json.loads(summary_file.read_text()) if summary_file.is_file() else None
+    attempts = cfg.episodes
+    while True:
+        if summary is not None:
+            done, tried = summary["episodes"], summary["attempts_total"]
+            if done >= cfg.episodes or tried >= cfg.max_attempts:
+                return summary
+            rate = max(summary["retargeted_success_rate"], 1 / cfg.max_attempts)
+            attempts = min(cfg.max_attempts, tried + max(1, math.ceil((cfg.episodes - done) / rate)))
+        config = RetargetConfig(
+            input=run.dirs["proxy"],
+            output_dir=dataset,
+            episodes=attempts,
+            task=run.task,
+            seed=cfg.seed,
+            cameras=cfg.camera,
+            image_height=cfg.image_size,
+            image_width=cfg.image_size,
+            resume=summary is not None,
+            retarget=cfg.retarget,
+        )
+        try:
+            summary = retarget(config)
+        except NoSuccessfulEpisodeError as err:
+            if attempts >= cfg.max_attempts:
+                raise StageError(f"retarget: {err}") from None
+            attempts = cfg.max_attempts  # nothing was written: try the whole budget at once
+
+
+def _mask(run: LearnRun, number: int) -> None:
+    from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic
+
+    settings = {"masker": "simulation", "dilation_px": 2, "inpainter": "temporal"}
+    stage = run.open("mask", settings, ["dataset_agnostic"])
+
+    def work(resume: bool) -> dict:
+        out = run.dirs["dataset_agnostic"]
+        if resume and (out / "summary.json").is_file():  # finished, but not yet recorded as done
+            summary = json.loads((out / "summary.json").read_text())
+        else:
+            summary = make_agent_agnostic(
+                run.dirs["dataset"],
+                out,
+                repo_id=run.stages["retarget"].result["repo_id"],
+                resume=resume,
+                **settings,
+            )
+        return {k: summary[k] for k in ("episodes", "frames", "mean_masked_fraction")}
+
+    _run_stage(run, stage, number, "agent-agnostic copy (mask + inpaint)", work)
+
+
+def _train(run: LearnRun, number: int) -> None:
+    cfg, policy = run.cfg, run.cfg.policy
+    settings = {"encoder_sha256": run.encoder_sha256, **asdict(policy)}
+    stage = run.open("train", settings, ["train"])
+    train_dir = run.dirs["train"]
+    last = train_dir / "checkpoints" / "last"
+
+    def work(resume: bool) -> dict:
+        log_freq = max(1, min(50, policy.steps // 20))
+        first_step = _checkpoint_step(last) if resume else None
+        if first_step is None and train_dir.exists():
+            shutil.rmtree(train_dir)  # an interrupted start with no checkpoint: begin again
+        if first_step is None:
+            args = [
+                f"--dataset.repo_id={run.stages['retarget'].result['repo_id']}",
+                f"--dataset.root={run.dirs['dataset']}",
+                "--policy.type=ag2manip_awr",
+                f"--policy.encoder_path={run.encoder_dir}",
+                f"--policy.progress_root={run.dirs['dataset_agnostic']}",
+                f"--policy.goal_image={run.dirs['goal'] / 'policy.png'}",
+                f"--policy.weighting={policy.weighting}",
+                f"--policy.awr_temperature={policy.awr_temperature}",
+                f"--policy.optimizer_lr={policy.learning_rate}",
+                f"--policy.chunk_size={policy.chunk_size}",
+                f"--policy.n_action_steps={policy.n_action_steps}",
+                "--policy.push_to_hub=false",
+                f"--policy.device={cfg.device}",
+                f"--steps={policy.steps}",
+                f"--batch_size={policy.batch_size}",
+                f"--save_freq={policy.save_freq}",
+                f"--log_freq={log_freq}",
+                f"--num_workers={policy.num_workers}",
+                f"--seed={policy.seed}",
+                "--wandb.enable=false",
+                f"--job_name=ag2manip_learn_{run.task}",
+                f"--output_dir={train_dir}",
+                *policy.extra_args.split(),
+            ]
+        else:
+            args = [f"--config_path={last / 'pretrained_model' / 'train_config.json'}", "--resume=true"]
+        if first_step != policy.steps:
+            lerobot_train(
+                args, run.dirs["logs"] / "lerobot_train.log", policy.steps, log_freq, first_step or 0
+            )
+        step = _checkpoint_step(last)
+        if step != policy.steps:
+            raise RuntimeError(
+                f"lerobot-train ended at step {step}, not {policy.steps}: see {run.dirs['logs']}"
+            )
+        return {
+            "checkpoint": str((last / "pretrained_model").absolute()),
+            "steps": step,
+            "resumed_from": first_step,
+        }
+
+    _run_stage(run, stage, number, f"ag2manip_awr with lerobot-train ({policy.steps} steps)", work)
+
+
+def _checkpoint_step(last: Path) -> int | None:
+    state = last / "training_state" / "training_step.json"
+    if not (state.is_file() and (last / "pretrained_model" / "model.safetensors").is_file()):
+        return None
+    return int(json.loads(state.read_text())["step"])
+
+
+def _eval(run: LearnRun, number: int) -> None:
+    cfg, ev = run.cfg, run.cfg.eval
+    stage = run.open("eval", {**asdict(ev), "image_size": cfg.image_size}, ["eval"])
+
+    def work(resume: bool) -> dict:
+        eval_dir = run.dirs["eval"]
+        if eval_dir.exists():
+            shutil.rmtree(eval_dir)  # an evaluation is never continued: its numbers come from one run
+        args = [
+            f"--policy.path={run.stages['train'].result['checkpoint']}",
+            "--env.type=ag2manip",
+            f"--env.task={run.task}",
+            *([f"--env.task_file={Path(cfg.task_file).resolve()}"] if cfg.task_file else []),
+            f"--env.camera={cfg.camera}",
+            f"--env.observation_height={cfg.image_size}",
+            f"--env.observation_width={cfg.image_size}",
+            f"--eval.n_episodes={ev.episodes}",
+            f"--eval.batch_size={min(ev.batch_size, ev.episodes)}",
+            f"--seed={ev.seed}",
+            f"--policy.device={cfg.device}",
+            f"--job_name=ag2manip_learn_{run.task}",
+            f"--output_dir={eval_dir}",
+        ]
+        lerobot_eval(
+            args, run.dirs["logs"] / "lerobot_eval.log", ev.episodes, min(ev.batch_size, ev.episodes)
+        )
+        info = json.loads((eval_dir / "eval_info.json").read_text())["overall"]
+        return {
+            "pc_success": info["pc_success"],
+            "success_rate": info["pc_success"] / 100,
+            "n_episodes": info["n_episodes"],
+            "seeds": [ev.seed, ev.seed + ev.episodes - 1],
+            "avg_sum_reward": info.get("avg_sum_reward"),
+            "eval_info": str((eval_dir / "eval_info.json").resolve()),
+            "videos": [str(Path(p).resolve()) for p in info.get("video_paths", [])],
+        }
+
+    _run_stage(run, stage, number, f"lerobot-eval ({ev.episodes} episodes)", work)
+
+
+# -- helpers ------------------------------------------------------------------------------------------------
+
+
+def _run_stage(run: LearnRun, stage: Stage, number: int, title: str, work) -> dict:
+    head = f"[{number}/{len(STAGES)}] {stage.name}: {title}"
+    if stage.status == "done":
+        tqdm.write(f"{head}: done before with the same settings, skipped")
+        return stage.result
+    tqdm.write(f"{head}{' (continuing)' if stage.status == 'running' else ''}")
+    started = time.perf_counter()
+    result = run.book.run(stage, work)
+    tqdm.write(f"{head}: finished in {time.perf_counter() - started:.0f} s {_headline(stage.name, result)}")
+    return result
+
+
+def _headline(name: str, result: dict) -> str:
+    if name == "proxy":
+        return f"(evaluation success {result['eval_success_rate']:.0%}, {result['steps']} steps)"
+    if name == "retarget":
+        return (
+            f"({result['episodes']} FR3 episodes from {result['attempts_total']} rollouts: proxy "
+            f"{result['proxy_success_rate']:.0%}, FR3 {result['retargeted_success_rate']:.0%})"
+        )
+    if name == "eval":
+        return f"(success {result['pc_success']:.1f} % over {result['n_episodes']} episodes)"
+    return ""
+
+
+def _print_plan(run: LearnRun) -> None:
+    cfg, e = run.cfg, ESTIMATE_S
+    estimate = {
+        "proxy": 60 * cfg.proxy.max_minutes + e["proxy_eval"],
+        "retarget": e["retarget_episode"] * cfg.episodes,
+        "mask": e["mask_episode"] * cfg.episodes,
+        "train": e["train_start"] + e["train_step"] * cfg.policy.steps,
+        "eval": e["eval_start"] + e["eval_episode"] * cfg.eval.episodes,
+    }
+    encoder = "the shipped default" if cfg.encoder_path is None else str(run.encoder_dir)
+    goal = str(cfg.goal_image) if cfg.goal_image else f"the rendered agent-free goal of {run.task}"
+    tqdm.write(
+        f"ag2manip-learn {run.task} / camera {cfg.camera} -> {run.out}\n"
+        f"  goal image: {goal}\n  encoder: {encoder} ({run.encoder.config.architecture}, "
+        f"{run.encoder.config.image_size} px)\n  expected on 2 CPU cores: at most about "
+        f"{sum(estimate.values()) / 60:.0f} min ("
+        + ", ".join(f"{name} {seconds / 60:.1f}" for name, seconds in estimate.items())
+        + " min; the proxy stops early once it succeeds); finished stages are skipped on a rerun"
+    )
+
+
+def deploy_command(run: LearnRun, checkpoint: str) -> str:
+    size = run.cfg.image_size
+    return (
+        f"lerobot-rollout --strategy.type=base --policy.path={checkpoint} --robot.type=franka_fr3 "
+        f'--robot.ip=172.16.0.2 --robot.cameras="{{{run.cfg.camera}: {{type: opencv, index_or_path: 0, '
+        f'width: {size}, height: {size}, fps: 30}}}}" --task="{run.spec.description}" --duration=30'
+    )
+
+
+def _summary(run: LearnRun, wall_s: float, failure: str | None) -> dict:
+    cfg = run.cfg
+    stages = {
+        name: {**s.result, "status": s.status, "wall_s": round(s.wall_s, 2), "runs": s.runs}
+        for name, s in run.stages.items()
+    }
+    proxy, retarget, evaluation = (run.stages.get(n) for n in ("proxy", "retarget", "eval"))
+    checkpoint = run.stages["train"].result.get("checkpoint") if "train" in run.stages else None
+    return {
+        "task": run.task,
+        "task_file": str(cfg.task_file) if cfg.task_file else None,
+        "camera": cfg.camera,
+        "goal_image": str(cfg.goal_image) if cfg.goal_image else "rendered",
+        "encoder": {
+            "path": str(run.encoder_dir),
+            "sha256": run.encoder_sha256,
+            **run.encoder.config.to_dict(),
+        },
+        "completed": failure is None and evaluation is not None and evaluation.status == "done",
+        "failure": failure,
+        "success": {
+            "proxy": proxy.result.get("eval_success_rate") if proxy else None,
+            "retargeted": retarget.result.get("retargeted_success_rate") if retarget else None,
+            "policy": evaluation.result.get("success_rate") if evaluation else None,
+        },
+        "policy_pc_success": evaluation.result.get("pc_success") if evaluation else None,
+        "eval_info": evaluation.result.get("eval_info") if evaluation else None,
+        "checkpoint": checkpoint,
+        "deploy_command": deploy_command(run, checkpoint) if checkpoint else None,
+        "wall_s": {"this_run": round(wall_s, 2), **{n: s["wall_s"] for n, s in stages.items()}},
+        "stages": stages,
+        "settings_key": settings_key(json.loads(json.dumps(asdict(cfg), default=str))),
+        "config": json.loads(json.dumps(asdict(cfg), default=str)),
+    }
+
+
+def _write_json(path: Path, payload: dict) -> None:
+    tmp = path.parent / f".{path.name}.partial"
+    tmp.write_text(json.dumps(payload, indent=2, default=str))
+    tmp.replace(path)

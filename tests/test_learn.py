@@ -1,0 +1,232 @@
+"""``ag2manip-learn``: the stage records (skip / continue / redo), its input checks, the shipped default
+encoder, and (slow) the whole command on a task of one's own, killed during training and rerun."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from cli import BIN, run_cli
+from PIL import Image
+
+from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
+from lerobot_ag2manip.encoder import modeling_encoder
+from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, load_encoder
+from lerobot_ag2manip.learn.config import LearnConfig
+from lerobot_ag2manip.learn.lerobot_jobs import child_env
+from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun
+from lerobot_ag2manip.learn.stages import StageBook
+from lerobot_ag2manip.proxy.env import ProxyEnv
+from lerobot_ag2manip.sim import tasks
+from lerobot_ag2manip.sim.lerobot_env import Ag2ManipEnvConfig
+from lerobot_ag2manip.sim.scene import ASSETS_DIR
+
+
+def test_stage_records_skip_continue_and_redo_downstream(tmp_path):
+    book = StageBook(tmp_path)
+    (tmp_path / "a").mkdir()
+    calls = []
+
+    def work(resume):
+        calls.append(resume)
+        return {"value": len(calls)}
+
+    first = book.open("a", {"x": 1}, [tmp_path / "a"])
+    assert first.status == "fresh" and not (tmp_path / "a").exists()  # no record: an output of unknown origin
+    assert book.run(first, work) == {"value": 1}
+    again = book.open("a", {"x": 1}, [tmp_path / "a"])
+    assert again.status == "done" and again.result == {"value": 1} and again.runs == 1
+
+    def killed(resume):
+        calls.append(resume)
+        raise KeyboardInterrupt
+
+    downstream = book.open("b", {"upstream": again.key}, [])
+    with pytest.raises(KeyboardInterrupt):
+        book.run(downstream, killed)
+    interrupted = book.open("b", {"upstream": again.key}, [])
+    assert interrupted.status == "running" and interrupted.runs == 1
+    book.run(interrupted, work)
+    assert calls[-1] is True  # the interrupted stage is continued, not restarted
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "old_output").write_text("x")
+    changed = book.open("a", {"x": 2}, [tmp_path / "a"])
+    assert changed.status == "fresh" and not (tmp_path / "a").exists()  # other settings: output removed
+    assert changed.key != again.key  # so every stage keyed on it is redone as well
+    assert book.open("b", {"upstream": changed.key}, []).status == "fresh"
+
+
+def test_goal_images_of_another_aspect_are_centre_cropped_with_a_warning(tmp_path, caplog):
+    image = np.zeros((80, 120, 3), np.uint8)
+    image[:, 20:100] = 200  # the centre square
+    Image.fromarray(image).save(tmp_path / "wide.png")
+    with pytest.raises(ValueError, match="is 120x80 px"):
+        read_goal_image(tmp_path / "wide.png", (64, 64, 3), resize=True)
+    out = read_goal_image(tmp_path / "wide.png", (64, 64, 3), crop=True)
+    assert out.shape == (64, 64, 3) and out.min() == 200
+    assert "centre-cropped and resized to 64x64" in caplog.text
+    (tmp_path / "broken.png").write_bytes(b"not a png")
+    with pytest.raises(ValueError, match="broken.png cannot be read as an image"):
+        read_goal_image(tmp_path / "broken.png", (64, 64, 3), crop=True)
+
+
+def test_bad_inputs_are_refused_before_any_stage(tmp_path):
+    def refused(match, **flags):
+        with pytest.raises(LearnInputError, match=match):
+            LearnRun(LearnConfig(output_dir=tmp_path / "out", **flags))
+        assert not (tmp_path / "out").exists()
+
+    refused("unknown task 'OpenFridge'", task="OpenFridge")
+    refused("task_file=.*missing.yaml does not exist", task_file=tmp_path / "missing.yaml")
+    refused("camera='top'", camera="top")
+    refused("goal image .*nothing.png does not exist", goal_image=tmp_path / "nothing.png")
+    (tmp_path / "text.png").write_text("hello")
+    refused("text.png cannot be read as an image", goal_image=tmp_path / "text.png")
+    (tmp_path / "enc").mkdir()
+    (tmp_path / "enc" / "config.json").write_text("{}")
+    refused("encoder_path=.*enc does not load as an encoder", encoder_path=str(tmp_path / "enc"))
+    with pytest.raises(ValueError, match="max_attempts=1: expected at least episodes=2"):
+        LearnConfig(episodes=2, max_attempts=1)
+
+
+def test_cli_names_a_bad_input_in_one_line(tmp_path):
+    proc = subprocess.run(
+        [str(BIN / "ag2manip-learn"), "--task=OpenFridge", f"--output_dir={tmp_path / 'x'}"],
+        capture_output=True,
+        text=True,
+        env=child_env(),
+    )
+    assert proc.returncode != 0
+    assert proc.stderr.strip().splitlines() == [
+        f"ag2manip-learn: unknown task 'OpenFridge': expected one of {tasks.task_names()}"
+    ]
+
+
+def test_the_default_encoder_is_shipped_checked_and_loads(tmp_path, monkeypatch):
+    directory = default_encoder_dir()
+    provenance = json.loads((directory / "provenance.json").read_text())
+    assert provenance["recipe"] and provenance["pretraining"]["objective"] == "tcn"
+    encoder = load_encoder("default")
+    assert encoder.config.image_size == 64 and next(encoder.parameters()).dtype.is_floating_point
+    frames = np.random.default_rng(0).integers(0, 256, (2, 64, 64, 3), dtype=np.uint8)
+    assert np.isfinite(encoder.embed(frames).numpy()).all()
+    copy = tmp_path / "default"
+    shutil.copytree(directory, copy)
+    with open(copy / "model.safetensors", "r+b") as f:  # one flipped byte, as a broken download would
+        f.seek(-1, os.SEEK_END)
+        last = f.read(1)
+        f.seek(-1, os.SEEK_END)
+        f.write(bytes([last[0] ^ 1]))
+    monkeypatch.setattr(modeling_encoder, "DEFAULT_ENCODER_DIR", copy)
+    with pytest.raises(ValueError, match="model.safetensors is missing or altered"):
+        load_encoder("default")
+
+
+def test_env_config_registers_a_task_file(tmp_path, monkeypatch):
+    tasks.task_names()
+    monkeypatch.setattr(tasks, "_REGISTRY", dict(tasks._REGISTRY))
+    spec = _own_task(tmp_path)
+    config = Ag2ManipEnvConfig(task_file=str(spec))
+    assert config.task == "MyDrawer" and config.gym_id == "Ag2Manip/MyDrawer-v0"
+
+
+def _own_task(folder: Path) -> Path:
+    """A task of one's own: its own YAML and MJCF (the PushDrawer cabinet, no expert plan, no hand)."""
+    scene = (ASSETS_DIR / "push_drawer.xml").read_text()
+    scene = scene.replace(
+        '<include file="workspace.xml"/>', f'<include file="{ASSETS_DIR / "workspace.xml"}"/>'
+    )
+    (folder / "my_drawer.xml").write_text(scene)
+    spec = tasks.get_task("PushDrawer")
+    fields = (
+        "episode_steps",
+        "object_body",
+        "object_joint",
+        "randomize",
+        "start_joints",
+        "success",
+        "solved",
+    )
+    own = {"name": "MyDrawer", "description": "close my drawer", "scene": "my_drawer.xml"}
+    own |= {name: json.loads(json.dumps(getattr(spec, name))) for name in fields}
+    (folder / "my_drawer.yaml").write_text(yaml.safe_dump(own))
+    return folder / "my_drawer.yaml"
+
+
+@pytest.mark.slow
+def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_policy(tmp_path, monkeypatch):
+    """The whole command as a user runs it: a task of one's own, a goal image of another aspect, the oracle
+    proxy reward (the visual one is tested with ag2manip-train-proxy) and few steps everywhere; killed once
+    lerobot-train has checkpointed, then rerun."""
+    task_file = _own_task(tmp_path)
+    env = ProxyEnv("PushDrawer", "front", 128, render_reward=False, cache_dir=tmp_path / "grasps")
+    goal = env.goal_image(0)
+    env.close()
+    Image.fromarray(np.pad(goal, ((0, 0), (32, 32), (0, 0)))).save(tmp_path / "goal.png")  # 192x128
+    out = tmp_path / "run"
+    monkeypatch.setenv("AG2MANIP_CACHE", str(tmp_path / "cache"))
+    command = [
+        "ag2manip-learn", f"--task_file={task_file}", f"--goal_image={tmp_path / 'goal.png'}",
+        f"--output_dir={out}", "--image_size=64", "--episodes=2", "--proxy.reward=oracle",
+        "--proxy.total_steps=14400", "--proxy.eval_episodes=2", "--policy.steps=40", "--policy.save_freq=10",
+        "--policy.batch_size=8", "--policy.num_workers=0", "--policy.extra_args=--policy.hidden_dim=64",
+        "--eval.episodes=1", "--eval.batch_size=1",
+    ]  # fmt: skip
+    first = subprocess.Popen(
+        [str(BIN / command[0]), *command[1:]], cwd=tmp_path, env=child_env(), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    checkpoint = out / "train" / "checkpoints" / "last"
+    deadline = time.monotonic() + 400
+    while not checkpoint.exists() and first.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    os.killpg(first.pid, signal.SIGKILL)  # the whole group: ag2manip-learn and its lerobot-train
+    log = first.communicate()[0].decode(errors="replace")
+    assert checkpoint.exists(), log[-3000:]
+    state = {p.stem: json.loads(p.read_text()) for p in (out / "state").glob("*.json")}
+    assert [state[s]["status"] for s in ("goal", "proxy", "retarget", "mask", "train")] == ["done"] * 4 + [
+        "running"
+    ]
+    assert not (out / "summary.json").exists() and "eval" not in state
+
+    proc = run_cli(command, tmp_path)
+    lines = proc.stdout.splitlines()
+    for number, stage in enumerate(("goal", "proxy", "retarget", "mask"), start=1):
+        assert any(line.startswith(f"[{number}/6] {stage}:") and line.endswith("skipped") for line in lines)
+    assert any(line.startswith("[5/6] train:") and line.endswith("(continuing)") for line in lines)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] and summary["task"] == "MyDrawer"
+    stages = summary["stages"]
+    assert stages["train"]["resumed_from"] >= 10 and stages["train"]["steps"] == 40
+    assert stages["train"]["runs"] == 2 and stages["proxy"]["runs"] == 1
+    info = json.loads((out / "eval" / "eval_info.json").read_text())["overall"]
+    assert summary["policy_pc_success"] == info["pc_success"] and stages["eval"]["n_episodes"] == 1
+    assert summary["success"]["policy"] == info["pc_success"] / 100
+    assert summary["success"]["proxy"] > 0 and stages["retarget"]["episodes"] == 2
+    assert set(summary["wall_s"]) >= {"this_run", "goal", "proxy", "retarget", "mask", "train", "eval"}
+
+    # Every stage's artifact.
+    assert Image.open(out / "goal" / "policy.png").size == (64, 64)
+    assert np.abs(read_goal_image(out / "goal" / "policy.png", (64, 64, 3)).astype(int)
+                  - read_goal_image(tmp_path / "goal.png", (64, 64, 3), crop=True)).max() == 0  # fmt: skip
+    for name in ("policy.zip", "proxy_trajectory.npz", "reward_curve.png", "rollout.mp4"):
+        assert (out / "proxy" / name).is_file()
+    dataset_info = json.loads((out / "dataset" / "meta" / "info.json").read_text())
+    assert dataset_info["total_episodes"] == 2 and "observation.images.front" in dataset_info["features"]
+    assert (out / "dataset" / "goal_images" / "front_agent_hidden.png").is_file()  # no expert plan needed
+    assert json.loads((out / "dataset_agnostic" / "meta" / "info.json").read_text())["total_episodes"] == 2
+    policy = json.loads((Path(summary["checkpoint"]) / "config.json").read_text())
+    assert policy["type"] == "ag2manip_awr" and policy["encoder_config"]["image_size"] == 64
+    assert list((out / "eval" / "videos").rglob("*.mp4"))
+    page = (out / "report.html").read_text()
+    assert "lerobot-rollout" in page and "--robot.type=franka_fr3" in page and summary["checkpoint"] in page
+    for picture in ("stages.png", "proxy_frames.png", "retarget_frames.png", "policy_frames.png"):
+        assert (out / "report" / picture).is_file() and f"report/{picture}" in page
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["policy_pc_success"] == info["pc_success"]
