@@ -53,3 +53,5 @@ def quiet_dataset_writes() -> None:
     datasets_tqdm.HF_DATASETS_DISABLE_PROGRESS_BARS = True  # what enable_progress_bars() defers to
     warnings.filterwarnings("ignore", message="Cannot enable progress bars")
     av.logging.set_level(av.logging.ERROR)
+    # LeRobot's encoder restores libav's own callback after every video: give that one the level too.
+    av.logging.set_libav_level(av.logging.ERROR)

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from cli import TINY_ACT, run_cli, tiny_awr, train_tiny
+from cli import TINY_ACT, run_cli, train_tiny
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
@@ -245,21 +245,8 @@ def test_rabc_reads_our_progress_and_act_gives_per_sample_losses(demos):
 
 
 @pytest.mark.slow
-def test_lerobot_train_then_lerobot_eval_and_rabc(demos, tmp_path):
-    flags = tiny_awr(demos / "encoder", tmp_path / "cache")
-    checkpoint, _ = train_tiny(demos / "data", "local/data", tmp_path / "train", tmp_path, flags)
-    assert json.loads((checkpoint / "config.json").read_text())["encoder_config"]["image_size"] == 64
-    run_cli(
-        [
-            "lerobot-eval", f"--policy.path={checkpoint}", "--env.type=ag2manip", "--env.task=PushDrawer",
-            "--env.camera=front", "--env.observation_height=64", "--env.observation_width=64",
-            "--env.episode_length=30", "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu",
-            f"--output_dir={tmp_path / 'eval'}",
-        ],
-        tmp_path,
-    )  # fmt: skip
-    assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
-
+def test_rabc_on_our_progress_trains_ag2manip_act(demos, tmp_path):
+    """(lerobot-train and lerobot-eval of ag2manip_awr itself: tests/test_learn.py.)"""
     # RA-BC on our progress: the annotation CLI writes the parquet where lerobot-train looks by default.
     run_cli(
         ["ag2manip-annotate", f"--dataset_root={demos / 'data'}", f"--encoder_path={demos / 'encoder'}"],

@@ -23,6 +23,7 @@ from lerobot_ag2manip.learn.lerobot_jobs import child_env
 from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun
 from lerobot_ag2manip.learn.stages import StageBook
 from lerobot_ag2manip.proxy.env import ProxyEnv
+from lerobot_ag2manip.proxy.train import EncoderArgs
 from lerobot_ag2manip.sim import tasks
 from lerobot_ag2manip.sim.lerobot_env import Ag2ManipEnvConfig
 from lerobot_ag2manip.sim.scene import ASSETS_DIR
@@ -79,9 +80,10 @@ def test_goal_images_of_another_aspect_are_centre_cropped_with_a_warning(tmp_pat
 
 def test_bad_inputs_are_refused_before_any_stage(tmp_path):
     def refused(match, **flags):
+        existed = (tmp_path / "out").exists()
         with pytest.raises(LearnInputError, match=match):
             LearnRun(LearnConfig(output_dir=tmp_path / "out", **flags))
-        assert not (tmp_path / "out").exists()
+        assert (tmp_path / "out").exists() == existed  # nothing written
 
     refused("unknown task 'OpenFridge'", task="OpenFridge")
     refused("task_file=.*missing.yaml does not exist", task_file=tmp_path / "missing.yaml")
@@ -91,7 +93,11 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
     refused("text.png cannot be read as an image", goal_image=tmp_path / "text.png")
     (tmp_path / "enc").mkdir()
     (tmp_path / "enc" / "config.json").write_text("{}")
-    refused("encoder_path=.*enc does not load as an encoder", encoder_path=str(tmp_path / "enc"))
+    refused("--encoder.path=.*enc does not load as an encoder", encoder=EncoderArgs(str(tmp_path / "enc")))
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "dataset").mkdir()  # somebody else's folder: never removed by a stage
+    refused("output_dir=.*out exists and is not an ag2manip-learn run")
+    assert (tmp_path / "out" / "dataset").is_dir()
     with pytest.raises(ValueError, match="max_attempts=1: expected at least episodes=2"):
         LearnConfig(episodes=2, max_attempts=1)
 

@@ -8,10 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from cli import TINY_ACT, run_cli, tiny_awr, train_tiny
+from cli import run_cli
 
-from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
-from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.scripted import scripted_trajectory
 from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy
@@ -237,9 +235,9 @@ def proxy_run(tmp_path_factory, cache):
 
 
 @pytest.mark.slow
-def test_trained_proxy_rollouts_to_a_dataset_that_trains_resumes_and_replays(proxy_run, tmp_path):
-    """Rollouts of a trained policy, resumed attempt by attempt; lerobot-train (ACT and ag2manip_awr) and
-    lerobot-replay on franky-sim take the dataset as it is."""
+def test_trained_proxy_rollouts_to_a_dataset_that_resumes_and_replays(proxy_run, tmp_path):
+    """Rollouts of a trained policy, resumed attempt by attempt; lerobot-replay on franky-sim takes the
+    dataset as it is."""
     out = tmp_path / "fr3"
     common = ["ag2manip-retarget", f"--input={proxy_run}", f"--output_dir={out}", "--cameras=front"]
     common += ["--image_height=48", "--image_width=64", "--video=false", "--keep_failures=true"]
@@ -254,10 +252,7 @@ def test_trained_proxy_rollouts_to_a_dataset_that_trains_resumes_and_replays(pro
     assert summary["proxy_successes"] >= 1 and summary["episodes"] == summary["proxy_successes"]
     loss = 100 * (summary["proxy_successes"] - summary["retargeted_successes"]) / 3
     assert summary["loss_points"] == pytest.approx(loss, abs=0.01)
-    repo = "local/ag2manip_PushDrawer_retargeted"
-    train_tiny(out, repo, tmp_path / "act", tmp_path, TINY_ACT)
-    random_encoder(EncoderConfig(embedding_dim=32, image_size=48)).save_pretrained(tmp_path / "encoder")
-    train_tiny(out, repo, tmp_path / "awr", tmp_path, tiny_awr(tmp_path / "encoder", tmp_path / "cache"))
+    repo = "local/ag2manip_PushDrawer_retargeted"  # lerobot-train on such a dataset: tests/test_learn.py
     server = FrankySimServer(f"127.0.0.{150 + os.getpid() % 50}")
     server.start()
     try:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import PROXY_REWARDS
-from lerobot_ag2manip.proxy.train import PPOArgs
+from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
 from lerobot_ag2manip.retarget.planner import RetargetSettings
 
 
@@ -117,10 +117,13 @@ class LearnConfig:
         task_file: a task YAML of your own (its MJCF beside it); its task replaces ``task``.
         goal_image: the goal image (RGB, any size: centre-cropped and resized with a warning). Default: the
             task's rendered agent-free goal image (the solved state from the ``seed`` scene).
-        camera: the camera the reward and the policy see (one of the task's cameras).
+        camera: the camera the reward and the policy see (one of the task's cameras). ``left`` by default:
+            the one camera from which the proxy learned all four tasks in the Table I analog (front: a
+            lift toward the camera barely changes the image, PickBag and MoveBasket were not learned).
         image_size: side of the policy's camera images (px) in the dataset and in evaluation.
-        encoder_path: a saved encoder (``ag2manip-pretrain``'s ``encoder/``); default: the shipped one
-            (``lerobot_ag2manip/encoder/default``, see its ``provenance.json``).
+        encoder: ``--encoder.path``, a saved encoder (``ag2manip-pretrain``'s ``encoder/``) or a Hub id;
+            unset or ``default``: the shipped one (``lerobot_ag2manip/encoder/default``, see its
+            ``provenance.json``).
         output_dir: every stage's output, ``summary.json`` and ``report.html``.
         seed: seed of the proxy's PPO and of the retargeting rollouts.
         episodes: FR3 episodes wanted in the retargeted dataset.
@@ -135,9 +138,9 @@ class LearnConfig:
     task: str = "PushDrawer"
     task_file: Path | None = None
     goal_image: Path | None = None
-    camera: str = "front"
+    camera: str = "left"
     image_size: int = 96
-    encoder_path: str | None = None
+    encoder: EncoderArgs = field(default_factory=EncoderArgs)
     output_dir: Path = Path("outputs/learn")
     seed: int = 0
     episodes: int = 20

@@ -28,7 +28,12 @@ from PIL import Image
 from tqdm import tqdm
 
 from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
-from lerobot_ag2manip.encoder.modeling_encoder import WEIGHTS_NAME, AgentAgnosticEncoder, default_encoder_dir
+from lerobot_ag2manip.encoder.modeling_encoder import (
+    DEFAULT_ENCODER,
+    WEIGHTS_NAME,
+    AgentAgnosticEncoder,
+    default_encoder_dir,
+)
 from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes
 from lerobot_ag2manip.learn.config import LearnConfig
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
@@ -56,6 +61,13 @@ class LearnRun:
         self.cfg = cfg
         self.out = Path(cfg.output_dir)
         try:
+            if self.out.is_file() or (
+                self.out.is_dir() and any(self.out.iterdir()) and not (self.out / "state").is_dir()
+            ):
+                raise FileExistsError(
+                    f"output_dir={self.out} exists and is not an ag2manip-learn run (no state/): "
+                    "choose another"
+                )
             self.spec = self._task()
             if cfg.camera not in self.spec.cameras:
                 raise ValueError(
@@ -87,14 +99,12 @@ class LearnRun:
         return spec
 
     def _encoder(self) -> tuple[Path, AgentAgnosticEncoder]:
-        if self.cfg.encoder_path is None:
-            directory = default_encoder_dir()
-        else:
-            directory = Path(self.cfg.encoder_path)
+        spec = self.cfg.encoder.path
         try:
+            directory = default_encoder_dir() if spec in (None, DEFAULT_ENCODER) else Path(spec)
             encoder = AgentAgnosticEncoder.from_pretrained(directory)
         except (OSError, ValueError) as err:
-            raise ValueError(f"encoder_path={directory} does not load as an encoder: {err}") from None
+            raise ValueError(f"--encoder.path={spec} does not load as an encoder: {err}") from None
         if not directory.is_dir():  # a Hub id: use the downloaded folder from here on
             from huggingface_hub import snapshot_download
 
@@ -453,7 +463,7 @@ def _print_plan(run: LearnRun) -> None:
         "train": e["train_start"] + e["train_step"] * cfg.policy.steps,
         "eval": e["eval_start"] + e["eval_episode"] * cfg.eval.episodes,
     }
-    encoder = "the shipped default" if cfg.encoder_path is None else str(run.encoder_dir)
+    encoder = "the shipped default" if cfg.encoder.path in (None, DEFAULT_ENCODER) else str(run.encoder_dir)
     goal = str(cfg.goal_image) if cfg.goal_image else f"the rendered agent-free goal of {run.task}"
     tqdm.write(
         f"ag2manip-learn {run.task} / camera {cfg.camera} -> {run.out}\n"
