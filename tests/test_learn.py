@@ -18,12 +18,12 @@ from PIL import Image
 from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder import modeling_encoder
 from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, load_encoder
-from lerobot_ag2manip.learn.config import LearnConfig
+from lerobot_ag2manip.learn.config import LearnConfig, ProxyStage
 from lerobot_ag2manip.learn.lerobot_jobs import child_env
-from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun
-from lerobot_ag2manip.learn.stages import StageBook
+from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun, learn
+from lerobot_ag2manip.learn.stages import StageBook, StageError
 from lerobot_ag2manip.proxy.env import ProxyEnv
-from lerobot_ag2manip.proxy.train import EncoderArgs
+from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
 from lerobot_ag2manip.sim import tasks
 from lerobot_ag2manip.sim.lerobot_env import Ag2ManipEnvConfig
 from lerobot_ag2manip.sim.scene import ASSETS_DIR
@@ -113,6 +113,23 @@ def test_cli_names_a_bad_input_in_one_line(tmp_path):
     assert proc.stderr.strip().splitlines() == [
         f"ag2manip-learn: unknown task 'OpenFridge': expected one of {tasks.task_names()}"
     ]
+
+
+def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_report(tmp_path, monkeypatch):
+    monkeypatch.setenv("AG2MANIP_CACHE", str(tmp_path / "cache"))
+    proxy = ProxyStage(reward="oracle", total_steps=300, eval_episodes=1, ppo=PPOArgs(n_envs=4))
+    out = tmp_path / "run"
+    with pytest.raises(
+        StageError, match="proxy: none of 1 evaluation episodes succeeded after 300 PPO steps"
+    ):
+        learn(LearnConfig(task="PickBag", output_dir=out, proxy=proxy))
+    summary = json.loads((out / "summary.json").read_text())
+    assert not summary["completed"] and summary["failure"].startswith("proxy: none of 1")
+    assert list(summary["stages"]) == ["goal", "proxy"] and summary["success"]["proxy"] == 0.0
+    assert summary["success"]["policy"] is None and summary["checkpoint"] is None
+    page = (out / "report.html").read_text()
+    assert "stopped: proxy: none of 1" in page and "(no trained checkpoint yet)" in page
+    assert not (out / "dataset").exists() and not (out / "train").exists()
 
 
 def test_the_default_encoder_is_shipped_checked_and_loads(tmp_path, monkeypatch):

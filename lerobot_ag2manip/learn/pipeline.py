@@ -46,8 +46,8 @@ SUMMARY = "summary.json"
 REPORT = "report.html"
 STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
 # Seconds per unit on 2 CPU cores (BENCHMARKS.md, "One command"), for the plan printed at the start.
-ESTIMATE_S = {"retarget_episode": 4.0, "mask_episode": 0.3, "train_step": 0.1, "train_start": 40.0}
-ESTIMATE_S |= {"eval_episode": 3.0, "eval_start": 25.0, "proxy_eval": 20.0}
+ESTIMATE_S = {"retarget_episode": 4.5, "mask_episode": 0.8, "train_step": 0.07, "train_start": 40.0}
+ESTIMATE_S |= {"eval_episode": 4.0, "eval_start": 20.0, "proxy_eval": 15.0}
 
 
 class LearnInputError(ValueError):
