@@ -198,7 +198,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     command = [
         "ag2manip-learn", f"--task_file={task_file}", f"--goal_image={tmp_path / 'goal.png'}",
         f"--output_dir={out}", "--image_size=64", "--episodes=2", "--proxy.reward=oracle",
-        "--proxy.total_steps=14400", "--proxy.eval_episodes=2", "--policy.steps=40", "--policy.save_freq=10",
+        "--proxy.total_steps=14400", "--proxy.eval_episodes=2", "--policy.steps=50", "--policy.save_freq=10",
         "--policy.batch_size=8", "--policy.num_workers=0", "--policy.extra_args=--policy.hidden_dim=64",
         "--eval.episodes=1", "--eval.batch_size=1",
     ]  # fmt: skip
@@ -227,7 +227,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     summary = json.loads((out / "summary.json").read_text())
     assert summary["completed"] and summary["task"] == "MyDrawer"
     stages = summary["stages"]
-    assert stages["train"]["resumed_from"] >= 10 and stages["train"]["steps"] == 40
+    assert stages["train"]["resumed_from"] >= 10 and stages["train"]["steps"] == 50
     assert stages["train"]["runs"] == 2 and stages["proxy"]["runs"] == 1
     info = json.loads((out / "eval" / "eval_info.json").read_text())["overall"]
     assert summary["policy_pc_success"] == info["pc_success"] and stages["eval"]["n_episodes"] == 1
