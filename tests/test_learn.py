@@ -189,7 +189,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     proxy reward (the visual one is tested with ag2manip-train-proxy) and few steps everywhere; killed once
     lerobot-train has checkpointed, then rerun."""
     task_file = _own_task(tmp_path)
-    env = ProxyEnv("PushDrawer", "front", 128, render_reward=False, cache_dir=tmp_path / "grasps")
+    env = ProxyEnv("PushDrawer", "left", 128, render_reward=False, cache_dir=tmp_path / "grasps")
     goal = env.goal_image(0)
     env.close()
     Image.fromarray(np.pad(goal, ((0, 0), (32, 32), (0, 0)))).save(tmp_path / "goal.png")  # 192x128
@@ -242,8 +242,8 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     for name in ("policy.zip", "proxy_trajectory.npz", "reward_curve.png", "rollout.mp4"):
         assert (out / "proxy" / name).is_file()
     dataset_info = json.loads((out / "dataset" / "meta" / "info.json").read_text())
-    assert dataset_info["total_episodes"] == 2 and "observation.images.front" in dataset_info["features"]
-    assert (out / "dataset" / "goal_images" / "front_agent_hidden.png").is_file()  # no expert plan needed
+    assert dataset_info["total_episodes"] == 2 and "observation.images.left" in dataset_info["features"]
+    assert (out / "dataset" / "goal_images" / "left_agent_hidden.png").is_file()  # no expert plan needed
     assert json.loads((out / "dataset_agnostic" / "meta" / "info.json").read_text())["total_episodes"] == 2
     policy = json.loads((Path(summary["checkpoint"]) / "config.json").read_text())
     assert policy["type"] == "ag2manip_awr" and policy["encoder_config"]["image_size"] == 64
