@@ -63,6 +63,12 @@ def test_stage_records_skip_continue_and_redo_downstream(tmp_path):
     assert changed.key != again.key  # so every stage keyed on it is redone as well
     assert book.open("b", {"upstream": changed.key}, []).status == "fresh"
 
+    budgeted = book.open("c", {"x": 1, "minutes": 1}, [], budgets=("minutes",))
+    book.run(budgeted, work)
+    more = book.open("c", {"x": 1, "minutes": 5}, [], budgets=("minutes",))
+    assert more.status == "running" and more.key != budgeted.key  # continued; what follows is redone
+    assert book.open("c", {"x": 2, "minutes": 5}, [], budgets=("minutes",)).status == "fresh"
+
 
 def test_goal_images_of_another_aspect_are_centre_cropped_with_a_warning(tmp_path, caplog):
     image = np.zeros((80, 120, 3), np.uint8)
@@ -130,6 +136,13 @@ def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_r
     page = (out / "report.html").read_text()
     assert "stopped: proxy: none of 1" in page and "(no trained checkpoint yet)" in page
     assert not (out / "dataset").exists() and not (out / "train").exists()
+    # A bigger budget continues PPO from its checkpoint (the message's advice), it does not start over.
+    proxy.total_steps = 600
+    with pytest.raises(StageError, match="after 600 PPO steps"):
+        learn(LearnConfig(task="PickBag", output_dir=out, proxy=proxy))
+    stages = json.loads((out / "summary.json").read_text())["stages"]
+    assert stages["proxy"]["runs"] == 2 and stages["goal"]["runs"] == 1
+    assert len(json.loads((out / "proxy" / "history.json").read_text())) == 2  # one more PPO iteration
 
 
 def test_the_default_encoder_is_shipped_checked_and_loads(tmp_path, monkeypatch):

@@ -74,8 +74,11 @@ class LearnRun:
                     f"camera={cfg.camera!r}: task {self.spec.name} has cameras {self.spec.cameras}"
                 )
             self.encoder_dir, self.encoder = self._encoder()
-            if cfg.goal_image is not None:  # read once here so that a bad file fails before any work
-                read_goal_image(cfg.goal_image, (cfg.image_size, cfg.image_size, 3), crop=True)
+            # Read here so that a bad file fails before any work (and is warned about once per size).
+            self.user_goal = {}
+            if cfg.goal_image is not None:
+                size = (cfg.image_size, cfg.image_size, 3)
+                self.user_goal[cfg.image_size] = read_goal_image(cfg.goal_image, size, crop=True)
         except (OSError, ValueError) as err:
             raise LearnInputError(str(err)) from None
         self.encoder_sha256 = file_sha256(self.encoder_dir / WEIGHTS_NAME)
@@ -111,11 +114,12 @@ class LearnRun:
             directory = Path(snapshot_download(str(directory)))
         return directory, encoder
 
-    def open(self, name: str, settings: dict, outputs: list[str]) -> Stage:
+    def open(self, name: str, settings: dict, outputs: list[str], budgets: tuple[str, ...] = ()) -> Stage:
         """A stage's record; its settings carry the previous stage's key (see ``stages``)."""
         previous = STAGES[STAGES.index(name) - 1] if name != STAGES[0] else None
         upstream = self.stages[previous].key if previous else None
-        stage = self.book.open(name, {**settings, "upstream": upstream}, [self.dirs[o] for o in outputs])
+        settings = {**settings, "upstream": upstream}
+        stage = self.book.open(name, settings, [self.dirs[o] for o in outputs], budgets)
         self.stages[name] = stage
         return stage
 
@@ -167,7 +171,9 @@ def _goal(run: LearnRun, number: int) -> None:
         goal_dir = run.dirs["goal"]
         goal_dir.mkdir(parents=True, exist_ok=True)
         for name, size in sizes.items():
-            if cfg.goal_image is not None:
+            if size in run.user_goal:
+                image = run.user_goal[size]
+            elif cfg.goal_image is not None:
                 image = read_goal_image(cfg.goal_image, (size, size, 3), crop=True)
             else:
                 image = _rendered_goal(run, size)
@@ -192,7 +198,10 @@ def _proxy(run: LearnRun, number: int) -> None:
 
     cfg = run.cfg
     settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **asdict(cfg.proxy)}
-    stage = run.open("proxy", settings, ["proxy"])
+    # More minutes or steps continue PPO from its checkpoint instead of starting over.
+    stage = run.open(
+        "proxy", settings, ["proxy"], budgets=("max_minutes", "total_steps", "stop_success_rate")
+    )
 
     def work(resume: bool) -> dict:
         summary = train_proxy(
@@ -241,7 +250,7 @@ def _retarget(run: LearnRun, number: int) -> None:
         "image_size": cfg.image_size,
         "retarget": asdict(cfg.retarget),
     }
-    stage = run.open("retarget", settings, ["dataset"])
+    stage = run.open("retarget", settings, ["dataset"], budgets=("episodes", "max_attempts"))
 
     def work(resume: bool) -> dict:
         summary = _retarget_until_enough(run)

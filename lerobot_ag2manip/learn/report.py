@@ -158,7 +158,7 @@ def _media(video: str | None, strip: str | None) -> str:
 
 
 def _section(title: str, body: str, note: str) -> str:
-    return f"<section><h2>{title}</h2>{body}<p>{note}</p></section>"
+    return f"<section><h2>{title}</h2>{body}<div class='note'>{note}</div></section>"
 
 
 def _goal_note(summary: dict) -> str:
@@ -215,5 +215,5 @@ _CSS = (
     "section{margin:1.5em 0;border-top:1px solid #ddd}img,video{display:block;margin:.5em 0;"
     "image-rendering:auto}pre{background:#f4f4f4;padding:.8em;white-space:pre-wrap}"
     "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:.2em .6em;text-align:left}"
-    ".missing{color:#999}.status{font-size:1.1em}"
+    ".missing{color:#999}.status{font-size:1.1em}.note{margin:.5em 0}"
 )

@@ -1,9 +1,9 @@
 """Which stages of a run are done, and with what settings: ``<output_dir>/state/<stage>.json``.
 
 A stage is skipped when its record says ``done`` with the same settings; continued (from its own
-checkpoint) when the record says ``running`` with the same settings; otherwise started afresh, its old
-output removed. Every stage's settings include the previous stage's key, so changing one stage reruns it
-and everything after it, and nothing downstream is ever read stale.
+checkpoint) when the record says ``running`` with the same settings, or when only a budget changed;
+otherwise started afresh, its old output removed. Every stage's settings include the previous stage's
+key, so changing one stage reruns it and everything after it, and nothing downstream is read stale.
 """
 
 from __future__ import annotations
@@ -38,23 +38,31 @@ class Stage:
     runs: int = 0
 
 
+def _without(settings: dict, names: tuple[str, ...]) -> dict:
+    return {k: v for k, v in settings.items() if k not in names}
+
+
 class StageBook:
     """The records of one run directory."""
 
     def __init__(self, output_dir: Path):
         self.dir = Path(output_dir) / "state"
 
-    def open(self, name: str, settings: dict, outputs: list[Path]) -> Stage:
+    def open(self, name: str, settings: dict, outputs: list[Path], budgets: tuple[str, ...] = ()) -> Stage:
         """This stage's record for ``settings``; a record made with other settings is dropped and the
-        stage's ``outputs`` are removed."""
+        stage's ``outputs`` are removed — unless only ``budgets`` differ (how long PPO may run, how many
+        episodes to collect): then the stage is continued from its own checkpoint under the new budget (its
+        key still changes, so the stages after it are redone)."""
         key = settings_key(settings)
         path = self.dir / f"{name}.json"
         if path.is_file():
             record = json.loads(path.read_text())
-            if record["key"] == key:
-                return Stage(
-                    name, settings, key, record["status"], record["result"], record["wall_s"], record["runs"]
-                )
+            old = json.loads(json.dumps(record["settings"], default=str))
+            new = json.loads(json.dumps(settings, default=str))
+            same = record["key"] == key
+            if same or (budgets and _without(old, budgets) == _without(new, budgets)):
+                status = record["status"] if same else "running"
+                return Stage(name, settings, key, status, record["result"], record["wall_s"], record["runs"])
         for output in outputs:
             if output.is_dir():
                 shutil.rmtree(output)
