@@ -43,14 +43,16 @@ def quiet_dataset_writes() -> None:
     """One progress bar per job, not one per dataset write: LeRobot's parquet reader turns ``datasets``'
     "Map:" bars back on after every read (``SuppressProgressBars.__exit__``), so pin them off for this
     process, and keep libav from printing a line per encoded video (x264 statistics, "moov atom")."""
+    import importlib
     import warnings
 
     import av
     import datasets
-    from datasets.utils import tqdm as datasets_tqdm
 
     datasets.disable_progress_bars()
-    datasets_tqdm.HF_DATASETS_DISABLE_PROGRESS_BARS = True  # what enable_progress_bars() defers to
+    # The module (``datasets.utils.tqdm`` as an attribute is the tqdm class): its flag is what
+    # enable_progress_bars() defers to.
+    importlib.import_module("datasets.utils.tqdm").HF_DATASETS_DISABLE_PROGRESS_BARS = True
     warnings.filterwarnings("ignore", message="Cannot enable progress bars")
     av.logging.set_level(av.logging.ERROR)
     # LeRobot's encoder restores libav's own callback after every video: give that one the level too.

@@ -18,6 +18,7 @@ from PIL import Image
 from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder import modeling_encoder
 from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, load_encoder
+from lerobot_ag2manip.fileio import quiet_dataset_writes
 from lerobot_ag2manip.learn.config import LearnConfig, ProxyStage
 from lerobot_ag2manip.learn.lerobot_jobs import child_env
 from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun, learn
@@ -163,6 +164,16 @@ def test_the_default_encoder_is_shipped_checked_and_loads(tmp_path, monkeypatch)
     monkeypatch.setattr(modeling_encoder, "DEFAULT_ENCODER_DIR", copy)
     with pytest.raises(ValueError, match="model.safetensors is missing or altered"):
         load_encoder("default")
+
+
+def test_dataset_progress_bars_stay_off_after_lerobots_parquet_reads():
+    from datasets.utils.logging import is_progress_bar_enabled
+    from lerobot.utils.utils import SuppressProgressBars
+
+    quiet_dataset_writes()
+    with SuppressProgressBars():  # what LeRobot wraps every parquet read in; its exit turned the bars on
+        pass
+    assert not is_progress_bar_enabled()
 
 
 def test_env_config_registers_a_task_file(tmp_path, monkeypatch):
