@@ -10,7 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from cli import TINY_ACT, run_cli, tiny_awr, train_tiny
+from cli import run_cli, tiny_awr, train_tiny
 
 from lerobot_ag2manip.cameras.video_file import VideoFileCamera, VideoFileCameraConfig
 from lerobot_ag2manip.datasets.recorder import dataset_features, record
@@ -221,12 +221,10 @@ def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_re
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("policy", ["act", "ag2manip_awr"])
-def test_lerobot_rollout_runs_a_trained_policy(policy, server_ip, sim_recording, tmp_path):
-    flags = TINY_ACT
-    if policy == "ag2manip_awr":
-        random_encoder(EncoderConfig(embedding_dim=32, image_size=48)).save_pretrained(tmp_path / "encoder")
-        flags = tiny_awr(tmp_path / "encoder", tmp_path / "cache")
+def test_lerobot_rollout_runs_a_trained_policy(server_ip, sim_recording, tmp_path):
+    """ag2manip_awr, the policy the package trains (the robot side is the same for any LeRobot policy)."""
+    random_encoder(EncoderConfig(embedding_dim=32, image_size=48)).save_pretrained(tmp_path / "encoder")
+    flags = tiny_awr(tmp_path / "encoder", tmp_path / "cache")
     checkpoint, _ = train_tiny(
         sim_recording, "local/ag2manip_PushDrawer", tmp_path / "train", tmp_path, flags
     )
