@@ -114,13 +114,12 @@ class AgentAgnosticEncoder(nn.Module):
 
     @classmethod
     def from_pretrained(cls, path_or_repo_id: str | Path, device: str | torch.device = "cpu"):
-        """Load from a local directory, or from the Hub by repo id (when it is not a local path)."""
+        """Load from a local directory, ``default`` (the shipped encoder), or from the Hub by repo id (when
+        it is not a local path); see ``encoder_directory``."""
         from safetensors import SafetensorError
         from safetensors.torch import load_file
 
-        directory = Path(path_or_repo_id)
-        if not directory.is_dir():
-            directory = _download(str(path_or_repo_id))
+        directory = encoder_directory(path_or_repo_id)
         config_file, weights_file = directory / CONFIG_NAME, directory / WEIGHTS_NAME
         for file in (config_file, weights_file):
             if not file.is_file():
@@ -172,9 +171,13 @@ def default_encoder_dir() -> Path:
     return DEFAULT_ENCODER_DIR
 
 
-def resolve_encoder_path(spec: str | Path) -> str | Path:
-    """``default`` -> the shipped encoder's folder (checked); anything else unchanged."""
-    return default_encoder_dir() if str(spec) == DEFAULT_ENCODER else spec
+def encoder_directory(path_or_repo_id: str | Path) -> Path:
+    """The local folder of an encoder: ``default`` -> the shipped one (checked), a folder as it is, else a
+    Hub repo id, downloaded (config and weights only; cached by huggingface_hub)."""
+    if str(path_or_repo_id) == DEFAULT_ENCODER:
+        return default_encoder_dir()
+    directory = Path(path_or_repo_id)
+    return directory if directory.is_dir() else _download(str(path_or_repo_id))
 
 
 def load_encoder(spec: str | Path, device: str = "cpu") -> AgentAgnosticEncoder:
@@ -183,7 +186,7 @@ def load_encoder(spec: str | Path, device: str = "cpu") -> AgentAgnosticEncoder:
     text = str(spec)
     if text == "random" or text.startswith("random:"):
         return random_encoder(seed=int(text.split(":")[1]) if ":" in text else 0).to(device)
-    return AgentAgnosticEncoder.from_pretrained(resolve_encoder_path(spec), device)
+    return AgentAgnosticEncoder.from_pretrained(spec, device)
 
 
 def _read_state_dict(path: Path) -> dict:

@@ -32,12 +32,12 @@ from lerobot_ag2manip.encoder.modeling_encoder import (
     DEFAULT_ENCODER,
     WEIGHTS_NAME,
     AgentAgnosticEncoder,
-    default_encoder_dir,
+    encoder_directory,
 )
 from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes
 from lerobot_ag2manip.learn.config import LearnConfig
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
-from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError, settings_key
+from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError
 from lerobot_ag2manip.sim import register_envs
 from lerobot_ag2manip.sim.tasks import TaskSpec, get_task, register_task_file
 
@@ -46,8 +46,15 @@ SUMMARY = "summary.json"
 REPORT = "report.html"
 STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
 # Seconds per unit on 2 CPU cores (BENCHMARKS.md, "One command"), for the plan printed at the start.
-ESTIMATE_S = {"retarget_episode": 4.5, "mask_episode": 0.8, "train_step": 0.07, "train_start": 40.0}
-ESTIMATE_S |= {"eval_episode": 4.0, "eval_start": 20.0, "proxy_eval": 15.0}
+ESTIMATE_S = {
+    "proxy_eval": 15.0,
+    "retarget_episode": 4.5,
+    "mask_episode": 0.8,
+    "train_start": 40.0,
+    "train_step": 0.07,
+    "eval_start": 20.0,
+    "eval_episode": 4.0,
+}
 
 
 class LearnInputError(ValueError):
@@ -102,16 +109,12 @@ class LearnRun:
         return spec
 
     def _encoder(self) -> tuple[Path, AgentAgnosticEncoder]:
-        spec = self.cfg.encoder.path
+        spec = self.cfg.encoder.path or DEFAULT_ENCODER
         try:
-            directory = default_encoder_dir() if spec in (None, DEFAULT_ENCODER) else Path(spec)
+            directory = encoder_directory(spec)  # a Hub id: its downloaded folder from here on
             encoder = AgentAgnosticEncoder.from_pretrained(directory)
         except (OSError, ValueError) as err:
             raise ValueError(f"--encoder.path={spec} does not load as an encoder: {err}") from None
-        if not directory.is_dir():  # a Hub id: use the downloaded folder from here on
-            from huggingface_hub import snapshot_download
-
-            directory = Path(snapshot_download(str(directory)))
         return directory, encoder
 
     def open(self, name: str, settings: dict, outputs: list[str], budgets: tuple[str, ...] = ()) -> Stage:
@@ -524,7 +527,6 @@ def _summary(run: LearnRun, wall_s: float, failure: str | None) -> dict:
         "deploy_command": deploy_command(run, checkpoint) if checkpoint else None,
         "wall_s": {"this_run": round(wall_s, 2), **{n: s["wall_s"] for n, s in stages.items()}},
         "stages": stages,
-        "settings_key": settings_key(json.loads(json.dumps(asdict(cfg), default=str))),
         "config": json.loads(json.dumps(asdict(cfg), default=str)),
     }
 

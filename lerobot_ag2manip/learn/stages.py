@@ -57,10 +57,9 @@ class StageBook:
         path = self.dir / f"{name}.json"
         if path.is_file():
             record = json.loads(path.read_text())
-            old = json.loads(json.dumps(record["settings"], default=str))
-            new = json.loads(json.dumps(settings, default=str))
+            new = json.loads(json.dumps(settings, default=str))  # as the record holds it
             same = record["key"] == key
-            if same or (budgets and _without(old, budgets) == _without(new, budgets)):
+            if same or (budgets and _without(record["settings"], budgets) == _without(new, budgets)):
                 status = record["status"] if same else "running"
                 return Stage(name, settings, key, status, record["result"], record["wall_s"], record["runs"])
         for output in outputs:
