@@ -172,6 +172,23 @@ def test_server_that_stops_mid_motion_gives_a_clear_error():
         server.stop()
 
 
+def test_a_failed_last_gripper_command_is_reported_at_disconnect(server_ip, monkeypatch):
+    import franky
+
+    class JammedGripper(franky.Gripper):  # the hardware fault the simulator cannot produce
+        def move(self, *args):
+            raise RuntimeError("gripper jammed")
+
+    monkeypatch.setattr(franky, "Gripper", JammedGripper)
+    robot = FrankaFR3(FrankaFR3Config(ip=server_ip, gripper_mode="continuous"))
+    robot.connect()
+    obs = robot.get_observation()
+    robot.send_action(_action(obs, gripper=0.02))  # the last command: nothing after it would report it
+    with pytest.raises(FrankaFR3Error, match=f"FR3 gripper at {server_ip}: the last command failed: gripper jammed"):
+        robot.disconnect()
+    assert not robot.is_connected
+
+
 def _write_video(path: Path, frames: int, size=(64, 48)) -> None:
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 20, size)
     for i in range(frames):

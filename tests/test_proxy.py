@@ -204,27 +204,58 @@ def test_reward_increases_along_a_scripted_successful_trajectory(cache):
     assert reward[interaction[0] + 5] > reward[interaction[0] - 1]
 
 
-def test_rewards_are_batched_per_env_with_each_episodes_own_beta(cache):
-    encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
+def test_goal_image_leaves_the_episode_as_it_was(cache):
     grasps = make_env("PushDrawer", cache, render_reward=False).grasps
-    venv = DummyVecEnv([lambda: ProxyEnv("PushDrawer", grasps=grasps) for _ in range(3)])
+    envs = [ProxyEnv("PushDrawer", grasps=grasps, render_reward=False) for _ in range(2)]
+    policy = ScriptedProxy()
+    for env in envs:
+        env.reset(seed=3)
+    for t in range(30):  # into the interaction phase
+        if t == 25:
+            envs[0].goal_image(seed=0)
+        actions = [policy.act(env) for env in envs]
+        for env, action in zip(envs, actions, strict=True):
+            env.step(action)
+    probe, twin = envs
+    assert probe.phase == twin.phase == INTERACTION and probe.t == twin.t == 30
+    assert probe.grasp_index == twin.grasp_index
+    np.testing.assert_array_equal(probe.data.qpos, twin.data.qpos)
+
+
+def test_rewards_are_batched_per_env_with_each_episodes_own_beta(cache):
+    """A cosine encoder is scored in cosine, and an auto-reset episode gets its own start's beta."""
+    encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64, similarity="cosine"), seed=0)
+    grasps = make_env("PushDrawer", cache, render_reward=False).grasps
+    settings = ProxySettings(episode_steps=12)
+    steps = 30
+    venv = DummyVecEnv([lambda: ProxyEnv("PushDrawer", settings=settings, grasps=grasps) for _ in range(3)])
     venv.seed(7)
     probe = venv.envs[0]
     goal = probe.goal_image(0)
     wrapped = VisualRewardVecEnv(venv, encoder, goal, "shaped", precision="fp32")
     wrapped.reset()
     policy = ScriptedProxy()
-    for _ in range(20):  # flying (static frames), then pushing the drawer (fresh ones)
-        _, rewards, _, infos = wrapped.step(np.stack([policy.act(e) for e in venv.envs]))
-        for env, r in zip(venv.envs, rewards, strict=True):
+    with torch.no_grad():
+        z_goal = encoder.embed(goal[None])
+    resets = moved = 0
+    for _ in range(steps):  # flying (static frames), then pushing the drawer (fresh ones); two auto-resets
+        _, rewards, dones, infos = wrapped.step(np.stack([policy.act(e) for e in venv.envs]))
+        for env, r, done in zip(venv.envs, rewards, dones, strict=True):
             with torch.no_grad():
+                z_start = encoder.embed(env.start_image()[None])
                 z = encoder.embed(env.reward_image()[None])
-                expected = visual_reward(z, encoder.embed(env.start_image()[None]), encoder.embed(goal[None]))
+            if done:  # the env already shows its next episode: the wrapper must hold that start now
+                resets += 1
+                assert torch.allclose(wrapped.z_start[venv.envs.index(env)], z_start[0], atol=1e-5)
+                continue
+            expected = visual_reward(z, z_start, z_goal, "shaped", kind="cosine")
+            moved += abs(float(expected) - float(visual_reward(z, z_start, z_goal, "shaped"))) > 0.01
             # batch vs single forward passes, and a reused frame vs a fresh render of a still scene (bodies
             # within STATIC_TOLERANCE = 10 um: a pixel edge may still flip, ~0.1 % of the shaped reward)
             assert r == pytest.approx(float(expected), rel=5e-3, abs=1e-3)
+    assert resets == 3 * 2 and moved > 5  # where the drawer moved, L2 would have scored it differently
     assert "reward_image" not in infos[0]
-    assert 1 + 3 + 3 * 5 < wrapped.frames_encoded < 1 + 3 + 3 * 20  # static frames reused while flying
+    assert 1 + 3 + 3 * 5 < wrapped.frames_encoded < 1 + 3 + 3 * steps  # static frames reused while flying
     starts = wrapped.z_start
     assert not torch.allclose(starts[0], starts[1])  # different seeds, different starts, different beta
 
@@ -320,27 +351,31 @@ def test_short_ppo_run_improves_the_return_and_resumes(tmp_path, cache, monkeypa
 
 
 @pytest.mark.slow
-def test_train_proxy_cli_with_the_visual_reward(tmp_path, cache, encoder_dir, monkeypatch):
+def test_train_proxy_cli_learns_with_the_visual_reward(tmp_path, cache, monkeypatch):
+    """The shipped encoder's reward teaches PushDrawer in 7,200 steps (seed 1: 3 of 4 evaluation episodes;
+    the untrained policy's first iterations: none). An untrained ResNet-18 does as well on this task
+    (BENCHMARKS.md, "The floor succeeds where ours does"), so the floor is the untrained policy here."""
     monkeypatch.setenv("AG2MANIP_CACHE", str(cache.parent))
     out = tmp_path / "cli"
     proc = run_cli(
         [
             "ag2manip-train-proxy",
             "--task=PushDrawer",
-            "--camera=front",
+            "--camera=left",
             "--seed=1",
-            f"--encoder.path={encoder_dir}",
+            "--encoder.path=default",
             f"--output_dir={out}",
-            "--total_steps=2400",
-            "--ppo.n_envs=8",
-            "--eval_episodes=2",
+            "--total_steps=7200",
+            "--eval_episodes=4",
             "--stop_success_rate=1.01",
         ],
         cwd=tmp_path,
     )
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["steps"] == 2400 and summary["reward"] == "shaped" and summary["frames_encoded"] > 16
+    assert summary["steps"] == 7200 and summary["reward"] == "shaped" and summary["frames_encoded"] > 16
     assert json.loads(proc.stdout.strip().splitlines()[-1])["task"] == "PushDrawer"
+    history = json.loads((out / "history.json").read_text())
+    assert history[0]["success_rate"] == 0.0 and summary["eval_successes"] >= 2, (history, summary)
     for name in (
         "policy.zip",
         "vecnormalize.pkl",
@@ -348,7 +383,8 @@ def test_train_proxy_cli_with_the_visual_reward(tmp_path, cache, encoder_dir, mo
         "grasps.png",
         "goal.png",
         "history.json",
+        "rollout.mp4",
     ):
         assert (out / name).is_file(), name
-    if summary["trajectory"] is not None:
-        assert ProxyTrajectory.load(out / "proxy_trajectory.npz").success and (out / "rollout.mp4").is_file()
+    trajectory = ProxyTrajectory.load(out / "proxy_trajectory.npz")
+    assert trajectory.success and trajectory.seed == summary["trajectory"]["seed"]

@@ -391,7 +391,7 @@ class ProxyEnv(gym.Env):
 
     def goal_image(self, seed: int = 0) -> np.ndarray:
         """The reward camera's agent-free image of the solved task from the scene ``reset(seed)`` starts in;
-        the env's state is left untouched."""
+        the simulation and the episode (phase, step count, target, grasp) are left as they were."""
         m, saved = self.model, copy.copy(self.data)
         # Resetting places a fixed object by editing the model; put those parameters back afterwards.
         fields = (
@@ -405,6 +405,7 @@ class ProxyEnv(gym.Env):
             "dof_damping",
         )
         params = {name: getattr(m, name).copy() for name in fields}
+        episode = (self.phase, self.grasp_index, self.t, self._target.copy(), self.attach_distance)
         try:
             self._reset_state(np.random.default_rng(seed))
             apply_solved_state(m, self.data, self.task_spec)
@@ -413,6 +414,7 @@ class ProxyEnv(gym.Env):
             self.data = saved
             for name, value in params.items():
                 getattr(m, name)[:] = value
+            self.phase, self.grasp_index, self.t, self._target, self.attach_distance = episode
 
     def object_state(self) -> np.ndarray:
         """Task-space object state the oracle compares: joint values (articulated) or the centre of mass of

@@ -17,7 +17,7 @@ import torch
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
-from lerobot_ag2manip.encoder.objectives import REWARDS, visual_reward
+from lerobot_ag2manip.encoder.objectives import REWARDS, similarity, visual_reward
 
 PROXY_REWARDS = (*REWARDS, "oracle")
 PRECISIONS = ("bf16", "fp32")
@@ -93,9 +93,9 @@ class VisualRewardVecEnv(VecEnvWrapper):
             if fresh:
                 self.z_last[fresh] = self._embed(np.stack([infos[k]["reward_image"] for k in fresh]))
             z = self.z_last
-            rewards = visual_reward(
-                z, self.z_start, self.z_goal.expand_as(z), self.reward, self.alpha
-            ).numpy()
+            kind = self.encoder.config.similarity
+            rewards = visual_reward(z, self.z_start, self.z_goal.expand_as(z), self.reward, self.alpha, kind)
+            rewards = rewards.numpy()
             done = np.flatnonzero(dones)
             if done.size:  # auto-reset envs start a new episode: their beta changes
                 starts = np.stack(self.venv.env_method("start_image", indices=done.tolist()))
@@ -109,8 +109,6 @@ class VisualRewardVecEnv(VecEnvWrapper):
 
 def check_goal_differs(z_start: torch.Tensor, z_goal: torch.Tensor, kind: str) -> None:
     """Refuse a goal whose embedding equals a start's: beta = S(z_0, z_g) = 0 leaves Eq. 4 undefined."""
-    from lerobot_ag2manip.encoder.objectives import similarity
-
     beta = similarity(z_start, z_goal.expand_as(z_start), kind)
     if torch.any(beta.abs() < 1e-5):
         raise ValueError(

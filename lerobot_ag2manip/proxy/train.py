@@ -281,8 +281,8 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
         "seed": cfg.seed,
         "reward": cfg.reward,
         "encoder": cfg.encoder.path,
-        "success": evaluation["success_rate"] > 0,
         "eval_success_rate": evaluation["success_rate"],
+        "eval_successes": evaluation["successes"],
         "eval_episodes": cfg.eval_episodes,
         "eval_returns": evaluation["returns"],
         "steps": int(model.num_timesteps),
@@ -350,10 +350,12 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
             "file": "proxy_trajectory.npz",
             "seed": best[1].seed,
             "return": round(best[0], 3),
+            "episode": "the evaluation episode of highest return among the successful ones",
             "success_step": best[1].success_step,
         }
     return {
         "success_rate": float(np.mean(successes)),
+        "successes": int(np.sum(successes)),
         "returns": [round(r, 3) for r in returns],
         "grasp_taken": grasp_taken,
         "trajectory": written,
@@ -368,7 +370,8 @@ def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.n
         return visual_reward(state, start, solved, "shaped", cfg.alpha).numpy()
     z = embed(encoder, np.stack(images), cfg.reward_precision)
     z0 = embed(encoder, env.start_image()[None], cfg.reward_precision).expand_as(z)
-    return visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha).numpy()
+    kind = encoder.config.similarity
+    return visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha, kind).numpy()
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:

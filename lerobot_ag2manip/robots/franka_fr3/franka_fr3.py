@@ -75,7 +75,7 @@ class _GripperWorker:
                 self._request = None
             try:
                 getattr(self._gripper, method)(*args)
-            except Exception as err:  # noqa: BLE001 - surfaced by the robot on its next action
+            except Exception as err:  # noqa: BLE001 - surfaced on the next action or at disconnect
                 self.last_error = err
 
     def close(self, timeout_s: float) -> bool:
@@ -168,6 +168,8 @@ class FrankaFR3(Robot):
         logger.info("%s connected to %s", self, ip)
 
     def disconnect(self) -> None:
+        """Stop the arm, finish the gripper command, close the cameras; raises ``FrankaFR3Error`` afterwards
+        when the last gripper command failed (everything is released first)."""
         robot, self._robot = self._robot, None
         self._gripper = None
         errors = []
@@ -181,12 +183,17 @@ class FrankaFR3(Robot):
         worker, self._gripper_worker = self._gripper_worker, None
         if worker is not None and not worker.close(self.config.connect_timeout_s):
             errors.append(f"the running gripper command did not end within {self.config.connect_timeout_s} s")
+        gripper_error = worker.last_error if worker is not None else None
         for cam in self.cameras.values():
             if cam.is_connected:
                 cam.disconnect()
         self._gripper_closed = self._gripper_target = self._last_state_time = self._last_sent = None
         for error in errors:
             logger.warning("%s disconnect: %s", self, error)
+        if gripper_error is not None:  # no later send_action will report it: the caller must hear it now
+            raise FrankaFR3Error(
+                f"FR3 gripper at {self.config.ip}: the last command failed: {gripper_error}"
+            ) from gripper_error
 
     # -- observation ------------------------------------------------------------------------------------
 
