@@ -64,8 +64,10 @@ def test_save_load_is_bit_exact_and_bad_checkpoints_are_named(tmp_path):
     (tmp_path / "bad" / "model.safetensors").write_bytes(b"\x00not safetensors")
     with pytest.raises(ValueError, match="model.safetensors is corrupt"):
         AgentAgnosticEncoder.from_pretrained(tmp_path / "bad")
-    with pytest.raises(FileNotFoundError, match="no_such_dir: not a local directory"):
+    with pytest.raises(FileNotFoundError, match="no_such_dir: the local path .* does not exist"):
         AgentAgnosticEncoder.from_pretrained(tmp_path / "no_such_dir")
+    with pytest.raises(FileNotFoundError, match="is a file, not a directory"):
+        AgentAgnosticEncoder.from_pretrained(tmp_path / "enc" / "config.json")
     assert load_encoder("random:3").config == EncoderConfig()
 
 
@@ -248,5 +250,10 @@ def test_from_pretrained_resolves_a_hub_id_through_the_local_hub_cache(tmp_path,
     torch.testing.assert_close(
         model.embed(frames), random_encoder(SMALL, seed=4).embed(frames), rtol=0, atol=0
     )
-    with pytest.raises(FileNotFoundError, match="someone/missing: not a local directory, and the Hub cannot"):
+    # The Hub's own reason survives (offline: not in the cache, and HF_HUB_OFFLINE forbids a download).
+    with pytest.raises(FileNotFoundError, match="someone/missing: .* the Hub cannot provide it: .*HF_HUB_OFFLINE"):
         AgentAgnosticEncoder.from_pretrained("someone/missing")
+    # A mistyped local path under an existing folder is a valid repo id, but never sent to the Hub.
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(FileNotFoundError, match="encoder hub/encoder: the local path hub/encoder does not"):
+        AgentAgnosticEncoder.from_pretrained("hub/encoder")

@@ -184,7 +184,8 @@ def test_a_failed_last_gripper_command_is_reported_at_disconnect(server_ip, monk
     robot.connect()
     obs = robot.get_observation()
     robot.send_action(_action(obs, gripper=0.02))  # the last command: nothing after it would report it
-    with pytest.raises(FrankaFR3Error, match=f"FR3 gripper at {server_ip}: the last command failed: gripper jammed"):
+    expected = f"FR3 gripper at {server_ip}: the last command failed: gripper jammed"
+    with pytest.raises(FrankaFR3Error, match=expected):
         robot.disconnect()
     assert not robot.is_connected
 

@@ -172,12 +172,29 @@ def default_encoder_dir() -> Path:
 
 
 def encoder_directory(path_or_repo_id: str | Path) -> Path:
-    """The local folder of an encoder: ``default`` -> the shipped one (checked), a folder as it is, else a
-    Hub repo id, downloaded (config and weights only; cached by huggingface_hub)."""
+    """The local folder of an encoder: ``default`` -> the shipped one (checked), a folder as it is, a path
+    that looks local (absolute, relative with ``.`` or ``~``, several ``/``, or under an existing folder) ->
+    an error naming it, else a Hub repo id, downloaded (config and weights only; cached by huggingface_hub)."""
     if str(path_or_repo_id) == DEFAULT_ENCODER:
         return default_encoder_dir()
-    directory = Path(path_or_repo_id)
-    return directory if directory.is_dir() else _download(str(path_or_repo_id))
+    directory = Path(path_or_repo_id).expanduser()
+    if directory.is_dir():
+        return directory
+    if _looks_local(str(path_or_repo_id)):
+        kind = "is a file, not a directory" if directory.exists() else "does not exist"
+        raise FileNotFoundError(
+            f"encoder {path_or_repo_id}: the local path {directory} {kind} (expected a directory with "
+            f"{CONFIG_NAME} and {WEIGHTS_NAME})"
+        )
+    return _download(str(path_or_repo_id))
+
+
+def _looks_local(text: str) -> bool:
+    """A Hub repo id is ``name`` or ``namespace/name``; anything else, or ``namespace`` existing here, is a
+    path the user meant on this machine."""
+    if text.startswith(("/", ".", "~")) or "\\" in text or text.count("/") > 1 or text.endswith("/"):
+        return True
+    return Path(text).exists() or ("/" in text and Path(text.split("/")[0]).is_dir())
 
 
 def load_encoder(spec: str | Path, device: str = "cpu") -> AgentAgnosticEncoder:
@@ -208,9 +225,10 @@ def _download(repo_id: str) -> Path:
         return Path(snapshot_download(repo_id, allow_patterns=[CONFIG_NAME, WEIGHTS_NAME]))
     except HFValidationError as err:
         raise FileNotFoundError(f"encoder {repo_id}: not a local directory nor a valid Hub repo id") from err
-    except Exception as err:  # offline, unknown repo, ...: one line that names the input
+    except Exception as err:  # offline, unknown repo, ...: the Hub's own reason, on one line
+        reason = " ".join(str(err).split()) or type(err).__name__
         raise FileNotFoundError(
-            f"encoder {repo_id}: not a local directory, and the Hub cannot provide it ({type(err).__name__})"
+            f"encoder {repo_id}: not a local directory, and the Hub cannot provide it: {reason}"
         ) from err
 
 
