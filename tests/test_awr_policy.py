@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -196,6 +197,40 @@ def test_progress_cache_is_keyed_by_dataset_and_encoder(demos, tmp_path):
     changed, path_changed = cached_progress(demos / "data", other, "front", cache_dir=tmp_path)
     assert path_changed != path and not np.allclose(changed.progress, first.progress)
     assert len(list(tmp_path.glob("*.parquet"))) == 2
+    # An edited video of the very same byte size is new content: a new table, not the stale one.
+    edited = tmp_path / "edited"
+    shutil.copytree(demos / "data", edited)
+    (video,) = edited.glob("videos/**/*.mp4")
+    size = video.stat().st_size
+    _same_size_edit(video)
+    assert video.stat().st_size == size
+    fresh, path_fresh = cached_progress(edited, demos / "encoder", "front", cache_dir=tmp_path)
+    assert path_fresh != path and not np.allclose(fresh.similarity, first.similarity)
+
+
+def _same_size_edit(video: Path) -> None:
+    """Rewrite ``video`` with inverted colours, padded by an MP4 ``free`` box to its old byte size."""
+    import av
+
+    size = video.stat().st_size
+    with av.open(str(video)) as container:
+        stream = container.streams.video[0]
+        fps = int(stream.average_rate)
+        frames = [255 - f.to_ndarray(format="rgb24") for f in container.decode(stream)]
+    tmp = video.with_suffix(".edit.mp4")
+    for crf in (40, 50, 63):  # coarser until the new file is smaller
+        with av.open(str(tmp), "w") as out:
+            stream = out.add_stream("libsvtav1", rate=fps, options={"crf": str(crf)})
+            stream.width, stream.height, stream.pix_fmt = frames[0].shape[1], frames[0].shape[0], "yuv420p"
+            for frame in frames:
+                out.mux(stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")))
+            out.mux(stream.encode())
+        pad = size - tmp.stat().st_size
+        if pad >= 8:
+            break
+    with open(tmp, "ab") as f:
+        f.write(pad.to_bytes(4, "big") + b"free" + bytes(pad - 8))
+    tmp.replace(video)
 
 
 def test_start_up_errors_name_the_input(demos, tmp_path):

@@ -251,7 +251,9 @@ def test_from_pretrained_resolves_a_hub_id_through_the_local_hub_cache(tmp_path,
         model.embed(frames), random_encoder(SMALL, seed=4).embed(frames), rtol=0, atol=0
     )
     # The Hub's own reason survives (offline: not in the cache, and HF_HUB_OFFLINE forbids a download).
-    with pytest.raises(FileNotFoundError, match="someone/missing: .* the Hub cannot provide it: .*HF_HUB_OFFLINE"):
+    with pytest.raises(
+        FileNotFoundError, match="someone/missing: .* the Hub cannot provide it: .*HF_HUB_OFFLINE"
+    ):
         AgentAgnosticEncoder.from_pretrained("someone/missing")
     # A mistyped local path under an existing folder is a valid repo id, but never sent to the Hub.
     monkeypatch.chdir(tmp_path)

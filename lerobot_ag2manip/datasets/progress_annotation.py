@@ -162,16 +162,13 @@ def write_parquet(table: pd.DataFrame, path: str | Path) -> Path:
 
 
 def dataset_fingerprint(root: Path) -> str:
-    """Changes whenever the dataset's episodes, frames or videos change: the metadata and frame tables are
-    hashed; videos by name and size (hashing gigabytes of video on every start-up would cost more than the
-    annotation)."""
+    """Changes whenever the dataset's episodes, frames or videos change: the metadata, the frame tables and
+    the videos are hashed by content (SHA-256 reads ~1 GB/s here: a second for a large dataset, far less
+    than annotating it)."""
     digest = hashlib.sha256()
-    for pattern in ("meta/info.json", "meta/episodes/**/*.parquet", "data/**/*.parquet"):
+    for pattern in ("meta/info.json", "meta/episodes/**/*.parquet", "data/**/*.parquet", "videos/**/*.mp4"):
         for file in sorted(root.glob(pattern)):
-            digest.update(str(file.relative_to(root)).encode())
-            digest.update(file.read_bytes())
-    for file in sorted(root.glob("videos/**/*.mp4")):
-        digest.update(f"{file.relative_to(root)}:{file.stat().st_size}".encode())
+            digest.update(f"{file.relative_to(root)}:{file_sha256(file)}".encode())
     return digest.hexdigest()
 
 

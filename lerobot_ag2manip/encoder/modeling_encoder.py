@@ -172,9 +172,10 @@ def default_encoder_dir() -> Path:
 
 
 def encoder_directory(path_or_repo_id: str | Path) -> Path:
-    """The local folder of an encoder: ``default`` -> the shipped one (checked), a folder as it is, a path
-    that looks local (absolute, relative with ``.`` or ``~``, several ``/``, or under an existing folder) ->
-    an error naming it, else a Hub repo id, downloaded (config and weights only; cached by huggingface_hub)."""
+    """The local folder of an encoder: ``default`` -> the shipped one (checked); a folder as it is; a path
+    that looks local (absolute, starting with ``.`` or ``~``, several ``/``, or under an existing folder) ->
+    an error naming it; else a Hub repo id, downloaded (config and weights only; cached by huggingface_hub).
+    """
     if str(path_or_repo_id) == DEFAULT_ENCODER:
         return default_encoder_dir()
     directory = Path(path_or_repo_id).expanduser()
