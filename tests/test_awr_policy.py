@@ -19,6 +19,7 @@ from lerobot_ag2manip.datasets.progress_annotation import (
     annotate_progress,
     cached_progress,
     progress_advantage,
+    write_parquet,
 )
 from lerobot_ag2manip.datasets.recorder import record
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
@@ -255,12 +256,27 @@ def test_rabc_reads_our_progress_and_act_gives_per_sample_losses(demos):
 
     encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
     table = annotate_progress(demos / "data", encoder, "front", show_progress=False)
-    path = demos / "rabc" / RABC_FILE
-    path.parent.mkdir()
-    table.to_parquet(path)
+    assert "progress_dense" not in table and np.array_equal(table.progress_sparse, table.progress)
+    # Known answers: episode 0 progresses by 0.1 per frame, episode 1 regresses by as much. RA-BC gives a
+    # chunk that progresses more than kappa weight 1, one that regresses 0, then rescales to sum to the batch.
+    frames = np.arange(30)
+    known = pd.DataFrame(
+        {
+            "index": np.arange(60),
+            "episode_index": np.repeat([0, 1], 30),
+            "frame_index": np.tile(frames, 2),
+            "similarity": 0.0,
+            "progress": np.concatenate([0.1 * frames, -0.1 * frames]),
+        }
+    )
+    known["progress_sparse"] = known.progress
+    path = write_parquet(known[table.columns], demos / "rabc" / RABC_FILE)
     weighter = RABCWeights(progress_path=path, chunk_size=CHUNK, device=torch.device("cpu"))
-    weights, stats = weighter.compute_batch_weights({"index": torch.tensor([0, 10, 50, 90])})
-    assert weights.shape == (4,) and torch.isfinite(weights).all() and stats
+    weights, stats = weighter.compute_batch_weights({"index": torch.tensor([0, 5, 30, 35])})
+    torch.testing.assert_close(weights, torch.tensor([2.0, 2.0, 0.0, 0.0]), atol=1e-6, rtol=0)
+    assert stats["num_zero_weight"] == 2 and stats["num_full_weight"] == 2
+    with pytest.raises(ValueError, match="progress_dense"):  # no copied column pretends to be SARM's
+        RABCWeights(progress_path=path, chunk_size=CHUNK, head_mode="dense", device=torch.device("cpu"))
 
     meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
     config = Ag2ManipACTConfig(

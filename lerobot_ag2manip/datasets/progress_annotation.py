@@ -8,8 +8,12 @@ the raw similarity is not.
 One table serves two consumers:
 - the ``ag2manip_awr`` policy's advantage weights (it reads the table through ``cached_progress``);
 - LeRobot's RA-BC sample weighting, which reads ``sarm_progress.parquet`` keyed by the global frame
-  ``index`` (columns ``progress_sparse`` / ``progress_dense``): ``lerobot-train --sample_weighting.type=rabc``
-  finds it at the dataset root by default.
+  ``index``, column ``progress_<head_mode>``: ``lerobot-train --sample_weighting.type=rabc`` finds it at the
+  dataset root by default. In LeRobot, ``progress_sparse`` and ``progress_dense`` are the outputs of SARM's
+  two heads (coarse subtask stages, fine-grained annotations); one encoder gives one progress signal, so it
+  is written as ``progress_sparse`` (RA-BC's default head) and ``progress_dense`` is left out, as LeRobot's
+  own single-signal annotators (Robometer, TopReward) do. ``--sample_weighting.head_mode=dense`` is then
+  refused by LeRobot when it reads the table, not silently given a copy.
 """
 
 from __future__ import annotations
@@ -40,7 +44,6 @@ COLUMNS = [
     "similarity",
     "progress",
     "progress_sparse",
-    "progress_dense",
 ]
 
 
@@ -129,8 +132,7 @@ def annotate_progress(
             )
         )
     table = pd.concat(tables, ignore_index=True)
-    table["progress_sparse"] = table["progress"]
-    table["progress_dense"] = table["progress"]
+    table["progress_sparse"] = table["progress"]  # the column name RA-BC reads by default
     return table[COLUMNS]
 
 

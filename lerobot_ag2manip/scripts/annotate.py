@@ -1,5 +1,5 @@
 """``ag2manip-annotate``: per-frame agent-agnostic progress of a LeRobotDataset, as the parquet LeRobot's
-RA-BC sample weighting reads (keyed by ``index``; ``progress_sparse`` / ``progress_dense``), so that any
+RA-BC sample weighting reads (keyed by ``index``; column ``progress_sparse``, its default head), so that any
 policy whose ``forward`` gives per-sample losses trains on it:
 
     ag2manip-annotate --dataset_root=data/PushDrawer --encoder_path=enc/ours/encoder --camera=front
