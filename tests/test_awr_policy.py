@@ -236,6 +236,19 @@ def _same_size_edit(video: Path) -> None:
 
 def test_start_up_errors_name_the_input(demos, tmp_path):
     meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    # A progress table with a hole, or a NaN: named, not trained on as weight 1.
+    config = make_config(demos, progress_cache_dir=str(tmp_path / "cache"))
+    make_policy(config, ds_meta=meta)
+    (path,) = (tmp_path / "cache").glob("*.parquet")
+    table = pd.read_parquet(path)
+    second = int(meta.episodes[1]["dataset_from_index"])
+    table.drop(index=second + 7).to_parquet(path)
+    with pytest.raises(ValueError, match=r"no finite AWR weight .* for episode 1 frame 7 \(global index"):
+        make_policy(config, ds_meta=meta)
+    table.loc[3, "progress"] = np.nan
+    table.to_parquet(path)
+    with pytest.raises(ValueError, match=r"for episode 0 frame 3 \(global index 3; 1 of \d+ frames\)"):
+        make_policy(config, ds_meta=meta)
     with pytest.raises(ValueError, match="no image feature 'observation.images.left'"):
         make_policy(make_config(demos, progress_camera="left"), ds_meta=meta)
     with pytest.raises(ValueError, match="policy.encoder_path=.*does not load"):

@@ -162,8 +162,13 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         )
         table = progress_advantage(table, config.chunk_size)
         weights = awr_weights(table["advantage"].to_numpy(), config.awr_temperature, config.awr_max_weight)
-        lookup = torch.ones(int(table["index"].max()) + 1)
-        lookup[torch.as_tensor(table["index"].to_numpy())] = torch.as_tensor(weights)
+        total = dataset_meta.total_frames
+        index = table["index"].to_numpy()
+        if index.min() < 0 or index.max() >= total:
+            raise ValueError(f"progress table {path} indexes frames beyond the dataset's {total}")
+        lookup = torch.full((total,), float("nan"))
+        lookup[torch.as_tensor(index)] = torch.as_tensor(weights)
+        require_every_frame(~torch.isnan(lookup), dataset_meta, f"AWR weight (progress table {path})")
         # Effective sample size (sum w)^2 / sum w^2 as a fraction of the frames: how much data the weighting
         # leaves; a large tau trades it for selectivity.
         ess = weights.sum() ** 2 / (weights**2).sum() / len(weights)
@@ -192,6 +197,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         cache = {}
         for key in self.image_keys:
             features = torch.zeros(meta.total_frames, self.backbone.out_dim)
+            filled = torch.zeros(meta.total_frames, dtype=torch.bool)
             clips, _ = load_clips([root], key, image_size=None, min_frames=1)
             for clip in clips:
                 start = int(meta.episodes[clip.episode]["dataset_from_index"])
@@ -199,6 +205,8 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
                 for i in range(0, len(frames), 256):
                     images = frames[i : i + 256].float().div_(255.0)
                     features[start + i : start + i + len(images)] = self.backbone_features(images)
+                filled[start : start + len(frames)] = True
+            require_every_frame(filled & torch.isfinite(features).all(1), meta, f"{key} feature")
             cache[key] = features
         return cache
 
@@ -288,6 +296,21 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
             return torch.ones_like(per_sample)
         index = batch["index"].long().cpu()
         return self.sample_weights[index].to(per_sample.device, per_sample.dtype)
+
+
+def require_every_frame(present: Tensor, dataset_meta, what: str) -> None:
+    """Refuse a per-frame table with a hole (or a non-finite value): naming the first missing frame beats
+    training on a made-up weight of 1 or features of 0 for it."""
+    missing = torch.nonzero(~present).flatten()
+    if len(missing) == 0:
+        return
+    first = int(missing[0])
+    starts = np.asarray(dataset_meta.episodes["dataset_from_index"])
+    episode = int(np.searchsorted(starts, first, side="right") - 1)
+    raise ValueError(
+        f"no finite {what} for episode {episode} frame {first - int(starts[episode])} (global index {first}; "
+        f"{len(missing)} of {len(present)} frames): the table does not cover the dataset it trains on"
+    )
 
 
 def check_same_episodes(dataset_root: Path, progress_root: Path) -> None:
