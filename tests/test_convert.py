@@ -87,6 +87,15 @@ def test_corrupt_video_fails_or_is_skipped(video_folder, tmp_path):
     assert (
         summary["episodes"] == 3 and len(summary["skipped"]) == 1 and "d_truncated" in summary["skipped"][0]
     )
+    # A corrupt masks file beside a good video: that clip fails, or is skipped like an unreadable video.
+    (video_folder / "d_truncated.mp4").unlink()
+    (video_folder / "a_wide.masks.npz").write_bytes(b"PK\x03\x04 not a zip")
+    with pytest.raises(ClipReadError, match=r"a_wide.masks.npz: not a readable masks file"):
+        write_dataset(video_folder_clips(video_folder, "t"), tmp_path / "fail2", "local/x", progress=False)
+    summary = write_dataset(
+        video_folder_clips(video_folder, "t"), tmp_path / "skip2", "local/x", on_error="skip", progress=False
+    )
+    assert summary["episodes"] == 2 and "a_wide.masks.npz" in summary["skipped"][0]
 
 
 def test_epic_kitchens_layout_fixture(tmp_path):
@@ -128,5 +137,9 @@ def test_bad_inputs(tmp_path):
         next(video_folder_clips(tmp_path / "empty", "t"))
     with pytest.raises(ValueError, match="on_error='ignore'"):
         write_dataset([], tmp_path / "o", "local/x", on_error="ignore")
+    for flags in ({"fps": 0}, {"source_fps": -5.0}):
+        with pytest.raises(ValueError, match=f"{next(iter(flags))}=.*expected positive"):
+            run(ConvertConfig(input=tmp_path, output_dir=tmp_path / "o", **flags))
+    assert not (tmp_path / "o").exists() and not list(tmp_path.glob(".o*"))
     with pytest.raises(ValueError, match="source=epic needs --annotations"):
         run(ConvertConfig(source="epic", input=tmp_path, output_dir=tmp_path / "p"))

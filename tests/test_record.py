@@ -132,3 +132,10 @@ def test_cli_reports_a_bad_task_in_one_line(tmp_path):
     )
     assert proc.returncode != 0
     assert "unknown task 'OpenFridge'" in proc.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("flags", [{"fps": 0}, {"fps": -20}, {"image_height": 0}])
+def test_non_positive_rates_and_sizes_are_refused_before_anything_is_written(tmp_path, flags):
+    with pytest.raises(ValueError, match=f"{next(iter(flags))}=-?0?\\d*.*expected positive integers"):
+        record("PushDrawer", 1, tmp_path / "x", progress=False, **flags)
+    assert list(tmp_path.iterdir()) == []

@@ -140,10 +140,15 @@ def _masks_beside(entry: Path, n_frames: int, size: tuple[int, int]) -> np.ndarr
     path = entry.with_name(entry.stem + ".masks.npz")
     if not path.is_file():
         return None
-    with np.load(path) as z:
-        masks = z["masks"].astype(bool)
+    try:
+        with np.load(path) as z:
+            masks = z["masks"].astype(bool)
+    except Exception as err:  # a truncated zip, a missing array, a pickle: all one unreadable file
+        raise ClipReadError(
+            f"{path}: not a readable masks file (expected an npz with a 'masks' array: {err})"
+        ) from err
     if masks.shape != (n_frames, *size):
-        raise ValueError(
+        raise ClipReadError(
             f"{path}: masks have shape {masks.shape}, but the video has {n_frames} frames of {size}"
         )
     return masks
@@ -194,6 +199,10 @@ def write_dataset(
 
     if on_error not in ("fail", "skip"):
         raise ValueError(f"on_error={on_error!r}: expected 'fail' or 'skip'")
+    if fps <= 0 or image_height <= 0 or image_width <= 0:
+        raise ValueError(
+            f"fps={fps}, image_height={image_height}, image_width={image_width}: expected positive integers"
+        )
     output_dir = Path(output_dir)
     if output_dir.exists() and any(output_dir.iterdir()):
         raise FileExistsError(f"output_dir {output_dir} exists and is not empty: choose another")

@@ -154,6 +154,10 @@ def record(
 
     if episodes < 1:
         raise ValueError(f"episodes={episodes}: expected at least 1")
+    if fps <= 0 or image_height <= 0 or image_width <= 0:
+        raise ValueError(
+            f"fps={fps}, image_height={image_height}, image_width={image_width}: expected positive integers"
+        )
     if not 0.0 <= suboptimal_fraction <= 1.0:
         raise ValueError(f"suboptimal_fraction={suboptimal_fraction}: expected a value in [0, 1]")
     modes = parse_suboptimal(suboptimal)

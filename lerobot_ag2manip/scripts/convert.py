@@ -46,6 +46,10 @@ class ConvertConfig:
     repo_id: str = "local/converted"
     output_dir: Path = Path("outputs/converted")
 
+    def __post_init__(self):
+        if self.source_fps <= 0:
+            raise ValueError(f"source_fps={self.source_fps}: expected positive frames per second")
+
 
 def run(cfg: ConvertConfig) -> dict:
     if cfg.source == "videos":
