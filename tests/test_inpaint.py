@@ -158,6 +158,21 @@ def test_mask_refuses_bad_input(recording, tmp_path):
             progress=False,
         )
     assert not (tmp_path / "d").exists()
+    with pytest.raises(ValueError, match="dilation_px=-1: expected >= 0"):
+        make_agent_agnostic(recording, tmp_path / "f", repo_id="local/ag2manip_PushDrawer", dilation_px=-1)
+    masks = tmp_path / "masks" / "agent_masks"
+    masks.mkdir(parents=True)
+    (masks / "episode_000000.npz").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ValueError, match=r"agent masks of episode 0: .*episode_000000.npz is not readable"):
+        make_agent_agnostic(
+            recording,
+            tmp_path / "g",
+            repo_id="local/ag2manip_PushDrawer",
+            masker="provided",
+            masks_dir=tmp_path / "masks",
+            progress=False,
+        )
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith((".f", ".g", "f", "g"))]
     (tmp_path / "e").mkdir()
     (tmp_path / "e" / "x").write_text("keep me")
     with pytest.raises(FileExistsError, match="not empty"):
@@ -198,6 +213,17 @@ def test_robot_silhouette_matches_the_renderer_and_drives_the_mask_cli(recording
     assert summary["masker"] == "robot_silhouette" and 0.0 < summary["mean_masked_fraction"] < 0.5
     with pytest.raises(ValueError, match="needs camera_poses"):
         run(MaskConfig(input_root=recording, output_dir=tmp_path / "x", masker="robot_silhouette"))
+    poses = tmp_path / "poses.json"
+    for text, reason in (
+        ('{"front": {"pos": [0, 0, 1]', "not a readable JSON file"),
+        ('{"front": {"pos": [0, 0, 1], "fovy": 45}}', "camera 'front': KeyError\\('xyaxes'\\)"),
+        ('{"front": {"pos": [0, 0], "xyaxes": [1, 0, 0, 0, 1, 0], "fovy": 45}}', "camera 'front' has"),
+        ('{"front": {"pos": [0, 0, 1], "xyaxes": [1, 0, 0, 0, 1, 0], "fovy": 0}}', "fovy=0.0, expected"),
+    ):
+        poses.write_text(text)
+        with pytest.raises(ValueError, match=f"camera poses {poses}: .*{reason}"):
+            run(MaskConfig(input_root=recording, output_dir=tmp_path / "y", camera_poses=poses))
+    assert not (tmp_path / "y").exists()
 
 
 LEARNED_ADAPTER = """

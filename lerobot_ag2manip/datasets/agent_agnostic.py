@@ -112,6 +112,8 @@ def make_agent_agnostic(
 
     quiet_dataset_writes()
     input_root, output_dir = Path(input_root), Path(output_dir)
+    if dilation_px < 0:
+        raise ValueError(f"dilation_px={dilation_px}: expected >= 0 pixels")
     fill = load_inpainter(inpainter, inpainter_checkpoint, device)
     if masker == "simulation":
         get_masks = RecordedMasks(input_root)
@@ -169,35 +171,43 @@ def make_agent_agnostic(
     )
     copied = [k for k in features if k not in video_keys]
     start, masked_fraction, resumed = time.perf_counter(), [], 0
-    for ep in tqdm(range(source.num_episodes), desc="mask + inpaint", unit="episode", disable=not progress):
-        items, frames = episode_frames(source, ep, keys)
-        states = (
-            np.stack([it["observation.state"].numpy() for it in items])
-            if "observation.state" in items[0]
-            else None
-        )
-        cached = done.load(ep)
-        resumed += cached is not None
-        filled, grown = cached or ({}, {})
-        for key in keys if cached is None else ():
-            masks = get_masks(ep, key.removeprefix("observation.images."), frames[key], states)
-            grown[key] = dilate_masks(masks, dilation_px)
-            filled[key] = fill(frames[key], grown[key])
-        if cached is None:
-            done.save(ep, filled, grown)
-        for key in keys:
-            masked_fraction.append(float(grown[key].mean()))
-            if ep == 0:
-                _write_preview(work / PREVIEWS_DIR, key, frames[key], grown[key], filled[key])
-        for t, item in enumerate(items):
-            frame = {k: item[k].numpy() for k in copied}
-            frame.update({k: filled[k][t] for k in keys})
-            frame["task"] = item["task"]
-            dataset.add_frame(frame)
-        dataset.save_episode()
-    dataset.finalize()
-    if isinstance(get_masks, SilhouetteMasks):
-        get_masks.close()
+    try:
+        for ep in tqdm(
+            range(source.num_episodes), desc="mask + inpaint", unit="episode", disable=not progress
+        ):
+            items, frames = episode_frames(source, ep, keys)
+            states = (
+                np.stack([it["observation.state"].numpy() for it in items])
+                if "observation.state" in items[0]
+                else None
+            )
+            cached = done.load(ep)
+            resumed += cached is not None
+            filled, grown = cached or ({}, {})
+            for key in keys if cached is None else ():
+                masks = get_masks(ep, key.removeprefix("observation.images."), frames[key], states)
+                grown[key] = dilate_masks(masks, dilation_px)
+                filled[key] = fill(frames[key], grown[key])
+            if cached is None:
+                done.save(ep, filled, grown)
+            for key in keys:
+                masked_fraction.append(float(grown[key].mean()))
+                if ep == 0:
+                    _write_preview(work / PREVIEWS_DIR, key, frames[key], grown[key], filled[key])
+            for t, item in enumerate(items):
+                frame = {k: item[k].numpy() for k in copied}
+                frame.update({k: filled[k][t] for k in keys})
+                frame["task"] = item["task"]
+                dataset.add_frame(frame)
+            dataset.save_episode()
+        dataset.finalize()
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        done.remove(only_if_empty=True)  # finished episodes stay for --resume
+        raise
+    finally:
+        if isinstance(get_masks, SilhouetteMasks):
+            get_masks.close()
     summary = {
         **settings,
         "episodes": source.num_episodes,
@@ -251,8 +261,10 @@ class _EpisodeCache:
             )
         tmp.rename(self._path(episode))  # an episode is either complete in the cache or absent
 
-    def remove(self) -> None:
-        shutil.rmtree(self.folder, ignore_errors=True)
+    def remove(self, only_if_empty: bool = False) -> None:
+        """Delete the cache (``only_if_empty``: only when no episode finished, so nothing is lost)."""
+        if not only_if_empty or not any(self.folder.glob("episode_*.npz")):
+            shutil.rmtree(self.folder, ignore_errors=True)
 
 
 _LEROBOT_DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")

@@ -98,9 +98,17 @@ def load_agent_masks(root: str | Path, episode: int) -> dict[str, np.ndarray]:
     path = _episode_file(root, MASKS_DIR, episode)
     if not path.is_file():
         raise FileNotFoundError(f"no agent masks for episode {episode}: expected {path}")
-    with np.load(path) as z:
-        cams = [k for k in z.files if not k.endswith("__shape")]
-        return {c: np.unpackbits(z[c], axis=-1, count=int(z[f"{c}__shape"][-1])).astype(bool) for c in cams}
+    try:
+        with np.load(path) as z:
+            cams = [k for k in z.files if not k.endswith("__shape")]
+            return {
+                c: np.unpackbits(z[c], axis=-1, count=int(z[f"{c}__shape"][-1])).astype(bool) for c in cams
+            }
+    except Exception as err:  # a truncated zip, a missing shape entry, a pickle: one unreadable file
+        raise ValueError(
+            f"agent masks of episode {episode}: {path} is not readable (expected per camera a bit-packed "
+            f"array and its '<camera>__shape', as save_agent_masks writes them: {err})"
+        ) from err
 
 
 def render_goal_images(env: Ag2ManipEnv, output_dir: Path, seed: int) -> list[Path]:

@@ -53,8 +53,26 @@ class CameraPose:
     @classmethod
     def load(cls, path: str | Path) -> dict[str, CameraPose]:
         """``{camera: {"pos": [...], "xyaxes": [...], "fovy": deg}}`` from a JSON file."""
-        raw = json.loads(Path(path).read_text())
-        return {name: cls(tuple(v["pos"]), tuple(v["xyaxes"]), float(v["fovy"])) for name, v in raw.items()}
+        expected = 'expected {camera: {"pos": [x, y, z], "xyaxes": [6 numbers], "fovy": degrees}}'
+        try:
+            raw = json.loads(Path(path).read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise ValueError(f"camera poses {path}: not a readable JSON file ({err}); {expected}") from err
+        if not isinstance(raw, dict) or not raw:
+            raise ValueError(f"camera poses {path}: {expected}")
+        poses = {}
+        for name, v in raw.items():
+            try:
+                pose = cls(tuple(map(float, v["pos"])), tuple(map(float, v["xyaxes"])), float(v["fovy"]))
+            except (TypeError, KeyError, ValueError) as err:
+                raise ValueError(f"camera poses {path}: camera {name!r}: {err!r}; {expected}") from err
+            values = np.array([*pose.pos, *pose.xyaxes, pose.fovy])
+            if len(pose.pos) != 3 or len(pose.xyaxes) != 6 or not np.isfinite(values).all():
+                raise ValueError(f"camera poses {path}: camera {name!r} has {v}; {expected}, all finite")
+            if not 0 < pose.fovy < 180:
+                raise ValueError(f"camera poses {path}: camera {name!r}: fovy={pose.fovy}, expected (0, 180)")
+            poses[name] = pose
+        return poses
 
 
 class RobotSilhouette:
