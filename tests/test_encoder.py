@@ -185,6 +185,22 @@ def test_bad_data_is_refused_or_counted(hand_recording, tmp_path):
     with pytest.raises(ValueError, match="no clip of at least 100000 frames"):
         load_clips([hand_recording], min_frames=100000, progress=False)
     assert clips[0].frames.shape[1:] == (32, 32, 3)
+    for flags, message in (
+        ({"lr": 0.0}, "lr=0.0: expected a learning rate in"),
+        ({"lr": float("nan")}, "lr=nan"),
+        ({"lambda1": -1.0}, "lambda1=-1.0, lambda2=1e-05: expected finite weights >= 0"),
+        ({"lambda1": 0.0, "lambda2": 0.0}, "not both 0"),
+        ({"gamma": 1.5}, "gamma=1.5"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            _cfg(hand_recording, tmp_path / "bad", **flags)
+    # A loss that overflows (a penalty weight near float32's limit): stopped before the step, with the step
+    # number, and nothing written as if it had trained.
+    with pytest.raises(
+        FloatingPointError, match=r"diverged at step 1: loss = inf .*last good checkpoint: none"
+    ):
+        pretrain(_cfg(hand_recording, tmp_path / "inf", steps=4, lambda2=1e38), progress=False)
+    assert not (tmp_path / "inf" / "encoder").exists() and not list((tmp_path / "inf").glob("**/step_*"))
 
 
 def test_progress_cli_writes_the_table_and_curves(hand_recording, tmp_path):

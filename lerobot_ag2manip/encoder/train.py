@@ -105,6 +105,14 @@ class PretrainConfig:
                 raise ValueError(f"{name}={getattr(self, name)}: expected >= 1")
         if self.batch_size < 2:
             raise ValueError(f"batch_size={self.batch_size}: expected >= 2 (negatives come from the batch)")
+        if not 0 < self.lr <= 1:
+            raise ValueError(f"lr={self.lr}: expected a learning rate in (0, 1] (the paper's is 1e-4)")
+        if not (self.lambda1 >= 0 and self.lambda2 >= 0 and self.lambda1 + self.lambda2 > 0):
+            raise ValueError(
+                f"lambda1={self.lambda1}, lambda2={self.lambda2}: expected finite weights >= 0, not both 0"
+            )
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"gamma={self.gamma}: expected a discount in (0, 1]")
 
     @property
     def dataset_roots(self) -> list[Path]:
@@ -188,6 +196,14 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
             )
         penalty = embedding_penalty(z.flatten(0, 1))
         loss = cfg.lambda1 * main + cfg.lambda2 * penalty
+        if not torch.isfinite(loss):  # stop before the step: the weights and every checkpoint stay good
+            last = _last_checkpoint(out)
+            kept = f"step {last['step']}" if last else "none yet"
+            raise FloatingPointError(
+                f"pre-training diverged at step {step + 1}: loss = {loss.item()} (objective {main.item()}, "
+                f"penalty {penalty.item()}); last good checkpoint: {kept} in {out / CHECKPOINTS}; "
+                f"lower --lr (now {cfg.lr}) or --lambda2 (now {cfg.lambda2})"
+            )
         optimizer.zero_grad(set_to_none=True)
         accelerator.backward(loss)
         optimizer.step()
