@@ -19,7 +19,7 @@ from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, Proxy
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
 from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
-from lerobot_ag2manip.proxy.train import EncoderArgs, TrainProxyConfig, train_proxy
+from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs, TrainProxyConfig, train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
 from lerobot_ag2manip.sim.scene import ASSETS_DIR, GRIPPER_MAX_WIDTH
 from lerobot_ag2manip.sim.tasks import register_task_file, task_names
@@ -348,6 +348,15 @@ def test_short_ppo_run_improves_the_return_and_resumes(tmp_path, cache, monkeypa
     assert np.mean(returns[-3:]) > 2 * np.mean(returns[:2]) + 10, returns
     assert second["eval_success_rate"] > 0
     assert ProxyTrajectory.load(tmp_path / "run" / "proxy_trajectory.npz").success
+    goal = (tmp_path / "run" / "goal.png").read_bytes()
+    for change, named in (({"task": "CloseCabinet"}, "'task'"), ({"ppo": PPOArgs(n_envs=4)}, "'ppo'")):
+        with pytest.raises(
+            ValueError, match=f"--resume: .*checkpoint is a run with .*this one changes \\[{named}"
+        ):
+            train_proxy(TrainProxyConfig(**{**common, "total_steps": 20000, **change}))
+    assert (tmp_path / "run" / "goal.png").read_bytes() == goal  # refused before anything was overwritten
+    with pytest.raises(ValueError, match="checkpoint_every=0: expected >= 1"):
+        TrainProxyConfig(**{**common, "checkpoint_every": 0})
 
 
 @pytest.mark.slow

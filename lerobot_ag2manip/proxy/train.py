@@ -27,7 +27,7 @@ from tqdm import tqdm
 from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
-from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place
+from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import PROXY_REWARDS, VisualRewardVecEnv, check_goal_differs, embed
@@ -36,6 +36,7 @@ from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
 log = logging.getLogger(__name__)
 CHECKPOINT = "checkpoint"
+RUN_IDENTITY = "run.json"
 EVAL_SEED_OFFSET = 100_000  # evaluation episodes start from seeds no training env uses
 
 
@@ -126,6 +127,23 @@ class TrainProxyConfig:
             raise ValueError(
                 f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0"
             )
+        if self.checkpoint_every < 1:
+            raise ValueError(f"checkpoint_every={self.checkpoint_every}: expected >= 1 PPO iterations")
+        if not self.max_minutes > 0:
+            raise ValueError(f"max_minutes={self.max_minutes}: expected a positive budget")
+
+    def run_identity(self) -> dict:
+        """What a resumed run must share with the checkpoint it continues (budgets, evaluation and outputs
+        may change; the task, the reward and the learner may not)."""
+        goal = None if self.goal_image is None else file_sha256(self.goal_image)
+        keep = ("task", "camera", "seed", "reward", "alpha")
+        return {
+            **{k: getattr(self, k) for k in keep},
+            "encoder": self.encoder.path,
+            "goal_image_sha256": goal,
+            "proxy": json.loads(json.dumps(asdict(self.proxy), default=str)),
+            "ppo": json.loads(json.dumps(asdict(self.ppo), default=str)),
+        }
 
 
 def _load(cfg: TrainProxyConfig) -> AgentAgnosticEncoder | None:
@@ -173,7 +191,7 @@ class _Progress(BaseCallback):
         self.bar.update(steps - self.bar.n)
         self.bar.set_postfix(ret=f"{row['mean_return']:.1f}", success=f"{row['success_rate']:.2f}")
         if row["iteration"] % self.cfg.checkpoint_every == 0:
-            save_checkpoint(self.model, self.out, self.history)
+            save_checkpoint(self.model, self.out, self.history, self.cfg.run_identity())
 
     def should_stop(self) -> bool:
         row = self.history[-1] if self.history else None
@@ -182,13 +200,32 @@ class _Progress(BaseCallback):
         return row["wall_s"] >= 60 * self.cfg.max_minutes or row["success_rate"] >= self.cfg.stop_success_rate
 
 
-def save_checkpoint(model: PPO, out: Path, history: list[dict]) -> None:
+def save_checkpoint(model: PPO, out: Path, history: list[dict], identity: dict) -> None:
     tmp, final = out / f".{CHECKPOINT}.partial", out / CHECKPOINT
     tmp.mkdir(parents=True, exist_ok=True)
     model.save(tmp / "policy.zip")
     model.get_vec_normalize_env().save(str(tmp / "vecnormalize.pkl"))
     (tmp / "history.json").write_text(json.dumps(history))
+    (tmp / RUN_IDENTITY).write_text(json.dumps(identity, indent=2))
     swap_into_place(tmp, final)
+
+
+def check_resumable(checkpoint: Path, identity: dict) -> None:
+    """Refuse to continue a checkpoint of another task, reward, encoder, goal or learner."""
+    file = checkpoint / RUN_IDENTITY
+    if not file.is_file():
+        raise ValueError(
+            f"--resume: {checkpoint} has no {RUN_IDENTITY} (a run from before it was recorded): its task and "
+            "reward cannot be checked; pass --resume=false or another --output_dir"
+        )
+    previous = json.loads(file.read_text())
+    changed = sorted(k for k in identity if previous.get(k) != identity[k])
+    if changed:
+        was = ", ".join(f"{k}={previous.get(k)!r}" for k in changed)
+        raise ValueError(
+            f"--resume: {checkpoint} is a run with {was}; this one changes {changed}: pass another "
+            "--output_dir, or --resume=false to start over there"
+        )
 
 
 def make_envs(cfg: TrainProxyConfig, image_size: int, grasps) -> DummyVecEnv:
@@ -213,6 +250,8 @@ def make_envs(cfg: TrainProxyConfig, image_size: int, grasps) -> DummyVecEnv:
 def train_proxy(cfg: TrainProxyConfig) -> dict:
     """Train, evaluate and write every output; returns the summary."""
     out = Path(cfg.output_dir)
+    if cfg.resume and (out / CHECKPOINT / "policy.zip").is_file():
+        check_resumable(out / CHECKPOINT, cfg.run_identity())  # before anything here is overwritten
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     encoder = _load(cfg)
@@ -267,7 +306,7 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
     while model.num_timesteps < cfg.total_steps and not callback.should_stop():
         model.learn(rollout, callback=callback, reset_num_timesteps=False, progress_bar=False)
     callback.bar.close()
-    save_checkpoint(model, out, history)
+    save_checkpoint(model, out, history, cfg.run_identity())
     train_wall = history[-1]["wall_s"] if history else 0.0
     model.save(out / "policy.zip")
     venv.save(str(out / "vecnormalize.pkl"))
