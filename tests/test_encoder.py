@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 
 from lerobot_ag2manip.datasets.recorder import record
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
@@ -217,9 +218,28 @@ def test_progress_cli_writes_the_table_and_curves(hand_recording, tmp_path):
     )
     overall = {r["encoder"]: r for r in result["summary"] if r["task"] == "overall"}
     assert set(overall) == {"small", "random"} and overall["small"]["clips"] == 3
-    assert all(-1.0 <= r["mean"] <= 1.0 for r in overall.values())
     assert "| small |" in (tmp_path / "progress" / "progress.md").read_text()
     assert (tmp_path / "progress" / "curves.png").is_file()
+    # rho against scipy on embeddings of frames LeRobotDataset decodes: time vs -||z_t - z_last||, t < last.
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from scipy.stats import spearmanr
+
+    dataset = LeRobotDataset("local/hand", root=hand_recording)
+    encoder = AgentAgnosticEncoder.from_pretrained(tmp_path / "small")
+    rows = {r["episode"]: r for r in result["rows"] if r["encoder"] == "small"}
+    for episode in range(dataset.num_episodes):
+        start, stop = (
+            int(dataset.meta.episodes[episode][k]) for k in ("dataset_from_index", "dataset_to_index")
+        )
+        frames = torch.stack([dataset[i]["observation.images.front"] for i in range(start, stop)])
+        z = encoder.embed((frames.permute(0, 2, 3, 1) * 255).round().to(torch.uint8))
+        distance = (z[:-1] - z[-1]).norm(dim=1).numpy()
+        expected = spearmanr(np.arange(len(distance)), -distance).statistic
+        assert rows[episode]["rho"] == pytest.approx(expected, abs=0.02), episode
+    # A goal image is checked against the dataset's camera size (48 px here; 4:3 cannot be resized to it).
+    Image.new("RGB", (64, 48)).save(tmp_path / "goal.png")
+    with pytest.raises(ValueError, match="goal image .*goal.png is 64x48 px: expected the camera's 48x48"):
+        run(ProgressConfig(datasets=str(hand_recording), camera="front", goal_image=tmp_path / "goal.png"))
 
 
 @pytest.mark.slow

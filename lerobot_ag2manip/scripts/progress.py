@@ -12,10 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import draccus
-import numpy as np
-from PIL import Image
 
-from lerobot_ag2manip.encoder.data import load_clips
+from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
+from lerobot_ag2manip.encoder.data import camera_keys, load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
 from lerobot_ag2manip.encoder.progress import evaluate_progress, format_table, plot_curves, summarize
 
@@ -54,6 +53,22 @@ def parse_encoders(spec: str) -> dict[str, str]:
     return out
 
 
+def camera_image_shape(roots: list[Path], camera: str) -> tuple[int, int, int]:
+    """The one (H, W, 3) of the chosen cameras in every dataset: a goal image is checked against it."""
+    shapes = set()
+    for root in roots:
+        if not (root / "meta" / "info.json").is_file():
+            raise FileNotFoundError(f"dataset {root} is not a LeRobotDataset (no meta/info.json)")
+        info = json.loads((root / "meta" / "info.json").read_text())
+        shapes |= {tuple(info["features"][key]["shape"]) for key in camera_keys(info, camera, root)}
+    if len(shapes) != 1:
+        raise ValueError(
+            f"goal_image: the chosen cameras have {len(shapes)} image sizes {sorted(shapes)}: one goal image "
+            "fits one size; pass --camera=<one camera>"
+        )
+    return shapes.pop()
+
+
 def run(cfg: ProgressConfig) -> dict:
     encoders = {name: load_encoder(path, cfg.device) for name, path in parse_encoders(cfg.encoders).items()}
     sizes = {e.config.image_size for e in encoders.values()}
@@ -62,9 +77,7 @@ def run(cfg: ProgressConfig) -> dict:
         raise ValueError("datasets is empty: pass --datasets=ROOT[,ROOT...]")
     goal = None
     if cfg.goal_image is not None:
-        if not cfg.goal_image.is_file():
-            raise FileNotFoundError(f"goal_image {cfg.goal_image} does not exist")
-        goal = {"*": np.asarray(Image.open(cfg.goal_image).convert("RGB"))}
+        goal = {"*": read_goal_image(cfg.goal_image, camera_image_shape(roots, cfg.camera), resize=True)}
     rows = []
     for size in sorted(sizes):  # decode once per input size the encoders need
         clips, skipped = load_clips(roots, cfg.camera, size)
