@@ -240,6 +240,16 @@ def test_progress_cli_writes_the_table_and_curves(hand_recording, tmp_path):
     Image.new("RGB", (64, 48)).save(tmp_path / "goal.png")
     with pytest.raises(ValueError, match="goal image .*goal.png is 64x48 px: expected the camera's 48x48"):
         run(ProgressConfig(datasets=str(hand_recording), camera="front", goal_image=tmp_path / "goal.png"))
+    from lerobot_ag2manip.scripts.annotate import AnnotateConfig
+    from lerobot_ag2manip.scripts.annotate import run as annotate
+
+    with pytest.raises(
+        ValueError, match=r"camera='all': progress is measured in one camera; pick one of \['front', 'left'\]"
+    ):
+        annotate(
+            AnnotateConfig(dataset_root=hand_recording, encoder_path=str(tmp_path / "small"), camera="all")
+        )
+    assert not (hand_recording / "sarm_progress.parquet").exists()
 
 
 @pytest.mark.slow

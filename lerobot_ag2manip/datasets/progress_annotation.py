@@ -85,9 +85,13 @@ def read_goal_image(
 
 
 def camera_shape(root: Path, camera: str) -> tuple[str, tuple[int, int, int]]:
+    """The key and (H, W, 3) of one camera: progress is measured in one view, so ``all`` is refused."""
     info = json.loads((root / "meta" / "info.json").read_text())
-    (key,) = camera_keys(info, camera, root)
-    return key, tuple(info["features"][key]["shape"])
+    keys = camera_keys(info, camera, root)
+    if len(keys) != 1:
+        names = [k.removeprefix("observation.images.") for k in keys]
+        raise ValueError(f"camera={camera!r}: progress is measured in one camera; pick one of {names}")
+    return keys[0], tuple(info["features"][keys[0]]["shape"])
 
 
 def annotate_progress(
