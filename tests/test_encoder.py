@@ -2,6 +2,7 @@
 recordings (loss falls, alignment above chance, resume is exact), and the progress-consistency tool."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -186,6 +187,14 @@ def test_bad_data_is_refused_or_counted(hand_recording, tmp_path):
     with pytest.raises(ValueError, match="no clip of at least 100000 frames"):
         load_clips([hand_recording], min_frames=100000, progress=False)
     assert clips[0].frames.shape[1:] == (32, 32, 3)
+    # A damaged video: named, with the episode and the first frame that cannot be decoded.
+    damaged = tmp_path / "damaged"
+    shutil.copytree(hand_recording, damaged)
+    (video,) = damaged.glob("videos/observation.images.front/**/*.mp4")
+    data = bytearray(video.read_bytes())
+    video.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"video .*front.*\.mp4 cannot be decoded at episode \d+ frame \d+"):
+        load_clips([damaged], camera="front", progress=False)
     for flags, message in (
         ({"lr": 0.0}, "lr=0.0: expected a learning rate in"),
         ({"lr": float("nan")}, "lr=nan"),

@@ -27,6 +27,7 @@ from tqdm import tqdm
 from lerobot_ag2manip.datasets.inpaint import CLASSICAL_INPAINTERS, dilate_masks, load_inpainter
 from lerobot_ag2manip.datasets.recorder import load_agent_masks
 from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
+from lerobot_ag2manip.encoder.data import decode_episode
 from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes
 
 METADATA = "ag2manip_mask.json"
@@ -77,14 +78,22 @@ class SilhouetteMasks:
 
 
 def episode_frames(dataset, episode: int, keys: list[str]) -> tuple[list[dict], dict[str, np.ndarray]]:
-    """The items of one episode of a LeRobotDataset and, per camera key, its frames as (T, H, W, 3) uint8."""
-    start = dataset.meta.episodes[episode]["dataset_from_index"]
-    stop = dataset.meta.episodes[episode]["dataset_to_index"]
-    items = [dataset[i] for i in range(start, stop)]
-    frames = {
-        key: np.stack([(it[key].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8) for it in items])
-        for key in keys
-    }
+    """The items of one episode of a LeRobotDataset (its non-video columns and ``task``) and, per camera
+    key, its frames as (T, H, W, 3) uint8, each video decoded once."""
+    meta = dataset.meta
+    start, stop = meta.episodes[episode]["dataset_from_index"], meta.episodes[episode]["dataset_to_index"]
+    items = [dict(dataset.hf_dataset[i]) for i in range(start, stop)]
+    for item in items:
+        item["task"] = meta.tasks.iloc[int(item["task_index"])].name
+    frames = {}
+    for key in keys:
+        if key in meta.video_keys:
+            frames[key] = decode_episode(dataset.root, meta, episode, key)
+        else:  # an image feature: stored in the rows, (3, H, W) float in [0, 1]
+            images = [item.pop(key) for item in items]
+            frames[key] = np.stack(
+                [(x.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8) for x in images]
+            )
     return items, frames
 
 

@@ -50,7 +50,6 @@ def load_clips(
 
     Returns (clips, number of clips skipped because they have fewer than ``min_frames`` frames)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.datasets.video_utils import decode_video_frames
 
     clips, skipped = [], 0
     for root in map(Path, roots):
@@ -69,17 +68,49 @@ def load_clips(
                 continue
             task = record["tasks"][0] if record["tasks"] else ""
             for key in keys:
-                start = record[f"videos/{key}/from_timestamp"]
-                timestamps = [start + t / meta.fps for t in range(length)]
-                frames = decode_video_frames(
-                    root / meta.get_video_file_path(ep, key), timestamps, 1e-4, return_uint8=True
-                )  # (T, 3, H, W) uint8
+                frames = decode_episode(root, meta, ep, key)
                 clips.append(Clip(str(root), ep, key, task, resize_frames(frames, image_size)))
     if skipped:
         logger.warning("skipped %d clips shorter than %d frames", skipped, min_frames)
     if not clips:
         raise ValueError(f"no clip of at least {min_frames} frames in {[str(r) for r in roots]}")
     return clips, skipped
+
+
+def decode_episode(root: Path, meta, episode: int, key: str) -> np.ndarray:
+    """One camera's frames of one episode of a LeRobotDataset as (T, H, W, 3) uint8, decoded as LeRobot
+    decodes them (its video backend, its timestamps). A video that cannot give every frame is named, with
+    the first episode frame it fails at."""
+    from lerobot.datasets.video_utils import decode_video_frames
+
+    record = meta.episodes[episode]
+    length = record["dataset_to_index"] - record["dataset_from_index"]
+    start = record[f"videos/{key}/from_timestamp"]
+    timestamps = [start + t / meta.fps for t in range(length)]
+    path = Path(root) / meta.get_video_file_path(episode, key)
+
+    def decode(stamps: list[float]) -> torch.Tensor:
+        return decode_video_frames(path, stamps, 1e-4, return_uint8=True)  # (T, 3, H, W) uint8
+
+    try:
+        frames = decode(timestamps)
+        if len(frames) != length:
+            raise ValueError(f"{len(frames)} frames decoded for {length} timestamps")
+    except Exception as err:  # any backend's error: find the first frame that fails (error path only)
+        good, bad = 0, length  # prefixes of `good` frames decode; `bad` frames do not
+        while bad - good > 1:
+            mid = (good + bad) // 2
+            try:
+                decode(timestamps[:mid])
+                good = mid
+            except Exception:  # noqa: BLE001 - the same failure, earlier or later
+                bad = mid
+        reason = " ".join(str(err).split())[:300]
+        raise ValueError(
+            f"dataset {root}: video {path} cannot be decoded at episode {episode} frame {bad - 1} "
+            f"({key}, t = {timestamps[bad - 1]:.3f} s): {reason}"
+        ) from err
+    return frames.permute(0, 2, 3, 1).contiguous().numpy()
 
 
 def resize_frames(frames: torch.Tensor | np.ndarray, size: int | None) -> np.ndarray:
