@@ -249,6 +249,25 @@ def test_start_up_errors_name_the_input(demos, tmp_path):
     table.to_parquet(path)
     with pytest.raises(ValueError, match=r"for episode 0 frame 3 \(global index 3; 1 of \d+ frames\)"):
         make_policy(config, ds_meta=meta)
+    # A NaN action in the data itself; and an encoder whose weights hold a NaN.
+    broken = tmp_path / "nan_action"
+    shutil.copytree(demos / "data", broken)
+    (data_file,) = broken.glob("data/**/*.parquet")
+    frames = pd.read_parquet(data_file)
+    frames.at[second + 3, "action"] = np.full(8, np.nan, dtype=np.float32)
+    frames.to_parquet(data_file)
+    broken_meta = LeRobotDatasetMetadata("local/data", root=broken)
+    with pytest.raises(ValueError, match=r"action of episode 1 frame 3 = \[nan, .*expected finite values"):
+        make_policy(make_config(demos, weighting="uniform"), ds_meta=broken_meta)
+    nan_encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
+    with torch.no_grad():
+        next(nan_encoder.parameters()).view(-1)[0] = float("nan")
+    nan_encoder.save_pretrained(tmp_path / "nan_encoder")
+    with pytest.raises(
+        ValueError, match=r"episode 0 \(observation.images.front\): the encoder gave a non-finite"
+    ):
+        cached_progress(demos / "data", tmp_path / "nan_encoder", "front", cache_dir=tmp_path / "cache2")
+    assert not list((tmp_path / "cache2").glob("*.parquet"))
     with pytest.raises(ValueError, match="no image feature 'observation.images.left'"):
         make_policy(make_config(demos, progress_camera="left"), ds_meta=meta)
     with pytest.raises(ValueError, match="policy.encoder_path=.*does not load"):

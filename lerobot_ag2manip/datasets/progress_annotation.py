@@ -116,12 +116,12 @@ def annotate_progress(
     clips, _ = load_clips([root], key, size, min_frames=1, progress=show_progress)
     tables = []
     for clip in clips:
-        z = encoder.embed(clip.frames)  # (T, K)
-        z_goal = z[-1] if z_goal_image is None else z_goal_image
         try:
+            z = encoder.embed(clip.frames)  # (T, K)
+            z_goal = z[-1] if z_goal_image is None else z_goal_image
             progress = progress_fraction(z, z[:1], z_goal[None], encoder.config.similarity)
         except ValueError as error:
-            raise ValueError(f"dataset {root}, episode {clip.episode}: {error}") from None
+            raise ValueError(f"dataset {root}, episode {clip.episode} ({key}): {error}") from None
         start = int(meta.episodes[clip.episode]["dataset_from_index"])
         frames = np.arange(len(z))
         tables.append(

@@ -73,7 +73,14 @@ class AgentAgnosticEncoder(nn.Module):
             ]
         finally:
             self.train(was_training)
-        return torch.cat(out) if out else torch.empty(0, self.config.embedding_dim)
+        z = torch.cat(out) if out else torch.empty(0, self.config.embedding_dim)
+        bad = torch.nonzero(~torch.isfinite(z).all(dim=1)).flatten()
+        if len(bad):  # a NaN here would turn into NaN rewards, progress and weights downstream
+            raise ValueError(
+                f"the encoder gave a non-finite embedding for {len(bad)} of {len(z)} frames (first: frame "
+                f"{int(bad[0])}): its weights or these frames hold NaN or inf"
+            )
+        return z
 
     # -- weights --------------------------------------------------------------------------------------------
 

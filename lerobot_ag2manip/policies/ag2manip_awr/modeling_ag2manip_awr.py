@@ -141,6 +141,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
                     f"{key} is {shape[1]}x{shape[0]} px but the encoder is pinned to "
                     f"{pinned.image_size}x{pinned.image_size}: record at that size or use an unpinned encoder"
                 )
+        require_finite_columns(Path(dataset_meta.root), [OBS_STATE, ACTION])
         lengths = np.asarray(dataset_meta.episodes["length"])
         short = np.flatnonzero(lengths < self.config.chunk_size)
         if self.config.weighting == "awr" and len(short):
@@ -296,6 +297,23 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
             return torch.ones_like(per_sample)
         index = batch["index"].long().cpu()
         return self.sample_weights[index].to(per_sample.device, per_sample.dtype)
+
+
+def require_finite_columns(root: Path, columns: list[str]) -> None:
+    """Refuse a dataset with a NaN or inf state or action (it would make every loss NaN), naming the frame."""
+    import pandas as pd
+
+    for file in sorted(root.glob("data/**/*.parquet")):
+        table = pd.read_parquet(file, columns=[*columns, "episode_index", "frame_index"])
+        for column in columns:
+            values = np.stack(table[column].to_numpy())  # (frames, dim)
+            bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+            if bad.size:
+                row = table.iloc[bad[0]]
+                raise ValueError(
+                    f"dataset {root}: {column} of episode {row.episode_index} frame {row.frame_index} = "
+                    f"{values[bad[0]].tolist()} ({bad.size} such in {file.name}): expected finite values"
+                )
 
 
 def require_every_frame(present: Tensor, dataset_meta, what: str) -> None:
