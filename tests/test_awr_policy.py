@@ -18,7 +18,6 @@ from lerobot_ag2manip.datasets.progress_annotation import (
     RABC_FILE,
     annotate_progress,
     cached_progress,
-    progress_advantage,
     write_parquet,
 )
 from lerobot_ag2manip.datasets.recorder import record
@@ -181,12 +180,25 @@ def test_weights_favour_transitions_toward_the_goal(demos):
         geo_toward, geo_away = np.exp(np.log(w_toward).mean()), np.exp(np.log(w_away).mean())
         assert geo_toward > 1.0 > geo_away, (geo_toward, geo_away)
 
+
+def test_policy_weights_are_the_known_advantages_of_a_progress_table(demos, tmp_path):
+    """A table of known progress in the policy's cache: episode 0 gains 0.02 per frame, episode 1 loses 0.01.
+    With k = 8, tau = 30, w_max = 20: w = min(exp(30 * 0.16), 20) = 20 inside episode 0, exp(30 * 0.02 * 2)
+    two frames before its end (the horizon clamps to the last frame), exp(-30 * 0.08) inside episode 1."""
     meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
-    policy = make_policy(make_config(demos), ds_meta=meta)
-    cached, _ = cached_progress(demos / "data", demos / "encoder", "front", cache_dir=demos / "cache")
-    advantage = progress_advantage(cached, CHUNK)
-    expected = awr_weights(advantage.advantage.to_numpy(), 30.0, 20.0)
-    assert np.allclose(policy.sample_weights[advantage["index"].to_numpy()].numpy(), expected)
+    config = make_config(demos, progress_cache_dir=str(tmp_path))
+    make_policy(config, ds_meta=meta)
+    (path,) = tmp_path.glob("*.parquet")
+    table = pd.read_parquet(path)
+    slope = np.where(table.episode_index == 0, 0.02, -0.01)
+    table["progress"] = table["progress_sparse"] = slope * table.frame_index
+    table.to_parquet(path)
+    weights = make_policy(config, ds_meta=meta).sample_weights.numpy()
+    second = int(meta.episodes[1]["dataset_from_index"])
+    assert weights[: second - CHUNK] == pytest.approx(20.0)
+    assert weights[second - 3] == pytest.approx(np.exp(30 * 0.02 * 2), rel=1e-5)
+    assert weights[second - 1] == pytest.approx(1.0)  # the last frame: no future, advantage 0
+    assert weights[second : second + 10] == pytest.approx(np.exp(-30 * 0.08), rel=1e-5)
 
 
 def test_progress_cache_is_keyed_by_dataset_and_encoder(demos, tmp_path):

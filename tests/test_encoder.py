@@ -2,6 +2,7 @@
 recordings (loss falls, alignment above chance, resume is exact), and the progress-consistency tool."""
 
 import json
+import math
 import shutil
 
 import numpy as np
@@ -97,17 +98,32 @@ def test_objectives_prefer_temporal_order_and_the_reward_is_shaped_around_the_st
     ordered, align = tcn_loss(t * 0 + t[0], t * 0 + t[1], t * 0 + t[7], episode)
     reversed_, align_rev = tcn_loss(t * 0 + t[0], t * 0 + t[7], t * 0 + t[1], episode)
     assert ordered < reversed_ and align == 1.0 and align_rev == 0.0
-    loss, _ = vip_loss(t[:4], t[1:5], t[2:6], t[4:])
-    assert torch.isfinite(loss)
+    # VIP with every frame at the goal: V = 0, so L = (1 - gamma) 0 + log E[exp(-(r + 0 - 0))] = -r = 1.
+    at_goal = t[-1:].expand(4, 4)
+    loss, _ = vip_loss(at_goal, at_goal, at_goal, at_goal)
+    assert loss.item() == pytest.approx(1.0, abs=1e-5)
 
+    # Eq. 4 by hand: S = -||z - z_g||, beta = S(z_0, z_g) = -2 here, x = (S - beta) / |beta|,
+    # R = exp((1 + 3 [x > 0]) x) - 1, the authors' transform exp(x) - 1 below zero, 10 (exp(2x) - 1) above.
     z0, zg = torch.zeros(4), torch.ones(4)
-    z = torch.stack([z0, 0.5 * zg, zg, -zg])
-    shaped = visual_reward(z, z0, zg)
-    assert shaped[0] == 0 and 0 < shaped[1] < shaped[2] and shaped[3] < 0
-    assert visual_reward(z, z0, zg, "authors")[2] > visual_reward(z, z0, zg, "shaped")[1]
+    z = torch.stack([z0, 0.5 * zg, zg, -zg])  # S = -2, -1, 0, -4 -> x = 0, 0.5, 1, -1
+    e = math.e
     torch.testing.assert_close(
-        visual_reward(z, z0, zg, "similarity")[2], torch.tensor(-1e-6), atol=1e-5, rtol=0
+        visual_reward(z, z0, zg), torch.tensor([0.0, e**2 - 1, e**4 - 1, e**-1 - 1]), rtol=1e-5, atol=1e-5
     )
+    torch.testing.assert_close(
+        visual_reward(z, z0, zg, "authors"),
+        torch.tensor([0.0, 10 * (e - 1), 10 * (e**2 - 1), e**-1 - 1]),
+        rtol=1e-5,
+        atol=1e-5,
+    )
+    torch.testing.assert_close(
+        visual_reward(z, z0, zg, "similarity"), torch.tensor([-2.0, -1.0, 0.0, -4.0]), atol=1e-5, rtol=0
+    )
+    # Cosine: beta = cos(z_0, z_g) = 1/sqrt(2); at the goal x = (1 - beta) / beta = sqrt(2) - 1.
+    c0, cg = torch.tensor([1.0, 1.0, 0.0]), torch.tensor([0.0, 1.0, 0.0])
+    at_goal_reward = visual_reward(cg[None], c0, cg, kind="cosine")
+    torch.testing.assert_close(at_goal_reward, torch.tensor([math.exp(4 * (math.sqrt(2) - 1)) - 1]))
     with pytest.raises(ValueError, match="goal embedding equals the start embedding"):
         visual_reward(z, zg, zg)
 

@@ -24,12 +24,20 @@ def test_success_false_at_reset_true_when_solved(task):
             assert not env.success(env.model, env.data, env.control_dt), (
                 f"{task} solved at reset (seed {seed})"
             )
-        env.set_solved_state()
-        # Predicates with a hold time (PickBag) need the solved state to persist: keep re-applying it.
-        results = []
-        for _ in range(int(1.0 / env.control_dt)):
-            results.append(env.success(env.model, env.data, env.control_dt))
-            env.set_solved_state()
+        m, d, spec = env.model, env.data, get_task(task)
+        before = d.qpos.copy()
+        env.set_solved_state()  # once: the state is then where the task file says
+        for name, value in spec.solved.get("joints", {}).items():
+            assert d.qpos[m.jnt_qposadr[m.joint(name).id]] == pytest.approx(value, abs=1e-12)
+        for name, how in spec.solved.get("bodies", {}).items():
+            adr = m.jnt_qposadr[m.body_jntadr[m.body(name).id]]
+            if "offset" in how:
+                np.testing.assert_allclose(d.qpos[adr : adr + 3], before[adr : adr + 3] + how["offset"])
+            if "to_site" in how:
+                np.testing.assert_allclose(d.xipos[m.body(name).id, :2], d.site(how["to_site"]).xpos[:2])
+                assert d.qpos[adr + 2] == before[adr + 2]  # moved on the table, not lifted
+        # A predicate with a hold time (PickBag) sees the state persist for a second of control steps.
+        results = [env.success(m, d, env.control_dt) for _ in range(int(1.0 / env.control_dt))]
         assert results[-1], f"{task} not successful in its solved state"
     finally:
         env.close()
