@@ -14,7 +14,8 @@ from lerobot_ag2manip.datasets.inpaint import (
     psnr_in_mask,
     ssim_in_mask,
 )
-from lerobot_ag2manip.datasets.recorder import load_agent_hidden, record
+from lerobot_ag2manip.datasets.recorder import load_agent_hidden, load_agent_masks, record
+from lerobot_ag2manip.encoder.data import decode_episode
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.expert import ScriptedExpert, scripted_agent
 
@@ -105,7 +106,10 @@ def test_recorder_stores_agent_hidden_ground_truth(tmp_path):
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     root = tmp_path_factory.mktemp("mask") / "rec"
-    record("PushDrawer", 2, root, cameras="front,left", image_height=48, image_width=48, progress=False)
+    record(
+        "PushDrawer", 2, root, cameras="front,left", image_height=48, image_width=48, agent_hidden=True,
+        progress=False,
+    )  # fmt: skip
     return root
 
 
@@ -127,7 +131,12 @@ def test_mask_cli_writes_an_agent_agnostic_dataset(recording, tmp_path):
     np.testing.assert_allclose(item["observation.state"], original["observation.state"])
     np.testing.assert_allclose(item["action"], original["action"])
     assert item["task"] == original["task"]
-    assert not np.allclose(item["observation.images.left"], original["observation.images.left"], atol=0.05)
+    # Where the agent was, the output is closer to the agent-hidden render than the input is.
+    truth, masks = load_agent_hidden(recording, 0)["left"], load_agent_masks(recording, 0)["left"]
+    key = "observation.images.left"
+    before = psnr_in_mask(decode_episode(recording, source.meta, 0, key), truth, masks)
+    after = psnr_in_mask(decode_episode(out, result.meta, 0, key), truth, masks)
+    assert before < 12.0 and after > 22.0, (before, after)  # measured 7.1 and 27.7 dB
     metadata = json.loads((out / "ag2manip_mask.json").read_text())
     assert (
         metadata["masker"] == "simulation"
