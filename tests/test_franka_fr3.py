@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 from cli import run_cli, tiny_awr, train_tiny
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_ag2manip.cameras.video_file import VideoFileCamera, VideoFileCameraConfig
 from lerobot_ag2manip.datasets.recorder import dataset_features, record
@@ -165,7 +166,10 @@ def test_server_that_stops_mid_motion_gives_a_clear_error():
                 robot.get_observation()
         assert time.monotonic() - start < 5.0
         start = time.monotonic()
-        robot.disconnect()
+        try:  # a gripper command cut off by the dead link is reported here, after everything is released
+            robot.disconnect()
+        except FrankaFR3Error as err:
+            assert f"FR3 gripper at {ip}: the last command failed" in str(err)
         assert time.monotonic() - start < 8.0
         assert not robot.is_connected
     finally:
@@ -222,9 +226,22 @@ def sim_recording(tmp_path_factory):
     return root
 
 
+def _joints(server_ip: str) -> np.ndarray:
+    """The arm's joints as a fresh client reads them (the server keeps its state between clients)."""
+    robot = FrankaFR3(FrankaFR3Config(ip=server_ip))
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+    finally:
+        robot.disconnect()
+    return np.array([obs[name] for name in ACTION_NAMES[:7]])
+
+
 @pytest.mark.slow
 def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_recording, tmp_path):
-    proc = run_cli(
+    last = LeRobotDataset("local/ag2manip_PushDrawer", root=sim_recording)[-1]["action"].numpy()[:7]
+    before = _joints(server_ip)
+    run_cli(
         [
             "lerobot-replay",
             "--robot.type=franka_fr3",
@@ -235,7 +252,11 @@ def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_re
         ],
         tmp_path,
     )
-    assert "connected to" in proc.stderr
+    # The arm ends at the recording's last action, up to the speed clamp's lag (the scripted expert moves
+    # faster than max_joint_speed near its end: measured 0.038 rad), from a start 0.3+ rad away.
+    after = _joints(server_ip)
+    assert np.abs(before - last).max() > 0.3
+    assert np.abs(after - last).max() < 0.06, after - last
 
 
 @pytest.mark.slow
@@ -248,17 +269,35 @@ def test_lerobot_rollout_runs_a_trained_policy(server_ip, sim_recording, tmp_pat
     )
     video = tmp_path / "front.mp4"
     _write_video(video, 40)
-    proc = run_cli(
+    run_cli(
         [
             "lerobot-rollout",
-            "--strategy.type=base",
             f"--policy.path={checkpoint}",
             "--robot.type=franka_fr3",
             f"--robot.ip={server_ip}",
             f"--robot.cameras={{front: {{type: video_file, path: {video}, width: 64, height: 48, fps: 20}}}}",
             "--task=push the drawer closed",
-            "--duration=2",
+            "--strategy.type=episodic",
+            "--strategy.reset_to_initial_position=false",
+            "--dataset.repo_id=local/rollout_fr3",
+            f"--dataset.root={tmp_path / 'rollout'}",
+            "--dataset.single_task=push the drawer closed",
+            "--dataset.fps=20",
+            "--dataset.num_episodes=1",
+            "--dataset.episode_time_s=2",
+            "--dataset.reset_time_s=0",
+            "--dataset.push_to_hub=false",
+            "--fps=20",
+            "--play_sounds=false",
         ],
         tmp_path,
     )
-    assert "Rollout finished" in proc.stderr
+    # LeRobot recorded what the policy asked every tick (before the robot's clamps); the arm followed it and
+    # ends within the lead clamp (max_lead = 0.25 rad) of the last ask.
+    rollout = LeRobotDataset("local/rollout_fr3", root=tmp_path / "rollout")
+    assert rollout.num_frames == 40  # 2 s at 20 Hz
+    actions = np.stack([rollout[i]["action"].numpy() for i in range(rollout.num_frames)])
+    states = np.stack([rollout[i]["observation.state"].numpy() for i in range(rollout.num_frames)])
+    final = _joints(server_ip)
+    assert np.isfinite(actions).all() and np.abs(final - actions[-1, :7]).max() < 0.25
+    assert np.abs(states[-1, :7] - actions[-1, :7]).max() < 0.25
