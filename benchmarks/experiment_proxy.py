@@ -127,9 +127,9 @@ def cells_table(rows: list[dict]) -> str:
     """Every finished cell: proxy evaluation, training, steps to the first successful training episode, and
     its retargeting (proxy and FR3 success on the same fresh rollouts, the loss, failure reasons)."""
     lines = [
-        "| variant | task | camera | seed | proxy eval | steps | wall s | first success (steps) "
-        "| rollouts: proxy / FR3 | loss | FR3 failures |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| variant | task | camera | seed | proxy eval | steps | wall s | env steps/s | frames encoded "
+        "| first success (steps) | rollouts: proxy / FR3 | loss | FR3 failures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         first = r["first_training_success"]
@@ -143,7 +143,8 @@ def cells_table(rows: list[dict]) -> str:
             rollouts, loss, fails = ("0 / 0 %", "—", "no successful rollout") if rt else ("—", "—", "—")
         cell = f"| {r['variant']} | {r['task']} | {r['camera']} | {r['seed']} "
         lines.append(
-            f"{cell}| {100 * r['eval_success_rate']:.0f} % | {r['steps']:,} | {r['wall_s']:.0f} | {first} "
+            f"{cell}| {100 * r['eval_success_rate']:.0f} % | {r['steps']:,} | {r['wall_s']:.0f} "
+            f"| {r['steps_per_s']:.0f} | {100 * r['frames_encoded'] / r['steps']:.0f} % | {first} "
             f"| {rollouts} | {loss} | {fails} |"
         )
     return "\n".join(lines)
@@ -235,7 +236,7 @@ def main() -> None:
                         continue
                     rows.append({"variant": variant, "retarget": s.get("retarget"), **{k: s[k] for k in (
                         "task", "camera", "seed", "eval_success_rate", "steps", "wall_s", "steps_per_s",
-                        "first_training_success", "grasp_taken")}})  # fmt: skip
+                        "frames_encoded", "first_training_success", "grasp_taken")}})  # fmt: skip
                     result = {"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows,
                               "table": table(rows, variants),
                               "table_fr3": table(rows, variants, "fr3"),

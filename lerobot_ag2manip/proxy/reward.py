@@ -39,8 +39,8 @@ class VisualRewardVecEnv(VecEnvWrapper):
         goal_image: (S, S, 3) uint8 at the encoder's input size.
         reward: ``shaped`` (Eq. 4), ``similarity``, ``authors`` or the ``oracle`` diagnostic.
         alpha: Eq. 4's bonus factor for progress past the start.
-        precision: ``bf16`` (autocast; 2x the fp32 frame rate on this CPU, rewards correlate 0.9998 with
-            fp32 along scripted episodes) or ``fp32``.
+        precision: ``bf16`` (autocast; 1.35-2.15x the fp32 encoder rate on this CPU, BENCHMARKS.md "Speed"
+            of the proxy agent) or ``fp32``.
     """
 
     def __init__(

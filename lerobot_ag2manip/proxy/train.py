@@ -82,7 +82,7 @@ class TrainProxyConfig:
         reward: ``shaped`` (the paper's Eq. 4, default), ``similarity`` (the ablation), ``authors`` (the
             public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
         alpha: Eq. 4's bonus factor.
-        reward_precision: ``bf16`` (autocast, 2x faster here) or ``fp32`` for the encoder forward passes.
+        reward_precision: ``bf16`` (autocast, faster on CPUs with bf16 support) or ``fp32`` for the encoder.
         goal_image: the goal image (RGB, square; another size is resized to the encoder's input). Default: the
             reward camera's agent-free render of the task's solved state from the ``seed`` scene.
         output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
