@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -47,6 +48,13 @@ def run(cmd: list[str], log: Path) -> float:
     if proc.returncode != 0:
         raise RuntimeError(f"{cmd[0]} failed (exit {proc.returncode}); see {log}")
     return time.perf_counter() - start
+
+
+def logged_effective_sample_size(log: Path) -> float | None:
+    """The share of frames the AWR weights leave, (sum w)^2 / (N sum w^2), as ag2manip_awr logs it at
+    start-up (None for unweighted variants)."""
+    found = re.findall(r"effective sample size (\d+) %", log.read_text()) if log.is_file() else []
+    return int(found[-1]) / 100 if found else None
 
 
 def policy_flags(variant: str, task: str, work: Path, encoders: Path, args) -> list[str]:
@@ -120,7 +128,10 @@ def main() -> None:
     parser.add_argument("--eval_episodes", type=int, default=50)
     parser.add_argument("--eval_batch", type=int, default=10)
     parser.add_argument("--eval_seed", type=int, default=100_000, help="disjoint from the demos' seeds")
-    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument(
+        "--demo_seed", type=int, default=1000, help="episode i of the recorded demonstrations uses seed + i"
+    )
+    parser.add_argument("--train_seed", type=int, default=1000, help="lerobot-train's --seed (not the data)")
     parser.add_argument("--tag", default="", help="suffix of the run names, for sweeps (e.g. _tau5)")
     parser.add_argument("--extra_flags", default="", help="more lerobot-train flags, space-separated")
     parser.add_argument("--results", type=Path, default=Path(__file__).with_name("results_table3.json"))
@@ -136,6 +147,12 @@ def main() -> None:
     px = str(args.px)
     for task in tasks:
         demos = work / "demos" / task
+        recorded_with = demos / "demo_seed.txt"
+        if recorded_with.is_file() and recorded_with.read_text() != str(args.demo_seed):
+            raise SystemExit(
+                f"{demos} was recorded with --demo_seed={recorded_with.read_text()}, not {args.demo_seed}: "
+                "use another --work_dir for other demonstrations"
+            )
         if not (demos / "meta" / "info.json").is_file():
             print(f"[run ] record {task}", flush=True)
             run(
@@ -143,10 +160,11 @@ def main() -> None:
                     "ag2manip-record", f"--task={task}", f"--episodes={args.episodes}",
                     f"--output_dir={demos}", "--cameras=front", f"--image_height={px}", f"--image_width={px}",
                     "--suboptimal=all",
-                    f"--suboptimal_fraction={args.suboptimal_fraction}", f"--seed={args.seed}",
+                    f"--suboptimal_fraction={args.suboptimal_fraction}", f"--seed={args.demo_seed}",
                 ],
                 logs / f"record_{task}.log",
             )  # fmt: skip
+            recorded_with.write_text(str(args.demo_seed))
         if not (work / "agnostic" / task / "meta" / "info.json").is_file():
             print(f"[run ] mask {task}", flush=True)
             run(
@@ -182,8 +200,8 @@ def main() -> None:
                     *policy_flags(variant, task, work, encoders, args), *args.extra_flags.split(),
                     "--policy.push_to_hub=false",
                     "--policy.device=cpu", f"--steps={args.steps}", f"--batch_size={batch_size}",
-                    f"--save_freq={args.steps}", "--log_freq=100", "--num_workers=2", f"--seed={args.seed}",
-                    "--wandb.enable=false", f"--output_dir={out / 'train'}",
+                    f"--save_freq={args.steps}", "--log_freq=100", "--num_workers=2",
+                    f"--seed={args.train_seed}", "--wandb.enable=false", f"--output_dir={out / 'train'}",
                 ],
                 logs / f"train_{task}_{variant}{args.tag}.log",
             )  # fmt: skip
@@ -212,6 +230,11 @@ def main() -> None:
                 "train_s": round(train_s, 1),
                 "steps": args.steps,
                 "batch_size": batch_size,
+                "demo_seed": args.demo_seed,
+                "train_seed": args.train_seed,
+                "effective_sample_size": logged_effective_sample_size(
+                    logs / f"train_{task}_{variant}{args.tag}.log"
+                ),
                 "eval_s": round(eval_s, 1),
             }
             print(f"       {name}: {info['pc_success']:.0f} % success ({train_s:.0f} s train)", flush=True)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -55,6 +56,10 @@ def main() -> None:
     parser.add_argument("--objectives", default="tcn,r3m,vip")
     parser.add_argument(
         "--train_objectives", help="train (or continue to --steps) only these; default: all of --objectives"
+    )
+    parser.add_argument("--results", type=Path, default=Path(__file__).with_name("results_table2.json"))
+    parser.add_argument(
+        "--figures", type=Path, default=Path(__file__).parent.parent / "docs", help="progress and TCN curves"
     )
     args = parser.parse_args()
     work = args.work_dir
@@ -155,7 +160,11 @@ def main() -> None:
         },
         "timings_s": timings,
     }
-    (work / "table2.json").write_text(json.dumps(report, indent=2))
+    args.results.write_text(json.dumps(report, indent=2))
+    args.figures.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(work / "progress_fr3_agnostic" / "curves.png", args.figures / "progress_curves.png")
+    if (work / "encoders" / "tcn" / "training.png").is_file():
+        shutil.copyfile(work / "encoders" / "tcn" / "training.png", args.figures / "pretrain_tcn.png")
     print(json.dumps(report["pretraining"], indent=2))
 
 

@@ -80,8 +80,9 @@ def fr3_spec(mesh_detail: float = DEFAULT_MESH_DETAIL) -> mujoco.MjSpec:
     """The FR3 with hand as an MjSpec, with a ``tcp`` site between the fingertips and no keyframes.
 
     ``mesh_detail`` is the fraction of triangles kept in the visual-only meshes (1.0 = the original 240k).
-    Software rendering time grows with triangles: 0.15 renders about 4x faster and looks the same at
-    128 px. Collision meshes are never touched, so the physics does not depend on it.
+    Software rendering time grows with triangles: 0.15 renders 2.3x faster (BENCHMARKS.md, "Rendering
+    settings") and looks the same at 128 px. Collision meshes are never touched, so the physics does not
+    depend on it.
     """
     if not 0.0 < mesh_detail <= 1.0:
         raise ValueError(f"mesh_detail={mesh_detail}: expected a fraction in (0, 1]")
