@@ -69,8 +69,8 @@ class ProxySettings:
         carry_damping: viscous damping (N s/m) on the sphere while it holds a free object, whose weight it
             also carries (gravity compensation), as a hand would. With both, a force moves a held bag at
             about F / c (at most 0.4 m/s, like the exploration phase's 3 cm per step) in any direction; with
-            neither, PPO learned to never touch the bag (measured with the oracle reward: 0 % vs 100 %
-            after 20k steps). Doors and drawers hang on their joints and get neither.
+            neither, PPO (even with the oracle reward) learned never to touch the bag (seen while this env
+            was built; no benchmark keeps that run). Doors and drawers hang on their joints and get neither.
         kp: PD stiffness of the slide servos (N/m); damping is critical for ``mass``.
         control_hz: control rate; physics runs at the scene's timestep in between.
         episode_steps: control steps per episode (the paper uses 75).
