@@ -190,9 +190,14 @@ def encoder_directory(path_or_repo_id: str | Path) -> Path:
         return directory
     if _looks_local(str(path_or_repo_id)):
         kind = "is a file, not a directory" if directory.exists() else "does not exist"
+        hub = (
+            " (a Hub id whose namespace is also a folder here: run from another folder)"
+            if (str(path_or_repo_id).count("/") == 1 and not directory.exists())
+            else ""
+        )
         raise FileNotFoundError(
             f"encoder {path_or_repo_id}: the local path {directory} {kind} (expected a directory with "
-            f"{CONFIG_NAME} and {WEIGHTS_NAME})"
+            f"{CONFIG_NAME} and {WEIGHTS_NAME}){hub}"
         )
     return _download(str(path_or_repo_id))
 
