@@ -188,18 +188,18 @@ def encoder_directory(path_or_repo_id: str | Path) -> Path:
     directory = Path(path_or_repo_id).expanduser()
     if directory.is_dir():
         return directory
-    if _looks_local(str(path_or_repo_id)):
+    text = str(path_or_repo_id)
+    if _looks_local(text):
         kind = "is a file, not a directory" if directory.exists() else "does not exist"
+        repo_like = text.count("/") == 1 and not text.startswith(("/", ".", "~")) and not directory.exists()
         hub = (
-            " (a Hub id whose namespace is also a folder here: run from another folder)"
-            if (str(path_or_repo_id).count("/") == 1 and not directory.exists())
-            else ""
+            " (a Hub id whose namespace is also a folder here: run from another folder)" if repo_like else ""
         )
         raise FileNotFoundError(
             f"encoder {path_or_repo_id}: the local path {directory} {kind} (expected a directory with "
             f"{CONFIG_NAME} and {WEIGHTS_NAME}){hub}"
         )
-    return _download(str(path_or_repo_id))
+    return _download(text)
 
 
 def _looks_local(text: str) -> bool:
