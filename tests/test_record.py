@@ -11,7 +11,6 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from PIL import Image
 
 from lerobot_ag2manip.datasets.recorder import load_agent_masks, record
-from lerobot_ag2manip.scripts.record import RecordConfig, run
 
 
 @pytest.fixture(scope="module")
@@ -78,44 +77,25 @@ def test_failed_recording_leaves_nothing_behind(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_record_all_tasks_prints_success_table(tmp_path, capsys):
-    cfg = RecordConfig(
-        task="all",
-        episodes=1,
-        output_dir=tmp_path,
-        cameras="front",
-        image_height=48,
-        image_width=48,
-        masks=False,
-    )
-    summaries = run(cfg)
-    assert [s["task"] for s in summaries] == ["CloseCabinet", "MoveBasket", "PickBag", "PushDrawer"]
-    assert all(s["successes"] == 1 for s in summaries)
-    out = capsys.readouterr().out
-    assert "| PushDrawer | 1 | 1 | 100 % |" in out
-    assert json.loads((tmp_path / "summary.json").read_text())["tasks"][0]["task"] == "CloseCabinet"
-
-
-def test_cli_records_with_no_display_settings(tmp_path):
+def test_cli_records_every_task_with_no_display_settings(tmp_path):
+    """``--task=all`` through the console script, with no MUJOCO_GL / DISPLAY set (it picks offscreen GL)."""
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
     proc = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "lerobot_ag2manip.scripts.record",
-            "--task=PushDrawer",
-            "--episodes=1",
-            "--cameras=front",
-            "--image_height=32",
-            "--image_width=32",
-            f"--output_dir={tmp_path}/rec",
+            sys.executable, "-m", "lerobot_ag2manip.scripts.record", "--task=all", "--episodes=1",
+            "--cameras=front", "--image_height=32", "--image_width=32", "--masks=false",
+            f"--output_dir={tmp_path}",
         ],
         capture_output=True,
         text=True,
         env=env,
-    )
+    )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "| PushDrawer | 1 | 1 | 100 % |" in proc.stdout
+    for task in ("CloseCabinet", "MoveBasket", "PickBag", "PushDrawer"):
+        assert f"| {task} | 1 | 1 | 100 % |" in proc.stdout
+    tasks = json.loads((tmp_path / "summary.json").read_text())["tasks"]
+    assert [t["task"] for t in tasks] == ["CloseCabinet", "MoveBasket", "PickBag", "PushDrawer"]
+    assert all(t["successes"] == 1 for t in tasks)
 
 
 def test_cli_reports_a_bad_task_in_one_line(tmp_path):

@@ -17,7 +17,6 @@ from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.ik import Pose
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
 from lerobot_ag2manip.retarget.planner import Retargeter, RetargetSettings
-from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.expert import MAX_JOINT_SPEED
 from lerobot_ag2manip.sim.scene import fr3_arm_limits
@@ -235,9 +234,10 @@ def proxy_run(tmp_path_factory, cache):
 
 
 @pytest.mark.slow
-def test_trained_proxy_rollouts_to_a_dataset_that_resumes_and_replays(proxy_run, tmp_path):
-    """Rollouts of a trained policy, resumed attempt by attempt; lerobot-replay on franky-sim takes the
-    dataset as it is."""
+def test_trained_proxy_rollouts_to_a_dataset_that_resumes(proxy_run, tmp_path):
+    """Rollouts of a trained policy, resumed attempt by attempt. (The dataset is written by the recorder
+    ag2manip-record uses, test_trajectory_file_becomes_a_recording_like_ag2manip_record; lerobot-replay of
+    such a recording on franky-sim: tests/test_franka_fr3.py; lerobot-train on it: tests/test_learn.py.)"""
     out = tmp_path / "fr3"
     common = ["ag2manip-retarget", f"--input={proxy_run}", f"--output_dir={out}", "--cameras=front"]
     common += ["--image_height=48", "--image_width=64", "--video=false", "--keep_failures=true"]
@@ -252,21 +252,3 @@ def test_trained_proxy_rollouts_to_a_dataset_that_resumes_and_replays(proxy_run,
     assert summary["proxy_successes"] >= 1 and summary["episodes"] == summary["proxy_successes"]
     loss = 100 * (summary["proxy_successes"] - summary["retargeted_successes"]) / 3
     assert summary["loss_points"] == pytest.approx(loss, abs=0.01)
-    repo = "local/ag2manip_PushDrawer_retargeted"  # lerobot-train on such a dataset: tests/test_learn.py
-    server = FrankySimServer(f"127.0.0.{150 + os.getpid() % 50}")
-    server.start()
-    try:
-        proc = run_cli(
-            [
-                "lerobot-replay",
-                "--robot.type=franka_fr3",
-                f"--robot.ip={server.ip}",
-                f"--dataset.repo_id={repo}",
-                f"--dataset.root={out}",
-                "--dataset.episode=0",
-            ],
-            tmp_path,
-        )
-    finally:
-        server.stop()
-    assert "connected to" in proc.stderr
