@@ -30,16 +30,6 @@ TINY_ACT = [
 ]
 
 
-def tiny_awr(encoder_dir: Path, cache_dir: Path) -> list[str]:
-    """Flags of a small ag2manip_awr on a saved encoder."""
-    return [
-        "--policy.type=ag2manip_awr",
-        f"--policy.encoder_path={encoder_dir}",
-        f"--policy.progress_cache_dir={cache_dir}",
-        "--policy.hidden_dim=64",
-    ]
-
-
 def train_tiny(
     dataset_root: Path, repo_id: str, output_dir: Path, cwd: Path, policy_flags: list[str] = TINY_ACT
 ) -> tuple[Path, subprocess.CompletedProcess]:

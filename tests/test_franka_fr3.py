@@ -10,13 +10,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from cli import run_cli, tiny_awr, train_tiny
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from cli import run_cli
+from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+from lerobot.policies.factory import make_policy, make_pre_post_processors
 
 from lerobot_ag2manip.cameras.video_file import VideoFileCamera, VideoFileCameraConfig
 from lerobot_ag2manip.datasets.recorder import dataset_features, record
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
+from lerobot_ag2manip.policies.ag2manip_awr import Ag2ManipAWRConfig
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config, FrankaFR3Error
 from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
@@ -260,13 +262,19 @@ def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_re
 
 
 @pytest.mark.slow
-def test_lerobot_rollout_runs_a_trained_policy(server_ip, sim_recording, tmp_path):
-    """ag2manip_awr, the policy the package trains (the robot side is the same for any LeRobot policy)."""
+def test_lerobot_rollout_runs_a_policy_checkpoint(server_ip, sim_recording, tmp_path):
+    """An ag2manip_awr checkpoint as lerobot-train writes it (weights, config, processors with the dataset's
+    statistics; lerobot-train itself: tests/test_lerobot_integration.py, tests/test_learn.py). The robot
+    side is the same for any LeRobot policy."""
     random_encoder(EncoderConfig(embedding_dim=32, image_size=48)).save_pretrained(tmp_path / "encoder")
-    flags = tiny_awr(tmp_path / "encoder", tmp_path / "cache")
-    checkpoint, _ = train_tiny(
-        sim_recording, "local/ag2manip_PushDrawer", tmp_path / "train", tmp_path, flags
+    meta = LeRobotDatasetMetadata("local/ag2manip_PushDrawer", root=sim_recording)
+    config = Ag2ManipAWRConfig(
+        encoder_path=str(tmp_path / "encoder"), hidden_dim=64, weighting="uniform", device="cpu"
     )
+    checkpoint = tmp_path / "pretrained_model"
+    make_policy(config, ds_meta=meta).save_pretrained(checkpoint)
+    for processor in make_pre_post_processors(config, dataset_stats=meta.stats):
+        processor.save_pretrained(checkpoint)
     video = tmp_path / "front.mp4"
     _write_video(video, 40)
     run_cli(

@@ -239,9 +239,10 @@ def test_trained_proxy_rollouts_to_a_dataset_that_resumes(proxy_run, tmp_path):
     ag2manip-record uses, test_trajectory_file_becomes_a_recording_like_ag2manip_record; lerobot-replay of
     such a recording on franky-sim: tests/test_franka_fr3.py; lerobot-train on it: tests/test_learn.py.)"""
     out = tmp_path / "fr3"
+    settings = dict(cameras="front", image_height=48, image_width=64, video=False, keep_failures=True)
+    retarget(RetargetConfig(input=proxy_run, output_dir=out, episodes=2, **settings))  # then the CLI resumes
     common = ["ag2manip-retarget", f"--input={proxy_run}", f"--output_dir={out}", "--cameras=front"]
     common += ["--image_height=48", "--image_width=64", "--video=false", "--keep_failures=true"]
-    run_cli([*common, "--episodes=2"], tmp_path)
     first = json.loads((out / "summary.json").read_text())
     assert first["attempts_total"] == 2
     proc = run_cli([*common, "--episodes=3", "--resume=true"], tmp_path)
