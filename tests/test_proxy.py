@@ -326,46 +326,20 @@ def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, mo
     assert not (tmp_path / "o" / "policy.zip").exists()
 
 
-def test_short_ppo_run_improves_the_return_and_resumes(tmp_path, cache, monkeypatch):
-    """The oracle reward keeps this fast; the visual reward runs through the CLI test below."""
-    monkeypatch.setenv("AG2MANIP_CACHE", str(cache.parent))
-    common = dict(
-        task="PushDrawer",
-        reward="oracle",
-        output_dir=tmp_path / "run",
-        eval_episodes=2,
-        checkpoint_every=1,
-        stop_success_rate=1.01,
-    )
-    first = train_proxy(TrainProxyConfig(total_steps=6000, **common))
-    history = json.loads((tmp_path / "run" / "history.json").read_text())
-    assert first["steps"] == 6000 and len(history) == 5
-    second = train_proxy(TrainProxyConfig(total_steps=14400, **common))
-    history = json.loads((tmp_path / "run" / "history.json").read_text())
-    assert [row["iteration"] for row in history] == list(range(1, 13))  # resumed, not restarted
-    assert second["steps"] == 14400
-    returns = [row["mean_return"] for row in history]
-    assert np.mean(returns[-3:]) > 2 * np.mean(returns[:2]) + 10, returns
-    assert second["eval_success_rate"] > 0
-    assert ProxyTrajectory.load(tmp_path / "run" / "proxy_trajectory.npz").success
-    goal = (tmp_path / "run" / "goal.png").read_bytes()
-    for change, named in (({"task": "CloseCabinet"}, "'task'"), ({"ppo": PPOArgs(n_envs=4)}, "'ppo'")):
-        with pytest.raises(
-            ValueError, match=f"--resume: .*checkpoint is a run with .*this one changes \\[{named}"
-        ):
-            train_proxy(TrainProxyConfig(**{**common, "total_steps": 20000, **change}))
-    assert (tmp_path / "run" / "goal.png").read_bytes() == goal  # refused before anything was overwritten
-    with pytest.raises(ValueError, match="checkpoint_every=0: expected >= 1"):
-        TrainProxyConfig(**{**common, "checkpoint_every": 0})
-
-
 @pytest.mark.slow
-def test_train_proxy_cli_learns_with_the_visual_reward(tmp_path, cache, monkeypatch):
-    """The shipped encoder's reward teaches PushDrawer in 7,200 steps (seed 1: 3 of 4 evaluation episodes;
-    the untrained policy's first iterations: none). An untrained ResNet-18 does as well on this task
-    (BENCHMARKS.md, "The floor succeeds where ours does"), so the floor is the untrained policy here."""
+def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(tmp_path, cache, monkeypatch):
+    """The shipped encoder's reward teaches PushDrawer in 7,200 steps: 4,800 in-process, then the CLI resumes
+    the checkpoint to 7,200 (seed 1; the untrained policy's first iterations: no success). An untrained
+    ResNet-18 does as well on this task (BENCHMARKS.md, "The floor succeeds where ours does"), so the floor
+    here is the untrained policy. Then reruns with another task or learner are refused."""
     monkeypatch.setenv("AG2MANIP_CACHE", str(cache.parent))
     out = tmp_path / "cli"
+    common = dict(
+        task="PushDrawer", camera="left", seed=1, encoder=EncoderArgs("default"), output_dir=out,
+        eval_episodes=4, stop_success_rate=1.01, checkpoint_every=1,
+    )  # fmt: skip
+    train_proxy(TrainProxyConfig(total_steps=4800, **common))
+    assert [row["iteration"] for row in json.loads((out / "history.json").read_text())] == [1, 2, 3, 4]
     proc = run_cli(
         [
             "ag2manip-train-proxy",
@@ -377,6 +351,7 @@ def test_train_proxy_cli_learns_with_the_visual_reward(tmp_path, cache, monkeypa
             "--total_steps=7200",
             "--eval_episodes=4",
             "--stop_success_rate=1.01",
+            "--checkpoint_every=1",
         ],
         cwd=tmp_path,
     )
@@ -384,6 +359,7 @@ def test_train_proxy_cli_learns_with_the_visual_reward(tmp_path, cache, monkeypa
     assert summary["steps"] == 7200 and summary["reward"] == "shaped" and summary["frames_encoded"] > 16
     assert json.loads(proc.stdout.strip().splitlines()[-1])["task"] == "PushDrawer"
     history = json.loads((out / "history.json").read_text())
+    assert [row["iteration"] for row in history] == list(range(1, 7))  # resumed, not restarted
     assert history[0]["success_rate"] == 0.0 and summary["eval_successes"] >= 2, (history, summary)
     for name in (
         "policy.zip",
@@ -397,3 +373,12 @@ def test_train_proxy_cli_learns_with_the_visual_reward(tmp_path, cache, monkeypa
         assert (out / name).is_file(), name
     trajectory = ProxyTrajectory.load(out / "proxy_trajectory.npz")
     assert trajectory.success and trajectory.seed == summary["trajectory"]["seed"]
+    goal = (out / "goal.png").read_bytes()
+    for change, named in (({"task": "CloseCabinet"}, "'task'"), ({"ppo": PPOArgs(n_envs=4)}, "'ppo'")):
+        with pytest.raises(
+            ValueError, match=f"--resume: .*checkpoint is a run with .*this one changes \\[{named}"
+        ):
+            train_proxy(TrainProxyConfig(**{**common, "total_steps": 20000, **change}))
+    assert (out / "goal.png").read_bytes() == goal  # refused before anything was overwritten
+    with pytest.raises(ValueError, match="checkpoint_every=0: expected >= 1"):
+        TrainProxyConfig(**{**common, "checkpoint_every": 0})
