@@ -159,9 +159,10 @@ def _load(cfg: TrainProxyConfig) -> AgentAgnosticEncoder | None:
 class _Progress(BaseCallback):
     """Per-iteration metrics, the progress bar, checkpoints and the stopping rules."""
 
-    def __init__(self, cfg: TrainProxyConfig, out: Path, started: float, history: list[dict]):
+    def __init__(self, cfg: TrainProxyConfig, out: Path, started: float, history: list[dict], identity: dict):
         super().__init__()
         self.cfg, self.out, self.started, self.history = cfg, out, started, history
+        self.identity = identity
         self.bar = tqdm(total=cfg.total_steps, desc=f"PPO {cfg.task}/{cfg.camera}", unit="step")
         self.episodes: list[dict] = []
 
@@ -191,7 +192,7 @@ class _Progress(BaseCallback):
         self.bar.update(steps - self.bar.n)
         self.bar.set_postfix(ret=f"{row['mean_return']:.1f}", success=f"{row['success_rate']:.2f}")
         if row["iteration"] % self.cfg.checkpoint_every == 0:
-            save_checkpoint(self.model, self.out, self.history, self.cfg.run_identity())
+            save_checkpoint(self.model, self.out, self.history, self.identity)
 
     def should_stop(self) -> bool:
         row = self.history[-1] if self.history else None
@@ -250,8 +251,9 @@ def make_envs(cfg: TrainProxyConfig, image_size: int, grasps) -> DummyVecEnv:
 def train_proxy(cfg: TrainProxyConfig) -> dict:
     """Train, evaluate and write every output; returns the summary."""
     out = Path(cfg.output_dir)
+    identity = cfg.run_identity()  # hashes the goal image once per run
     if cfg.resume and (out / CHECKPOINT / "policy.zip").is_file():
-        check_resumable(out / CHECKPOINT, cfg.run_identity())  # before anything here is overwritten
+        check_resumable(out / CHECKPOINT, identity)  # before anything here is overwritten
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     encoder = _load(cfg)
@@ -301,12 +303,12 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
             device="cpu",
             verbose=0,
         )
-    callback = _Progress(cfg, out, time.perf_counter(), history)
+    callback = _Progress(cfg, out, time.perf_counter(), history, identity)
     reward_env = venv.venv.venv  # VecNormalize -> VecMonitor -> VisualRewardVecEnv
     while model.num_timesteps < cfg.total_steps and not callback.should_stop():
         model.learn(rollout, callback=callback, reset_num_timesteps=False, progress_bar=False)
     callback.bar.close()
-    save_checkpoint(model, out, history, cfg.run_identity())
+    save_checkpoint(model, out, history, identity)
     train_wall = history[-1]["wall_s"] if history else 0.0
     model.save(out / "policy.zip")
     venv.save(str(out / "vecnormalize.pkl"))
@@ -377,7 +379,7 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
             successes.append(trajectory.success)
             grasp_taken.append(int(trajectory.grasp[-1]))
             if trajectory.success and (best is None or returns[-1] > best[0]):
-                best = (returns[-1], trajectory, frames)
+                best = (returns[-1], trajectory, frames, k)
     finally:
         viewer.close()
         env.close()
@@ -389,7 +391,7 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
             "file": "proxy_trajectory.npz",
             "seed": best[1].seed,
             "return": round(best[0], 3),
-            "episode": "the evaluation episode of highest return among the successful ones",
+            "eval_episode": best[3],  # the successful evaluation episode of highest return
             "success_step": best[1].success_step,
         }
     return {
