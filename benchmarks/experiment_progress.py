@@ -7,7 +7,12 @@ Franka videos (an embodiment none of them saw).
    (on the raw hand videos, like the paper's VIP);
 4. record FR3 expert episodes of all four tasks and measure progress consistency from all three cameras
    with ``ag2manip-progress`` (plus a randomly initialised network as the floor), on the raw FR3 videos and
-   on their agent-agnostic copy (how ours is used: the reward never sees the agent).
+   on their agent-agnostic copy (how ours is used: the reward never sees the agent); and on two more sets:
+   human-hand episodes of held-out seeds (agent-agnostic) and scripted proxy rollouts rendered as the reward
+   sees them (the sphere hidden). Every evaluation recording holds the object state, so each cell has its
+   oracle ceiling, the moving-part rho and the Pearson correlation with ground-truth object progress;
+5. ``--levers``: pre-training recipes, one change at a time, each at ``--lever_seeds`` seeds for
+   ``--lever_steps`` steps, measured on the FR3 sets (mean +- std over seeds of the overall cells).
 
 Every stage skips work whose output exists, so an interrupted run continues.
 
@@ -23,15 +28,39 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic  # noqa: E402
-from lerobot_ag2manip.datasets.recorder import record  # noqa: E402
+from lerobot_ag2manip.datasets.recorder import (  # noqa: E402
+    dataset_features,
+    finalize_recording,
+    open_recording,
+    record,
+)
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig  # noqa: E402
+from lerobot_ag2manip.encoder.progress import GROUND_TRUTH_METRICS  # noqa: E402
 from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain  # noqa: E402
+from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place  # noqa: E402
 from lerobot_ag2manip.scripts.progress import ProgressConfig  # noqa: E402
 from lerobot_ag2manip.scripts.progress import run as run_progress  # noqa: E402
-from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
+from lerobot_ag2manip.sim.tasks import get_task, task_names  # noqa: E402
+
+NAMES = {
+    "tcn": "Ag2Manip (ours: agent-agnostic TCN)",
+    "r3m": "R3M-style (TCN on agent-visible)",
+    "vip": "VIP",
+}
+# One change to the shipped recipe (TCN on the agent-agnostic hand data, lambda2 = 1e-5, 3 negatives) each.
+LEVERS = {
+    "recipe": {},
+    "scene-change sampling": {"sample_from": "scene_change"},
+    "lambda2=1.0": {"lambda2": 1.0},
+    "negatives=0": {"negatives": 0},
+    "2x hand data": {"more_data": True},
+}
+EVAL_SETS = ("fr3", "fr3_agnostic", "hand_heldout_agnostic", "proxy")
 
 
 def stage(name: str, done: bool, fn) -> float:
@@ -44,11 +73,146 @@ def stage(name: str, done: bool, fn) -> float:
     return time.perf_counter() - start
 
 
+def has_object_state(root: Path) -> bool:
+    info = root / "meta" / "info.json"
+    return info.is_file() and "observation.environment_state" in json.loads(info.read_text())["features"]
+
+
+def record_proxy_rollouts(
+    task: str, episodes: int, out: Path, cameras: list[str], px: int, seed: int
+) -> None:
+    """Scripted proxy episodes as one LeRobotDataset per camera (``out/<camera>``): the reward camera's
+    images with the sphere hidden, the sphere's position as the state, the object state."""
+    from lerobot_ag2manip.proxy.env import ProxyEnv
+    from lerobot_ag2manip.proxy.scripted import ScriptedProxy
+
+    quiet_dataset_writes()
+    description = get_task(task).description
+    for cam in cameras:
+        env = ProxyEnv(task, camera=cam, image_size=px)
+        work = out.parent / f".{out.name}-{cam}.partial"
+        names = env.objects.names()
+        features = dataset_features([cam], px, px, ("x", "y", "z"), ("vx", "vy", "vz"), names)
+        dataset = open_recording(
+            work, f"local/proxy_{task}_{cam}", env.settings.control_hz, features, "proxy"
+        )
+        policy = ScriptedProxy()
+        for ep in range(episodes):
+            env.reset(seed=seed + ep)
+            for _ in range(env.settings.episode_steps):
+                action = policy.act(env).astype(np.float32)
+                dataset.add_frame(
+                    {
+                        f"observation.images.{cam}": env.reward_image(),
+                        "observation.state": env.sphere_position().astype(np.float32),
+                        "observation.environment_state": env.objects.environment_state(env.data),
+                        "action": action,
+                        "task": description,
+                    }
+                )
+                _, _, _, truncated, _ = env.step(action)
+                if truncated:
+                    break
+            dataset.save_episode()
+        finalize_recording(dataset, work)
+        env.close()
+        swap_into_place(work, out / cam)
+
+
+def record_and_mask(
+    work: Path, name: str, task: str, episodes: int, seed: int, embodiment: str, px: int, evaluation: bool
+):
+    """``work/<name>/<task>`` recorded from all cameras, its agent-agnostic copy in ``<name>_agnostic``. An
+    ``evaluation`` set recorded before the object state was is recorded again."""
+    raw, agnostic = work / name / task, work / f"{name}_agnostic" / task
+
+    def done(root: Path) -> bool:
+        return (root / "summary.json").is_file() and (has_object_state(root) or not evaluation)
+
+    def mask() -> None:
+        if agnostic.exists() and (agnostic / "summary.json").is_file():
+            shutil.rmtree(agnostic)  # a finished copy of an older recording
+        make_agent_agnostic(
+            raw, agnostic, repo_id=json.loads((raw / "summary.json").read_text())["repo_id"], resume=True
+        )
+
+    timings = {
+        f"record {name} {task}": stage(
+            f"record {name} {task}",
+            done(raw),
+            lambda: record(
+                task,
+                episodes,
+                raw,
+                cameras="front,left,right",
+                image_height=px,
+                image_width=px,
+                embodiment=embodiment,
+                seed=seed,
+                overwrite=True,
+            ),
+        )
+    }
+    timings[f"mask {name} {task}"] = stage(f"mask {name} {task}", done(agnostic), mask)
+    return timings
+
+
+def train_encoder(out: Path, datasets: str, objective: str, encoder, steps: int, batch_size: int, **kw):
+    """Pre-train (or continue to ``steps``) unless ``out`` already holds an encoder trained that far."""
+    summary_file = out / "summary.json"
+    if summary_file.is_file() and json.loads(summary_file.read_text())["steps"] >= steps:
+        return json.loads(summary_file.read_text()), 0.0
+    start = time.perf_counter()
+    has_checkpoint = (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir())
+    summary = pretrain(
+        PretrainConfig(
+            datasets=datasets,
+            output_dir=out,
+            objective=objective,
+            encoder=encoder,
+            steps=steps,
+            batch_size=batch_size,
+            checkpoint_every=250,
+            augment=True,
+            resume=has_checkpoint,
+            **kw,
+        )
+    )
+    return summary, time.perf_counter() - start
+
+
+def evaluate(work: Path, encoders: str, sets: tuple[str, ...], tag: str) -> dict:
+    """``ag2manip-progress`` on each evaluation set (all tasks), cached in ``work/progress_<tag>_<set>``."""
+    tasks = task_names()
+    results = {}
+    for variant in sets:
+        out = work / f"progress_{tag}_{variant}"
+        if (out / "progress.json").is_file():
+            results[variant] = json.loads((out / "progress.json").read_text())["summary"]
+            continue
+        if variant == "proxy":
+            roots = [work / "proxy" / t / cam for t in tasks for cam in ("front", "left", "right")]
+        else:
+            roots = [work / variant / t for t in tasks]
+        results[variant] = run_progress(
+            ProgressConfig(
+                datasets=",".join(map(str, roots)), encoders=encoders, camera="all", output_dir=out
+            )
+        )["summary"]
+    return results
+
+
+def overall(summary: list[dict], encoder: str) -> dict:
+    row = next(r for r in summary if r["encoder"] == encoder and r["task"] == "overall")
+    return {"rho": row["mean"], **{m: row[f"{m}_mean"] for m in GROUND_TRUTH_METRICS}}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--work_dir", type=Path, default=Path("outputs/table2"))
     parser.add_argument("--hand_episodes", type=int, default=8)
     parser.add_argument("--fr3_episodes", type=int, default=5)
+    parser.add_argument("--heldout_episodes", type=int, default=3, help="hand and proxy evaluation episodes")
     parser.add_argument("--px", type=int, default=96, help="recorded image size")
     parser.add_argument("--image_size", type=int, default=64, help="encoder input size")
     parser.add_argument("--steps", type=int, default=1500)
@@ -57,6 +221,9 @@ def main() -> None:
     parser.add_argument(
         "--train_objectives", help="train (or continue to --steps) only these; default: all of --objectives"
     )
+    parser.add_argument("--levers", default="", help=f"comma-separated, of {list(LEVERS)}; '' for none")
+    parser.add_argument("--lever_seeds", default="0,1,2")
+    parser.add_argument("--lever_steps", type=int, default=500)
     parser.add_argument("--results", type=Path, default=Path(__file__).with_name("results_table2.json"))
     parser.add_argument(
         "--figures", type=Path, default=Path(__file__).parent.parent / "docs", help="progress and TCN curves"
@@ -64,39 +231,31 @@ def main() -> None:
     args = parser.parse_args()
     work = args.work_dir
     tasks = task_names()
-    cams = "front,left,right"
     timings = {}
 
-    # (embodiment, episodes, seed): each recorded into <embodiment>/, then masked into <embodiment>_agnostic/
-    recordings = (("hand", args.hand_episodes, 1000), ("fr3", args.fr3_episodes, 5000))
+    levers = [lever for lever in args.levers.split(",") if lever]
+    unknown = set(levers) - set(LEVERS)
+    if unknown:
+        raise ValueError(f"--levers: unknown {sorted(unknown)}: expected some of {list(LEVERS)}")
     for task in tasks:
-        for embodiment, episodes, seed in recordings:
-            raw, agnostic = work / embodiment / task, work / f"{embodiment}_agnostic" / task
-            timings[f"record {embodiment} {task}"] = stage(
-                f"record {embodiment} {task}",
-                (raw / "summary.json").is_file(),
-                lambda raw=raw, task=task, embodiment=embodiment, episodes=episodes, seed=seed: record(
-                    task,
-                    episodes,
-                    raw,
-                    cameras=cams,
-                    image_height=args.px,
-                    image_width=args.px,
-                    embodiment=embodiment,
-                    seed=seed,
-                    overwrite=True,
-                ),
+        # Seeds: pre-training hand 1000+, FR3 evaluation 5000+, held-out hand 9000+, more hand data 2000+.
+        timings.update(record_and_mask(work, "hand", task, args.hand_episodes, 1000, "hand", args.px, False))
+        timings.update(record_and_mask(work, "fr3", task, args.fr3_episodes, 5000, "fr3", args.px, True))
+        timings.update(
+            record_and_mask(work, "hand_heldout", task, args.heldout_episodes, 9000, "hand", args.px, True)
+        )
+        if any(LEVERS[lever].get("more_data") for lever in levers):
+            timings.update(
+                record_and_mask(work, "hand_more", task, args.hand_episodes, 2000, "hand", args.px, False)
             )
-            timings[f"mask {embodiment} {task}"] = stage(
-                f"mask {embodiment} {task}",
-                (agnostic / "summary.json").is_file(),
-                lambda raw=raw, agnostic=agnostic: make_agent_agnostic(
-                    raw,
-                    agnostic,
-                    repo_id=json.loads((raw / "summary.json").read_text())["repo_id"],
-                    resume=True,
-                ),
-            )
+        out = work / "proxy" / task
+        timings[f"proxy rollouts {task}"] = stage(
+            f"proxy rollouts {task}",
+            all((out / cam / "meta" / "info.json").is_file() for cam in ("front", "left", "right")),
+            lambda out=out, task=task: record_proxy_rollouts(
+                task, args.heldout_episodes, out, ["front", "left", "right"], args.px, 9000
+            ),
+        )
 
     encoder = EncoderConfig(image_size=args.image_size)
     data = {
@@ -108,61 +267,53 @@ def main() -> None:
     to_train = (args.train_objectives or args.objectives).split(",")
     for objective in args.objectives.split(","):
         out = work / "encoders" / objective
-        trained = (out / "summary.json").is_file()
-        steps_done = json.loads((out / "summary.json").read_text())["steps"] if trained else 0
-
-        def train(objective=objective, out=out):
-            has_checkpoint = (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir())
-            summaries[objective] = pretrain(
-                PretrainConfig(
-                    datasets=data[objective],
-                    output_dir=out,
-                    objective=objective,
-                    encoder=encoder,
-                    steps=args.steps,
-                    batch_size=args.batch_size,
-                    checkpoint_every=250,
-                    augment=True,
-                    resume=has_checkpoint,
-                )
-            )
-
-        timings[f"pretrain {objective}"] = stage(
-            f"pretrain {objective}",
-            trained and (steps_done >= args.steps or objective not in to_train),
-            train,
+        steps = args.steps if objective in to_train else 1
+        summaries[objective], timings[f"pretrain {objective}"] = train_encoder(
+            out, data[objective], objective, encoder, steps, args.batch_size
         )
-        summaries[objective] = json.loads((out / "summary.json").read_text())
 
-    names = {
-        "tcn": "Ag2Manip (ours: agent-agnostic TCN)",
-        "r3m": "R3M-style (TCN on agent-visible)",
-        "vip": "VIP",
-    }
-    encoders = ",".join(f"{names[o]}={work / 'encoders' / o / 'encoder'}" for o in args.objectives.split(","))
-    results = {
-        variant: run_progress(
-            ProgressConfig(
-                datasets=",".join(str(work / variant / t) for t in tasks),
-                encoders=f"{encoders},random (untrained)=random:0",
-                camera="all",
-                output_dir=work / f"progress_{variant}",
+    encoders = ",".join(f"{NAMES[o]}={work / 'encoders' / o / 'encoder'}" for o in args.objectives.split(","))
+    results = evaluate(work, f"{encoders},random (untrained)=random:0", EVAL_SETS, "table2")
+
+    lever_results = {}
+    for lever in levers:
+        change = dict(LEVERS[lever])
+        datasets = data["tcn"]
+        if change.pop("more_data", False):
+            datasets += "," + ",".join(str(work / "hand_more_agnostic" / t) for t in tasks)
+        runs = []
+        for seed in map(int, args.lever_seeds.split(",")):
+            out = work / "levers" / lever.replace("=", "_").replace(" ", "_") / f"seed{seed}"
+            summary, timings[f"lever {lever} seed {seed}"] = train_encoder(
+                out, datasets, "tcn", encoder, args.lever_steps, args.batch_size, seed=seed, **change
             )
-        )
-        for variant in ("fr3", "fr3_agnostic")
-    }
+            name = f"{lever} seed {seed}"
+            scored = evaluate(out, f"{name}={out / 'encoder'}", ("fr3", "fr3_agnostic"), "lever")
+            runs.append(
+                {
+                    "seed": seed,
+                    "final_loss": summary["final_loss"],
+                    "wall_s": summary["wall_s"],
+                    **{variant: overall(scored[variant], name) for variant in scored},
+                }
+            )
+        lever_results[lever] = runs
+
     report = {
         "args": {k: str(v) for k, v in vars(args).items()},
-        "summary": {variant: r["summary"] for variant, r in results.items()},
+        "summary": results,
         "pretraining": {
             o: {k: s[k] for k in ("clips", "steps", "wall_s", "steps_per_s", "final_loss", "final_alignment")}
             for o, s in summaries.items()
         },
+        "levers": lever_results,
         "timings_s": timings,
     }
     args.results.write_text(json.dumps(report, indent=2))
     args.figures.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(work / "progress_fr3_agnostic" / "curves.png", args.figures / "progress_curves.png")
+    shutil.copyfile(
+        work / "progress_table2_fr3_agnostic" / "curves.png", args.figures / "progress_curves.png"
+    )
     if (work / "encoders" / "tcn" / "training.png").is_file():
         shutil.copyfile(work / "encoders" / "tcn" / "training.png", args.figures / "pretrain_tcn.png")
     print(json.dumps(report["pretraining"], indent=2))

@@ -76,8 +76,7 @@ def test_config_round_trips_through_config_json(demos, tmp_path):
         make_config(demos, weighting="best")
     with pytest.raises(ValueError, match="n_action_steps=9"):
         make_config(demos, n_action_steps=9)
-    with pytest.raises(ValueError, match="encoder_path is required"):
-        Ag2ManipAWRConfig(device="cpu")
+    assert Ag2ManipAWRConfig(device="cpu").encoder_path == "default"  # the shipped encoder, logged
 
 
 def test_forward_select_action_and_checkpoint_round_trip(demos, tmp_path):

@@ -12,10 +12,10 @@ from PIL import Image
 
 from lerobot_ag2manip.datasets.recorder import record
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
-from lerobot_ag2manip.encoder.data import load_clips
+from lerobot_ag2manip.encoder.data import Clip, FrameTupleSampler, load_clips, scene_change_start
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder, random_encoder
 from lerobot_ag2manip.encoder.objectives import tcn_loss, vip_loss, visual_reward
-from lerobot_ag2manip.encoder.progress import progress_correlation
+from lerobot_ag2manip.encoder.progress import ground_truth_metrics, object_progress, progress_correlation
 from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain
 
 SMALL = EncoderConfig(image_size=48, embedding_dim=32)
@@ -136,6 +136,31 @@ def test_spearman_is_one_on_a_monotone_sequence_and_near_zero_when_shuffled():
     assert abs(progress_correlation(shuffled, goal)) < 0.3
 
 
+def test_the_oracle_ceiling_of_a_static_then_monotone_clip_is_its_closed_form():
+    # A drawer at rest for n_s frames (the reach; 1e-6 m of physics jitter), then pushed monotonically to
+    # its goal, then the goal frame itself, which every rho leaves out.
+    n_s, n_m = 70, 30
+    rng = np.random.default_rng(0)
+    rest = 0.2 + rng.uniform(-1e-6, 1e-6, n_s)
+    push = np.linspace(0.2, 0.0, n_m + 2)[1:]  # ends at the goal state 0.0
+    states = np.concatenate([rest, push])[:, None]
+    progress = object_progress(states)
+    assert progress[0] == 0 and progress[-1] == 1
+    n = n_s + n_m  # frames before the goal frame
+    ceiling = math.sqrt(1 - (n_s**3 - n_s) / (n**3 - n))
+    perfect = -np.abs(states[:-1, 0])  # a similarity that is the object state itself
+    metrics = ground_truth_metrics(perfect, progress)
+    assert metrics["rho_oracle"] == pytest.approx(ceiling, abs=1e-12)
+    assert ceiling == pytest.approx(0.8106, abs=1e-4)  # the "about 0.81" for a 70 % reach
+    assert metrics["rho_moving"] == metrics["rho_moving_oracle"] == pytest.approx(1.0)
+    assert metrics["moving_frames"] == n_m
+    assert metrics["pearson"] == pytest.approx(1.0)
+    # An encoder that ranks the push backwards is found out on the moving part, which the oracle is not.
+    backwards = np.concatenate([perfect[:n_s], perfect[n_s:][::-1]])
+    assert ground_truth_metrics(backwards, progress)["rho_moving"] == pytest.approx(-1.0)
+    assert object_progress(np.zeros((5, 1))) is None  # the object never moved: nothing to judge
+
+
 def _cfg(root, out, **kw):
     base = dict(datasets=str(root), output_dir=out, encoder=SMALL, batch_size=6, log_every=1, torch_threads=2)
     return PretrainConfig(**{**base, **kw})
@@ -152,6 +177,20 @@ def test_pretraining_lowers_the_loss_and_aligns_above_chance(hand_recording, tmp
     assert np.mean([m["alignment"] for m in metrics[-20:]]) > 0.6
     assert summary["clips"] == 6 and (tmp_path / "r3m" / "training.png").is_file()
     assert AgentAgnosticEncoder.from_pretrained(tmp_path / "r3m" / "encoder").config == SMALL
+
+
+def test_scene_change_sampling_draws_only_after_the_scene_first_changes():
+    frames = np.zeros((50, 8, 8, 3), np.uint8)
+    frames[30:] = np.linspace(40, 200, 20, dtype=np.uint8)[:, None, None, None]  # the object moves at 30
+    frames[10, 0, 0] = 255  # one bright pixel of residue: 1/64 of the later change, below the threshold
+    assert scene_change_start(frames) == 30
+    clip = Clip("src", 0, "observation.images.front", "task", frames)
+    for objective in ("tcn", "vip"):
+        sampler = FrameTupleSampler([clip], objective, batch_size=64, sample_from="scene_change")
+        tuples, _ = sampler.sample()
+        assert tuples.float().mean(dim=(2, 3, 4)).min() >= 40  # no frame before 30 is ever drawn
+    with pytest.raises(ValueError, match="sample_from='late'"):
+        PretrainConfig(datasets="x", sample_from="late")
 
 
 @pytest.mark.parametrize("objective", ["tcn", "vip"])
@@ -243,7 +282,12 @@ def test_progress_cli_writes_the_table_and_curves(hand_recording, tmp_path):
     )
     overall = {r["encoder"]: r for r in result["summary"] if r["task"] == "overall"}
     assert set(overall) == {"small", "random"} and overall["small"]["clips"] == 3
-    assert "| small |" in (tmp_path / "progress" / "progress.md").read_text()
+    # The recording holds the bag's state: every clip has its ceiling, which is the encoder's own.
+    assert overall["small"]["ground_truth_clips"] == 3
+    assert overall["small"]["rho_oracle_mean"] == overall["random"]["rho_oracle_mean"]
+    assert 0.5 < overall["small"]["rho_oracle_mean"] < 0.95  # the reach ties; the lift is monotone
+    report = (tmp_path / "progress" / "progress.md").read_text()
+    assert "| small |" in report and "oracle ceiling" in report
     assert (tmp_path / "progress" / "curves.png").is_file()
     # rho against scipy on embeddings of frames LeRobotDataset decodes: time vs -||z_t - z_last||, t < last.
     from lerobot.datasets.lerobot_dataset import LeRobotDataset

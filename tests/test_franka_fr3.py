@@ -224,7 +224,17 @@ def test_video_file_camera_loops_at_its_rate(tmp_path):
 @pytest.fixture(scope="module")
 def sim_recording(tmp_path_factory):
     root = tmp_path_factory.mktemp("fr3") / "push_drawer"
-    record("PushDrawer", 1, root, cameras="front", image_height=48, image_width=64, progress=False)
+    # Data for the real arm: no simulator object state, which plain ACT would otherwise take as an input.
+    record(
+        "PushDrawer",
+        1,
+        root,
+        cameras="front",
+        image_height=48,
+        image_width=64,
+        progress=False,
+        environment_state=False,
+    )
     return root
 
 

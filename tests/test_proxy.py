@@ -305,8 +305,7 @@ def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, mo
     z = torch.ones(2, 8)
     with pytest.raises(ValueError, match="beta"):
         check_goal_differs(z, z[:1], "l2")
-    with pytest.raises(ValueError, match="needs --encoder.path"):
-        TrainProxyConfig(reward="shaped")
+    assert TrainProxyConfig(reward="shaped").encoder.path == "default"  # the shipped encoder, logged
     with pytest.raises(ValueError, match="does not load"):
         train_proxy(
             TrainProxyConfig(encoder=EncoderArgs(str(tmp_path / "nowhere")), output_dir=tmp_path / "o")

@@ -11,6 +11,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from PIL import Image
 
 from lerobot_ag2manip.datasets.recorder import load_agent_masks, record
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +41,24 @@ def test_recording_round_trips_through_lerobot_dataset(recording):
         for i in range(first["dataset_from_index"], first["dataset_to_index"])
     ]
     assert widths[0] > 0.07 and min(widths) < 0.03
+    # The object state round-trips: frame 0 is the env's state at that seed's reset, and the bag's centre
+    # of mass ends lifted by what the success predicate asks (0.10 m).
+    names = ds.meta.features["observation.environment_state"]["names"]
+    assert names == [
+        "bag_free.x",
+        "bag_free.y",
+        "bag_free.z",
+        "bag_free.qw",
+        "bag_free.qx",
+        "bag_free.qy",
+        "bag_free.qz",
+    ]
+    env = Ag2ManipEnv("PickBag", obs_type="agent_pos")
+    obs, _ = env.reset(seed=summary["episode_records"][0]["seed"])
+    env.close()
+    start, last = (ds[i]["observation.environment_state"].numpy() for i in (0, first["dataset_to_index"] - 1))
+    np.testing.assert_array_equal(start, obs["environment_state"])
+    assert last[2] - start[2] >= 0.10
 
 
 def test_agent_masks_match_frames_and_goal_images_exist(recording):

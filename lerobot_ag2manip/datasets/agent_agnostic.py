@@ -204,7 +204,8 @@ def make_agent_agnostic(
                 if ep == 0:
                     _write_preview(work / PREVIEWS_DIR, key, frames[key], grown[key], filled[key])
             for t, item in enumerate(items):
-                frame = {k: item[k].numpy() for k in copied}
+                # A (1,) feature reads back as a scalar: give it the shape the features declare.
+                frame = {k: item[k].numpy().reshape(features[k]["shape"]) for k in copied}
                 frame.update({k: filled[k][t] for k in keys})
                 frame["task"] = item["task"]
                 dataset.add_frame(frame)

@@ -3,7 +3,11 @@
 
 Layout of one recording (``output_dir``)::
 
-    meta/ data/ videos/             the LeRobotDataset (observation.images.<camera>, .state, action)
+    meta/ data/ videos/             the LeRobotDataset (observation.images.<camera>, .state, action, and
+                                    .environment_state: the objects' joints and poses, for measuring
+                                    progress against the ground truth; ``environment_state=False`` leaves
+                                    it out, for a dataset that trains plain ACT for the real arm, which
+                                    would otherwise take it as an input)
     agent_masks/episode_000000.npz  per camera: bit-packed (T, H, W) masks of every agent pixel
     agent_hidden/episode_000000.npz per camera: (T, H, W, 3) the same frames rendered without the agent
                                     (``agent_hidden=True`` only: inpainting ground truth)
@@ -27,6 +31,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from lerobot.utils.constants import OBS_ENV_STATE
 from PIL import Image
 from tqdm import tqdm
 
@@ -57,11 +62,19 @@ def dataset_features(
     width: int,
     state_names: Sequence[str] = STATE_NAMES,
     action_names: Sequence[str] = ACTION_NAMES,
+    environment_state_names: Sequence[str] = (),
 ) -> dict:
+    """LeRobot features of a recording; ``observation.environment_state`` only where names are given."""
     features = {
         "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": list(state_names)},
         "action": {"dtype": "float32", "shape": (len(action_names),), "names": list(action_names)},
     }
+    if environment_state_names:
+        features[OBS_ENV_STATE] = {
+            "dtype": "float32",
+            "shape": (len(environment_state_names),),
+            "names": list(environment_state_names),
+        }
     for cam in cameras:
         features[f"observation.images.{cam}"] = {
             "dtype": "video",
@@ -156,6 +169,7 @@ def record(
     overwrite: bool = False,
     progress: bool = True,
     embodiment: str = "fr3",
+    environment_state: bool = True,
 ) -> dict:
     """Record ``episodes`` scripted episodes of ``task`` into ``output_dir``; returns the summary dict."""
     quiet_dataset_writes()
@@ -194,7 +208,14 @@ def record(
             work,
             repo_id,
             fps,
-            dataset_features(cams, image_height, image_width, env.state_names, env.action_names),
+            dataset_features(
+                cams,
+                image_height,
+                image_width,
+                env.state_names,
+                env.action_names,
+                env.environment_state_names if environment_state else (),
+            ),
             env.embodiment.robot_type,
             output_dir if previous else None,
         )
@@ -281,6 +302,8 @@ def record_episode(
     for _ in range(env.spec_task.episode_steps):
         action = expert.act()
         frame = {"observation.state": obs["agent_pos"], "action": action, "task": env.task_description}
+        if OBS_ENV_STATE in dataset.features:
+            frame[OBS_ENV_STATE] = obs["environment_state"]
         for cam, img in obs["pixels"].items():
             frame[f"observation.images.{cam}"] = img
         dataset.add_frame(frame)

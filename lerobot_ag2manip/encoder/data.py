@@ -25,6 +25,7 @@ class Clip:
     camera: str  # the dataset's video key
     task: str
     frames: np.ndarray  # (T, S, S, 3) uint8, already at the encoder's input size
+    object_state: np.ndarray | None = None  # (T, D) task-space object state (ground truth), if recorded
 
 
 def camera_keys(info: dict, camera: str, root: Path) -> list[str]:
@@ -60,6 +61,7 @@ def load_clips(
         keys = camera_keys(info, camera, root)
         dataset = LeRobotDataset(f"local/{root.name}", root=root)
         meta = dataset.meta
+        states = recorded_object_states(dataset)
         for ep in tqdm(range(meta.total_episodes), desc=f"decode {root.name}", disable=not progress):
             record = meta.episodes[ep]
             length = record["dataset_to_index"] - record["dataset_from_index"]
@@ -67,14 +69,31 @@ def load_clips(
                 skipped += len(keys)
                 continue
             task = record["tasks"][0] if record["tasks"] else ""
+            start = record["dataset_from_index"]
+            state = None if states is None else states[start : start + length]
             for key in keys:
                 frames = decode_episode(root, meta, ep, key)
-                clips.append(Clip(str(root), ep, key, task, resize_frames(frames, image_size)))
+                clips.append(Clip(str(root), ep, key, task, resize_frames(frames, image_size), state))
     if skipped:
         logger.warning("skipped %d clips shorter than %d frames", skipped, min_frames)
     if not clips:
         raise ValueError(f"no clip of at least {min_frames} frames in {[str(r) for r in roots]}")
     return clips, skipped
+
+
+def recorded_object_states(dataset) -> np.ndarray | None:
+    """(N, D) float64 task-space object state of every frame of a LeRobotDataset (positions and joint
+    values of ``observation.environment_state``, orientations left out); None if it was not recorded."""
+    from lerobot.utils.constants import OBS_ENV_STATE
+
+    from lerobot_ag2manip.sim.objects import task_space_columns
+
+    feature = dataset.meta.features.get(OBS_ENV_STATE)
+    if feature is None:
+        return None
+    columns = task_space_columns(feature["names"])
+    values = np.asarray(dataset.hf_dataset.with_format("numpy")[OBS_ENV_STATE], dtype=np.float64)
+    return values.reshape(len(values), -1)[:, columns]
 
 
 def decode_episode(root: Path, meta, episode: int, key: str) -> np.ndarray:
@@ -124,18 +143,43 @@ def resize_frames(frames: torch.Tensor | np.ndarray, size: int | None) -> np.nda
     return x.permute(0, 2, 3, 1).contiguous().numpy()
 
 
+SAMPLE_FROM = ("all", "scene_change")
+SCENE_CHANGE = 0.1  # of the clip's largest change from its first frame
+
+
+def scene_change_start(frames: np.ndarray) -> int:
+    """The first frame whose mean absolute difference from frame 0 exceeds ``SCENE_CHANGE`` of the clip's
+    largest such difference: in agent-agnostic video, about where the object starts to move. From pixels
+    alone, so it works on human videos without any annotation."""
+    first = frames[0].astype(np.float32)
+    change = np.array([np.abs(f.astype(np.float32) - first).mean() for f in frames])
+    if change.max() <= 0:
+        return 0
+    return int(np.argmax(change > SCENE_CHANGE * change.max()))
+
+
 class FrameTupleSampler:
     """Seeded batches of frame tuples from clips; its state (the generator) is saved with checkpoints so a
     resumed run draws the same data as an uninterrupted one.
 
     ``tcn``/``r3m``: (i < j < k) from one clip, the clip's episode id for negatives. ``vip``: (start, t, t+1,
     end) of a random sub-clip. Clips are drawn without replacement inside a batch when there are enough.
+
+    ``sample_from="scene_change"`` draws the tuples only from a clip's frames from ``scene_change_start`` on:
+    in agent-agnostic video the frames before the object first moves differ by inpainting residue alone,
+    and contrasting them in time teaches the encoder to read that residue instead of the object.
     """
 
-    def __init__(self, clips: list[Clip], objective: str, batch_size: int, seed: int = 0):
+    def __init__(
+        self, clips: list[Clip], objective: str, batch_size: int, seed: int = 0, sample_from: str = "all"
+    ):
         if objective not in ("tcn", "r3m", "vip"):
             raise ValueError(f"objective={objective!r}: expected 'tcn', 'r3m' or 'vip'")
+        if sample_from not in SAMPLE_FROM:
+            raise ValueError(f"sample_from={sample_from!r}: expected one of {SAMPLE_FROM}")
         self.clips, self.objective, self.batch_size = clips, objective, batch_size
+        starts = [scene_change_start(c.frames) if sample_from == "scene_change" else 0 for c in clips]
+        self.first = [min(start, len(c.frames) - 4) for start, c in zip(starts, clips, strict=True)]
         self.rng = np.random.default_rng(seed)
         # Negatives must come from other episodes, not from another camera of the same one.
         episodes = {(c.source, c.episode) for c in clips}
@@ -148,14 +192,14 @@ class FrameTupleSampler:
         chosen = rng.choice(len(self.clips), self.batch_size, replace=replace)
         tuples, ids = [], []
         for c in chosen:
-            clip = self.clips[c]
-            n = len(clip.frames)
+            clip, first = self.clips[c], self.first[c]
+            n = len(clip.frames) - first
             if self.objective == "vip":
                 start, end = np.sort(rng.choice(n, 2, replace=False))
                 t = rng.integers(start, end)  # start <= t < end, so t + 1 <= end
-                index = [start, t, t + 1, end]
+                index = first + np.array([start, t, t + 1, end])
             else:
-                index = np.sort(rng.choice(n, 3, replace=False))
+                index = first + np.sort(rng.choice(n, 3, replace=False))
             tuples.append(clip.frames[index])
             ids.append(self._episode_id[(clip.source, clip.episode)])
         return torch.from_numpy(np.stack(tuples)), torch.tensor(ids)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import tempfile
 from pathlib import Path
@@ -176,6 +177,22 @@ def default_encoder_dir() -> Path:
                 f"{provenance_file}); reinstall the package or rebuild it with tools/ship_default_encoder.py"
             )
     return DEFAULT_ENCODER_DIR
+
+
+def encoder_or_default(path_or_repo_id: str | Path | None, flag: str) -> str:
+    """``path_or_repo_id``, or ``default`` (the shipped encoder) when it is unset, which is logged with the
+    encoder's name and weights hash so that a run says what it used."""
+    if path_or_repo_id:
+        return str(path_or_repo_id)
+    provenance = json.loads((default_encoder_dir() / PROVENANCE_NAME).read_text())
+    logging.getLogger(__name__).warning(
+        "no %s given: using the shipped default encoder %s (%s, weights SHA-256 %s...)",
+        flag,
+        DEFAULT_ENCODER_DIR,
+        provenance["name"],
+        provenance["sha256"][WEIGHTS_NAME][:12],
+    )
+    return DEFAULT_ENCODER
 
 
 def encoder_directory(path_or_repo_id: str | Path) -> Path:

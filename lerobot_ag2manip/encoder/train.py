@@ -27,7 +27,7 @@ import torch
 from tqdm import tqdm
 
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
-from lerobot_ag2manip.encoder.data import FrameTupleSampler, augment, load_clips
+from lerobot_ag2manip.encoder.data import SAMPLE_FROM, FrameTupleSampler, augment, load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import OBJECTIVES, embedding_penalty, tcn_loss, vip_loss
 from lerobot_ag2manip.fileio import write_dir
@@ -60,6 +60,8 @@ class PretrainConfig:
             the default here: with the negative-L2 similarity and no temperature a weight of 1.0 shrinks every
             embedding to the origin (measured; see BENCHMARKS.md).
         negatives: other-episode negatives per tuple (cyclic shifts of the batch, as the authors' code).
+        sample_from: ``all`` frames of a clip (the paper), or ``scene_change``: only from the frame where the
+            agent-free scene first changes on (see ``encoder.data.FrameTupleSampler``).
         symmetric: add the mirrored TCN term with k as anchor (R3M, the authors' code).
         gamma: VIP discount (0.98).
         augment: random crop and colour jitter.
@@ -85,6 +87,7 @@ class PretrainConfig:
     lambda1: float = 1.0
     lambda2: float = 1e-5
     negatives: int = 3
+    sample_from: str = "all"
     symmetric: bool = True
     gamma: float = 0.98
     augment: bool = False
@@ -111,6 +114,8 @@ class PretrainConfig:
             raise ValueError(
                 f"lambda1={self.lambda1}, lambda2={self.lambda2}: expected finite weights >= 0, not both 0"
             )
+        if self.sample_from not in SAMPLE_FROM:
+            raise ValueError(f"sample_from={self.sample_from!r}: expected one of {SAMPLE_FROM}")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma={self.gamma}: expected a discount in (0, 1]")
 
@@ -124,6 +129,7 @@ class PretrainConfig:
     def fingerprint(self) -> dict:
         """What must not change between a run and its resume."""
         keep = ("datasets", "objective", "camera", "batch_size", "lr", "lambda1", "lambda2", "negatives")
+        keep += ("sample_from",)
         return {**{k: str(getattr(self, k)) for k in keep}, "encoder": self.encoder.to_dict()}
 
 
@@ -141,10 +147,9 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
         state = _last_checkpoint(out)
         if state is None:
             raise FileNotFoundError(f"--resume: no checkpoint in {out / CHECKPOINTS}")
-        if state["fingerprint"] != cfg.fingerprint():
-            changed = sorted(
-                k for k in cfg.fingerprint() if state["fingerprint"].get(k) != cfg.fingerprint()[k]
-            )
+        saved = {"sample_from": "all", **state["fingerprint"]}  # checkpoints from before the option
+        if saved != cfg.fingerprint():
+            changed = sorted(k for k in cfg.fingerprint() if saved.get(k) != cfg.fingerprint()[k])
             raise ValueError(f"--resume: {out} was trained with other settings: {changed}")
         start_step = state["step"]
     elif out.exists() and any(out.iterdir()):
@@ -158,7 +163,7 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
         model.load_trunk_weights(cfg.trunk_weights)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sampler = FrameTupleSampler(
-        clips, cfg.objective, cfg.batch_size, seed=cfg.seed + accelerator.process_index
+        clips, cfg.objective, cfg.batch_size, cfg.seed + accelerator.process_index, cfg.sample_from
     )
     aug_generator = torch.Generator().manual_seed(cfg.seed + 1000 + accelerator.process_index)
     if state is not None:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import copy
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -34,6 +34,7 @@ from lerobot_ag2manip.proxy.grasps import (
     save_grasps,
 )
 from lerobot_ag2manip.sim.env import SETTLE_SUBSTEPS
+from lerobot_ag2manip.sim.objects import ObjectState
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 from lerobot_ag2manip.sim.scene import AGENT_GROUP, ASSETS_DIR, load_scene_spec
 from lerobot_ag2manip.sim.tasks import (
@@ -155,18 +156,6 @@ def _scene_files(task: TaskSpec) -> list[Path]:
     return [scene, *sorted(scene.parent.glob("*.xml"))]  # includes (workspace.xml) live beside it
 
 
-@dataclass
-class ObjectState:
-    """Where each object joint's qpos and qvel live in MjData (the observation's environment state)."""
-
-    joint_names: list[str] = field(default_factory=list)
-    qpos_adr: list[int] = field(default_factory=list)
-    qpos_width: list[int] = field(default_factory=list)
-    dof_adr: list[int] = field(default_factory=list)
-    dof_width: list[int] = field(default_factory=list)
-    body: list[int] = field(default_factory=list)  # the body each joint moves
-
-
 class ProxyEnv(gym.Env):
     """One task with the proxy agent. See the module docstring.
 
@@ -237,19 +226,9 @@ class ProxyEnv(gym.Env):
         self.attach_eq = {name: m.equality(f"attach_{name}").id for name in self.attachable}
         self.object_body = m.body(self.task_spec.object_body).id
         self.moving_bodies = [m.body(name).id for name in self.attachable]  # dict order: scene order
-        self.objects = ObjectState()
-        for j in range(m.njnt):
-            if m.jnt_bodyid[j] == self.proxy_body:
-                continue
-            width = {int(mujoco.mjtJoint.mjJNT_FREE): (7, 6), int(mujoco.mjtJoint.mjJNT_BALL): (4, 3)}.get(
-                int(m.jnt_type[j]), (1, 1)
-            )
-            self.objects.joint_names.append(m.joint(j).name)
-            self.objects.body.append(int(m.jnt_bodyid[j]))
-            self.objects.qpos_adr.append(int(m.jnt_qposadr[j]))
-            self.objects.qpos_width.append(width[0])
-            self.objects.dof_adr.append(int(m.jnt_dofadr[j]))
-            self.objects.dof_width.append(width[1])
+        self.objects = ObjectState.of_joints(
+            m, [j for j in range(m.njnt) if m.jnt_bodyid[j] != self.proxy_body]
+        )
         self.n_substeps = max(1, round(1.0 / s.control_hz / m.opt.timestep))
         self.control_dt = self.n_substeps * m.opt.timestep
         self.metadata = {**self.metadata, "render_fps": s.control_hz}
@@ -419,13 +398,7 @@ class ProxyEnv(gym.Env):
     def object_state(self) -> np.ndarray:
         """Task-space object state the oracle compares: joint values (articulated) or the centre of mass of
         each free body (m)."""
-        d = self.data
-        values = []
-        for adr, width, body in zip(
-            self.objects.qpos_adr, self.objects.qpos_width, self.objects.body, strict=True
-        ):
-            values.extend(d.xipos[body] if width == 7 else d.qpos[adr : adr + width])
-        return np.asarray(values, dtype=np.float64)
+        return self.objects.task_space(self.data)
 
     def sphere_position(self) -> np.ndarray:
         return self.data.xpos[self.proxy_body].copy()

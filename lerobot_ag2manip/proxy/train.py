@@ -25,7 +25,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormali
 from tqdm import tqdm
 
 from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
-from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder
+from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, encoder_or_default, load_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
@@ -42,8 +42,8 @@ EVAL_SEED_OFFSET = 100_000  # evaluation episodes start from seeds no training e
 
 @dataclass
 class EncoderArgs:
-    """``--encoder.path``: a saved encoder directory (``ag2manip-pretrain``'s ``encoder/``), a Hub id, or
-    ``random[:SEED]`` (an untrained network: the floor)."""
+    """``--encoder.path``: a saved encoder directory (``ag2manip-pretrain``'s ``encoder/``), a Hub id,
+    ``random[:SEED]`` (an untrained network: the floor), or unset / ``default``: the shipped encoder."""
 
     path: str | None = None
 
@@ -121,8 +121,8 @@ class TrainProxyConfig:
     def __post_init__(self):
         if self.reward not in PROXY_REWARDS:
             raise ValueError(f"reward={self.reward!r}: expected one of {PROXY_REWARDS}")
-        if self.reward != "oracle" and not self.encoder.path:
-            raise ValueError(f"reward={self.reward!r} needs --encoder.path=DIR (a saved encoder) or random")
+        if self.reward != "oracle":
+            self.encoder.path = encoder_or_default(self.encoder.path, "--encoder.path")
         if self.total_steps <= 0 or self.eval_episodes <= 0:
             raise ValueError(
                 f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0"

@@ -67,6 +67,8 @@ class RetargetConfig:
         fps: control and recording rate of the FR3 env.
         keep_failures: also record the episodes whose execution failed (marked in summary.json).
         masks: also store the per-frame agent masks.
+        environment_state: also store the objects' joints and poses (``observation.environment_state``,
+            see ``ag2manip-record``); plain ACT would take it as an input the real arm cannot give.
         repo_id: dataset repo id stored in its metadata (default ``local/ag2manip_<Task>_retargeted``).
         resume: continue an interrupted run in ``output_dir``.
         overwrite: replace an existing ``output_dir`` (swapped in only once the new one is done).
@@ -86,6 +88,7 @@ class RetargetConfig:
     fps: int = 20
     keep_failures: bool = False
     masks: bool = True
+    environment_state: bool = True
     repo_id: str | None = None
     resume: bool = False
     overwrite: bool = False
@@ -173,6 +176,7 @@ def retarget(cfg: RetargetConfig) -> dict:
         "image_width": cfg.image_width,
         "fps": cfg.fps,
         "keep_failures": cfg.keep_failures,
+        "environment_state": cfg.environment_state,
         "retarget": asdict(cfg.retarget),
     }
     identity = json.loads(json.dumps(identity))  # as summary.json holds it (tuples become lists)
@@ -244,7 +248,8 @@ def retarget(cfg: RetargetConfig) -> dict:
 
 def _open(work: Path, previous: Path | None, repo_id: str, cfg: RetargetConfig, cams, record_env):
     """The dataset to add episodes to (``open_recording``), with the folder of the proxy rollouts."""
-    features = dataset_features(cams, cfg.image_height, cfg.image_width)
+    names = record_env.environment_state_names if cfg.environment_state else ()
+    features = dataset_features(cams, cfg.image_height, cfg.image_width, environment_state_names=names)
     dataset = open_recording(work, repo_id, cfg.fps, features, record_env.embodiment.robot_type, previous)
     (work / TRAJECTORIES_DIR).mkdir(exist_ok=True)
     return dataset

@@ -21,7 +21,7 @@ import draccus
 import torch
 
 from lerobot_ag2manip.datasets.progress_annotation import RABC_FILE, annotate_progress, write_parquet
-from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
+from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default, load_encoder
 
 
 @dataclass
@@ -30,7 +30,7 @@ class AnnotateConfig:
 
     Attributes:
         dataset_root: the LeRobotDataset whose frames are embedded.
-        encoder_path: a saved encoder (directory or Hub id).
+        encoder_path: a saved encoder (directory or Hub id); unset: the shipped default encoder.
         camera: the camera name or ``observation.images.<camera>`` key to embed.
         goal_image: a task goal image at the camera's size; default: each episode's last frame.
         output: the parquet to write (default ``<dataset_root>/sarm_progress.parquet``).
@@ -46,9 +46,9 @@ class AnnotateConfig:
 
 
 def run(cfg: AnnotateConfig) -> dict:
-    if cfg.dataset_root is None or cfg.encoder_path is None:
-        raise ValueError("pass --dataset_root=DIR and --encoder_path=DIR")
-    encoder = load_encoder(cfg.encoder_path, cfg.device)
+    if cfg.dataset_root is None:
+        raise ValueError("pass --dataset_root=DIR")
+    encoder = load_encoder(encoder_or_default(cfg.encoder_path, "--encoder_path"), cfg.device)
     with torch.inference_mode():
         table = annotate_progress(cfg.dataset_root, encoder, cfg.camera, cfg.goal_image)
     output = write_parquet(table, cfg.output or Path(cfg.dataset_root) / RABC_FILE)

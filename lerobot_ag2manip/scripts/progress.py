@@ -16,7 +16,7 @@ import draccus
 from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.data import camera_keys, load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
-from lerobot_ag2manip.encoder.progress import evaluate_progress, format_table, plot_curves, summarize
+from lerobot_ag2manip.encoder.progress import evaluate_progress, format_report, plot_curves, summarize
 
 
 @dataclass
@@ -29,7 +29,9 @@ class ProgressConfig:
             ``random=random:SEED``) is an untrained network, the floor.
         camera: a camera name / key, or ``all``.
         goal_image: a goal image (PNG/JPG) used for every clip instead of each clip's last frame.
-        output_dir: progress.json (per clip), progress.md (the table), curves.png.
+        output_dir: progress.json (per clip), progress.md (the tables), curves.png. Recordings with
+            ``observation.environment_state`` also get the ground-truth columns (oracle ceiling, the
+            moving part, Pearson with object progress; see ``encoder/progress.py``).
         device: where the encoders run.
     """
 
@@ -84,7 +86,7 @@ def run(cfg: ProgressConfig) -> dict:
         chosen = {n: e for n, e in encoders.items() if e.config.image_size == size}
         rows += evaluate_progress(chosen, clips, goal)
     summary = summarize(rows)
-    table = format_table(summary)
+    table = format_report(summary)
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
     (cfg.output_dir / "progress.json").write_text(json.dumps({"summary": summary, "clips": rows}))
     (cfg.output_dir / "progress.md").write_text(table + "\n")

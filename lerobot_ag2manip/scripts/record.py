@@ -37,6 +37,9 @@ class RecordConfig:
         repo_id: dataset repo id stored in its metadata (default ``local/ag2manip_<Task>``).
         masks: also store the per-frame agent masks.
         agent_hidden: also store every frame rendered without the agent (inpainting ground truth).
+        environment_state: also store the objects' joints and poses as ``observation.environment_state``
+            (ground truth for ``ag2manip-progress``). Plain ACT takes that key as an input when it is there,
+            and the real arm has no such sensor: pass ``false`` for data that trains plain ACT for the arm.
         resume: extend an existing recording in ``output_dir``.
         overwrite: replace an existing recording in ``output_dir`` (swapped in only once the new one is done).
     """
@@ -55,6 +58,7 @@ class RecordConfig:
     repo_id: str | None = None
     masks: bool = True
     agent_hidden: bool = False
+    environment_state: bool = True
     resume: bool = False
     overwrite: bool = False
 
@@ -94,6 +98,7 @@ def run(cfg: RecordConfig) -> list[dict]:
                 resume=cfg.resume,
                 overwrite=cfg.overwrite,
                 embodiment=cfg.embodiment,
+                environment_state=cfg.environment_state,
             )
         )
     if cfg.task == "all":

@@ -1,7 +1,9 @@
 """The tasks as gymnasium environments (``Ag2Manip/<Task>-v0``: the Franka FR3).
 
 FR3 action: absolute joint position targets, 7 arm joints (rad) + gripper opening width (m, 0..0.08).
-Observation: ``pixels`` (camera name -> uint8 HWC image), ``agent_pos`` (7 joint positions + gripper width).
+Observation: ``pixels`` (camera name -> uint8 HWC image), ``agent_pos`` (7 joint positions + gripper width),
+``environment_state`` (the objects' joints and free-body poses, see ``sim/objects.py``: recorded for
+measuring progress; a policy that reads it is privileged and cannot run on the real arm).
 ``embodiment="hand"`` puts the floating human hand of ``sim/hand.py`` in the same scene instead.
 """
 
@@ -14,6 +16,7 @@ import mujoco
 import numpy as np
 
 from lerobot_ag2manip.sim.embodiment import FR3Embodiment, make_embodiment
+from lerobot_ag2manip.sim.objects import ObjectState
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 from lerobot_ag2manip.sim.scene import AGENT_GROUP, load_scene_spec
 from lerobot_ag2manip.sim.tasks import (
@@ -89,9 +92,13 @@ class Ag2ManipEnv(gym.Env):
         self.task_description = self.spec_task.description
 
         self.embodiment = make_embodiment(embodiment, self.spec_task)
-        self.model = self.embodiment.compile(load_scene_spec(self.spec_task.scene))
+        scene = load_scene_spec(self.spec_task.scene)
+        object_joints = [j.name for j in scene.joints]  # before the agent is added to the spec
+        self.model = self.embodiment.compile(scene)
         self.data = mujoco.MjData(self.model)
         self.embodiment.bind(self.model)
+        self.objects = ObjectState.of_named_joints(self.model, object_joints)
+        self.environment_state_names = self.objects.names()
         agent_geoms = self.embodiment.agent_geoms
         stray = np.setdiff1d(np.flatnonzero(self.model.geom_group == AGENT_GROUP), agent_geoms)
         if stray.size:
@@ -116,7 +123,12 @@ class Ag2ManipEnv(gym.Env):
         low, high = self.embodiment.action_low, self.embodiment.action_high
         self.action_space = gym.spaces.Box(low=low, high=high, dtype=np.float32)
         image_space = gym.spaces.Box(0, 255, (image_height, image_width, 3), dtype=np.uint8)
-        spaces = {"agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(self.state_names),), dtype=np.float32)}
+        spaces = {
+            "agent_pos": gym.spaces.Box(-np.inf, np.inf, (len(self.state_names),), dtype=np.float32),
+            "environment_state": gym.spaces.Box(
+                -np.inf, np.inf, (len(self.environment_state_names),), dtype=np.float32
+            ),
+        }
         if obs_type == "pixels_agent_pos":
             spaces["pixels"] = gym.spaces.Dict({cam: image_space for cam in self.cameras})
         self.observation_space = gym.spaces.Dict(spaces)
@@ -160,6 +172,9 @@ class Ag2ManipEnv(gym.Env):
     def agent_pos(self) -> np.ndarray:
         return self.embodiment.state(self.data)
 
+    def environment_state(self) -> np.ndarray:
+        return self.objects.environment_state(self.data)
+
     def images(self, hide_agent: bool = False) -> dict[str, np.ndarray]:
         return {cam: self.renderer.rgb(self.data, cam, hide_agent=hide_agent) for cam in self.cameras}
 
@@ -176,9 +191,10 @@ class Ag2ManipEnv(gym.Env):
     # -- internals --------------------------------------------------------------------------------------
 
     def _observation(self) -> dict:
-        if self.obs_type == "agent_pos":
-            return {"agent_pos": self.agent_pos()}
-        return {"pixels": self.images(), "agent_pos": self.agent_pos()}
+        obs = {"agent_pos": self.agent_pos(), "environment_state": self.environment_state()}
+        if self.obs_type == "pixels_agent_pos":
+            obs["pixels"] = self.images()
+        return obs
 
     def _checked_action(self, action) -> np.ndarray:
         action = np.asarray(action, dtype=np.float64)

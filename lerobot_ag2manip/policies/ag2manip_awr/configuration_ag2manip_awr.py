@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
+
+from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default
 
 BACKBONES = ("encoder", "resnet18")
 WEIGHTINGS = ("awr", "uniform")
@@ -23,7 +25,9 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     ``lerobot_ag2manip.datasets.progress_annotation``); the loss is normalised by the batch's weights.
     The progress table is computed once per dataset and encoder and cached.
 
-    Inputs: every image feature of the dataset (a shared backbone per camera) and ``observation.state``.
+    Inputs: every image feature of the dataset (a shared backbone per camera) and ``observation.state``;
+    ``observation.environment_state`` (the simulator's object state, recorded as ground truth) is dropped
+    from the inputs, since the real arm has no such sensor.
     Output: a chunk of ``chunk_size`` actions, of which ``n_action_steps`` are executed from a queue.
 
     Attributes:
@@ -124,10 +128,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         )
         # A loaded checkpoint carries encoder_config and its weights, and needs no encoder folder.
         if needs_encoder and self.encoder_path is None and self.encoder_config is None:
-            raise ValueError(
-                f"encoder_path is required with weighting={self.weighting!r} and "
-                f"vision_backbone={self.vision_backbone!r}: pass --policy.encoder_path=DIR (a saved encoder)"
-            )
+            self.encoder_path = encoder_or_default(None, "--policy.encoder_path")
         if self.awr_temperature < 0 or self.awr_max_weight <= 0:
             raise ValueError(
                 f"awr_temperature={self.awr_temperature}, awr_max_weight={self.awr_max_weight}: expected "
@@ -143,6 +144,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         return None
 
     def validate_features(self) -> None:
+        self.input_features = {k: f for k, f in self.input_features.items() if f.type is not FeatureType.ENV}
         if not self.image_features:
             raise ValueError("ag2manip_awr needs at least one image feature (observation.images.<camera>)")
         if self.robot_state_feature is None:
