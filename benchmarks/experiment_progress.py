@@ -116,6 +116,7 @@ def record_proxy_rollouts(
             dataset.save_episode()
         finalize_recording(dataset, work)
         env.close()
+        out.mkdir(parents=True, exist_ok=True)
         swap_into_place(work, out / cam)
 
 
