@@ -208,6 +208,24 @@ def overall(summary: list[dict], encoder: str) -> dict:
     return {"rho": row["mean"], **{m: row[f"{m}_mean"] for m in GROUND_TRUTH_METRICS}}
 
 
+def lever_table(lever_results: dict) -> str:
+    """Markdown: one row per lever, mean +- std over seeds of the overall cells on agent-agnostic FR3 frames
+    (and the whole-episode rho on raw frames)."""
+    metrics = ("rho", "rho_oracle", "rho_moving", "pearson")
+    lines = [
+        "| lever | seeds | " + " | ".join(f"agnostic {m}" for m in metrics) + " | raw rho | raw rho_moving |",
+        "|---" * (len(metrics) + 4) + "|",
+    ]
+    columns = [("fr3_agnostic", m) for m in metrics] + [("fr3", "rho"), ("fr3", "rho_moving")]
+    for lever, runs in lever_results.items():
+        cells = []
+        for variant, metric in columns:
+            values = [run[variant][metric] for run in runs]
+            cells.append(f"{np.mean(values):.3f} ± {np.std(values):.3f}")
+        lines.append(f"| {lever} | {len(runs)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--work_dir", type=Path, default=Path("outputs/table2"))
@@ -311,6 +329,9 @@ def main() -> None:
         "timings_s": timings,
     }
     args.results.write_text(json.dumps(report, indent=2))
+    if lever_results:
+        (work / "levers.md").write_text(lever_table(lever_results) + "\n")
+        print(lever_table(lever_results))
     args.figures.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(
         work / "progress_table2_fr3_agnostic" / "curves.png", args.figures / "progress_curves.png"

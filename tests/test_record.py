@@ -138,3 +138,20 @@ def test_non_positive_rates_and_sizes_are_refused_before_anything_is_written(tmp
     with pytest.raises(ValueError, match=f"{next(iter(flags))}=-?0?\\d*.*expected positive integers"):
         record("PushDrawer", 1, tmp_path / "x", progress=False, **flags)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_shipped_encoder_follows_the_bag_better_than_an_untrained_one(recording):
+    # Judged against the recorded object state: the Pearson correlation of the similarity to the goal frame
+    # with the bag's ground-truth progress (measured 0.76 for the shipped encoder, 0.59 untrained).
+    from lerobot_ag2manip.encoder.data import load_clips
+    from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
+    from lerobot_ag2manip.encoder.progress import evaluate_progress, summarize
+
+    root, _ = recording
+    clips, _ = load_clips([root], "all", 64, progress=False)
+    encoders = {"ours": load_encoder("default"), "untrained": load_encoder("random:0")}
+    overall = {
+        r["encoder"]: r for r in summarize(evaluate_progress(encoders, clips)) if r["task"] == "overall"
+    }
+    assert overall["ours"]["ground_truth_clips"] == 4
+    assert overall["ours"]["pearson_mean"] >= overall["untrained"]["pearson_mean"] + 0.1
