@@ -142,14 +142,16 @@ def test_non_positive_rates_and_sizes_are_refused_before_anything_is_written(tmp
 
 def test_the_shipped_encoder_follows_the_bag_better_than_an_untrained_one(recording):
     # Judged against the recorded object state: the Pearson correlation of the similarity to the goal frame
-    # with the bag's ground-truth progress (measured 0.76 for the shipped encoder, 0.59 untrained).
+    # with the bag's ground-truth progress. Measured 0.76 for the shipped encoder, 0.52-0.62 for the same
+    # network untrained (seeds 0-4).
     from lerobot_ag2manip.encoder.data import load_clips
-    from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
+    from lerobot_ag2manip.encoder.modeling_encoder import load_encoder, random_encoder
     from lerobot_ag2manip.encoder.progress import evaluate_progress, summarize
 
     root, _ = recording
-    clips, _ = load_clips([root], "all", 64, progress=False)
-    encoders = {"ours": load_encoder("default"), "untrained": load_encoder("random:0")}
+    ours = load_encoder("default")
+    clips, _ = load_clips([root], "all", ours.config.image_size, progress=False)
+    encoders = {"ours": ours, "untrained": random_encoder(ours.config, seed=0)}
     overall = {
         r["encoder"]: r for r in summarize(evaluate_progress(encoders, clips)) if r["task"] == "overall"
     }
