@@ -40,7 +40,7 @@ from lerobot_ag2manip.datasets.recorder import (  # noqa: E402
     record,
 )
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig  # noqa: E402
-from lerobot_ag2manip.encoder.progress import GROUND_TRUTH_METRICS  # noqa: E402
+from lerobot_ag2manip.encoder.progress import GROUND_TRUTH_METRICS, plot_curves  # noqa: E402
 from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain  # noqa: E402
 from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place  # noqa: E402
 from lerobot_ag2manip.scripts.progress import ProgressConfig  # noqa: E402
@@ -189,7 +189,9 @@ def evaluate(work: Path, encoders: str, sets: tuple[str, ...], tag: str) -> dict
     for variant in sets:
         out = work / f"progress_{tag}_{variant}"
         if (out / "progress.json").is_file():
-            results[variant] = json.loads((out / "progress.json").read_text())["summary"]
+            cached = json.loads((out / "progress.json").read_text())
+            plot_curves(cached["clips"], out / "curves.png")  # the picture from this code, not the cache's
+            results[variant] = cached["summary"]
             continue
         if variant == "proxy":
             roots = [work / "proxy" / t / cam for t in tasks for cam in ("front", "left", "right")]

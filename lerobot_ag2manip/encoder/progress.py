@@ -177,7 +177,8 @@ def format_report(summary: list[dict]) -> str:
 
 
 def plot_curves(rows: list[dict], path: Path, per_task: int = 3) -> None:
-    """Similarity to the goal over normalised time, a few clips per task, one panel per task."""
+    """Similarity to the goal over normalised time, a few clips per task, one panel per task, with one clip's
+    ground-truth object progress where the recording has it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -201,6 +202,11 @@ def plot_curves(rows: list[dict], path: Path, per_task: int = 3) -> None:
                     alpha=0.7,
                     label=enc if i == 0 else None,
                 )
+        judged = [r for r in rows if r["task"] == task and r.get("progress") is not None][:1]
+        for row in judged:  # one clip's ground truth: the object's progress, which the curves should follow
+            progress = np.clip(np.asarray(row["progress"]), 0.0, None)
+            t = np.linspace(0, 1, len(progress))
+            ax.plot(t, progress, color="black", linestyle="--", linewidth=1.5, label="object (ground truth)")
         ax.set_title(task, fontsize=9)
         ax.set_xlabel("episode time")
     axes[0][0].set_ylabel("similarity to goal (normalised)")
