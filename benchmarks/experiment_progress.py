@@ -182,12 +182,13 @@ def train_encoder(out: Path, datasets: str, objective: str, encoder, steps: int,
     return summary, time.perf_counter() - start
 
 
-def evaluate(work: Path, encoders: str, sets: tuple[str, ...], tag: str) -> dict:
-    """``ag2manip-progress`` on each evaluation set (all tasks), cached in ``work/progress_<tag>_<set>``."""
+def evaluate(work: Path, encoders: str, sets: tuple[str, ...], out_dir: Path, tag: str) -> dict:
+    """``ag2manip-progress`` on each evaluation set of ``work`` (all tasks), cached in
+    ``out_dir/progress_<tag>_<set>``."""
     tasks = task_names()
     results = {}
     for variant in sets:
-        out = work / f"progress_{tag}_{variant}"
+        out = out_dir / f"progress_{tag}_{variant}"
         if (out / "progress.json").is_file():
             cached = json.loads((out / "progress.json").read_text())
             plot_curves(cached["clips"], out / "curves.png")  # the picture from this code, not the cache's
@@ -208,6 +209,31 @@ def evaluate(work: Path, encoders: str, sets: tuple[str, ...], tag: str) -> dict
 def overall(summary: list[dict], encoder: str) -> dict:
     row = next(r for r in summary if r["encoder"] == encoder and r["task"] == "overall")
     return {"rho": row["mean"], **{m: row[f"{m}_mean"] for m in GROUND_TRUTH_METRICS}}
+
+
+SET_TITLES = {
+    "fr3": "FR3 expert, raw",
+    "fr3_agnostic": "FR3 expert, agent-agnostic",
+    "hand_heldout_agnostic": "hand, held-out seeds, agent-agnostic",
+    "proxy": "proxy rollouts, as the reward sees them",
+}
+
+
+def overview_table(results: dict) -> str:
+    """Markdown: per evaluation set and encoder, the overall (all clips) mean of every column."""
+    lines = [
+        "| frames | encoder | rho (a) | oracle ceiling (b) | rho / ceiling | moving-part rho (c) "
+        "| Pearson (d) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for variant, summary in results.items():
+        for row in (r for r in summary if r["task"] == "overall"):
+            ceiling = row["rho_oracle_mean"]
+            lines.append(
+                f"| {SET_TITLES[variant]} | {row['encoder']} | {row['mean']:.3f} | {ceiling:.3f} "
+                f"| {row['mean'] / ceiling:.2f} | {row['rho_moving_mean']:.3f} | {row['pearson_mean']:.3f} |"
+            )
+    return "\n".join(lines)
 
 
 def lever_table(lever_results: dict) -> str:
@@ -294,7 +320,7 @@ def main() -> None:
         )
 
     encoders = ",".join(f"{NAMES[o]}={work / 'encoders' / o / 'encoder'}" for o in args.objectives.split(","))
-    results = evaluate(work, f"{encoders},random (untrained)=random:0", EVAL_SETS, "table2")
+    results = evaluate(work, f"{encoders},random (untrained)=random:0", EVAL_SETS, work, "table2")
 
     lever_results = {}
     for lever in levers:
@@ -309,7 +335,7 @@ def main() -> None:
                 out, datasets, "tcn", encoder, args.lever_steps, args.batch_size, seed=seed, **change
             )
             name = f"{lever} seed {seed}"
-            scored = evaluate(out, f"{name}={out / 'encoder'}", ("fr3", "fr3_agnostic"), "lever")
+            scored = evaluate(work, f"{name}={out / 'encoder'}", ("fr3", "fr3_agnostic"), out, "lever")
             runs.append(
                 {
                     "seed": seed,
@@ -331,6 +357,8 @@ def main() -> None:
         "timings_s": timings,
     }
     args.results.write_text(json.dumps(report, indent=2))
+    (work / "table2.md").write_text(overview_table(results) + "\n")
+    print(overview_table(results))
     if lever_results:
         (work / "levers.md").write_text(lever_table(lever_results) + "\n")
         print(lever_table(lever_results))
