@@ -57,6 +57,7 @@ LEVERS = {
     "recipe": {},
     "scene-change sampling": {"sample_from": "scene_change"},
     "lambda2=1.0": {"lambda2": 1.0},
+    "2x steps": {"steps_factor": 2},
     "negatives=0": {"negatives": 0},
     "2x hand data": {"more_data": True},
 }
@@ -325,6 +326,7 @@ def main() -> None:
     lever_results = {}
     for lever in levers:
         change = dict(LEVERS[lever])
+        steps = args.lever_steps * change.pop("steps_factor", 1)
         datasets = data["tcn"]
         if change.pop("more_data", False):
             datasets += "," + ",".join(str(work / "hand_more_agnostic" / t) for t in tasks)
@@ -332,7 +334,7 @@ def main() -> None:
         for seed in map(int, args.lever_seeds.split(",")):
             out = work / "levers" / lever.replace("=", "_").replace(" ", "_") / f"seed{seed}"
             summary, timings[f"lever {lever} seed {seed}"] = train_encoder(
-                out, datasets, "tcn", encoder, args.lever_steps, args.batch_size, seed=seed, **change
+                out, datasets, "tcn", encoder, steps, args.batch_size, seed=seed, **change
             )
             name = f"{lever} seed {seed}"
             scored = evaluate(work, f"{name}={out / 'encoder'}", ("fr3", "fr3_agnostic"), out, "lever")
