@@ -336,7 +336,7 @@ def main() -> None:
             summary, timings[f"lever {lever} seed {seed}"] = train_encoder(
                 out, datasets, "tcn", encoder, steps, args.batch_size, seed=seed, **change
             )
-            name = f"{lever} seed {seed}"
+            name = f"{lever.replace('=', ' ')} seed {seed}"  # "=" separates name and path in --encoders
             scored = evaluate(work, f"{name}={out / 'encoder'}", ("fr3", "fr3_agnostic"), out, "lever")
             runs.append(
                 {
