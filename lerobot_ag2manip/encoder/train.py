@@ -58,7 +58,7 @@ class PretrainConfig:
         lambda1: weight of the TCN term (paper 1.0).
         lambda2: weight of the L1 + L2 embedding penalty. The paper states 1.0; the authors' code uses 1e-5,
             the default here: with the negative-L2 similarity and no temperature a weight of 1.0 shrinks every
-            embedding to the origin (seen in development; not in the BENCHMARKS.md lever study).
+            embedding toward the origin (the BENCHMARKS.md lever study: rho 0.46 vs 0.68 at 3 seeds).
         negatives: other-episode negatives per tuple (cyclic shifts of the batch, as the authors' code).
         sample_from: ``all`` frames of a clip (the paper), or ``scene_change``: only from the frame where the
             agent-free scene first changes on (see ``encoder.data.FrameTupleSampler``).
