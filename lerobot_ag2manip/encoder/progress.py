@@ -92,26 +92,25 @@ def evaluate_progress(
             goal_image = None if goal_images is None else goal_images.get(clip.camera, goal_images.get("*"))
             if goal_image is None:
                 z_goal = z[-1]
-                curve_z = z[:-1]  # the goal frame itself would always rank last: leave it out
+                judged = slice(0, -1)  # the goal frame itself would always rank last: leave it out
             else:
                 size = encoder.config.image_size
                 z_goal = encoder.embed(resize_frames(goal_image[None], size))[0]
-                curve_z = z
-            kind = encoder.config.similarity
+                judged = slice(None)
+            curve = similarity(z, z_goal[None], encoder.config.similarity).numpy()
             row = {
                 "encoder": name,
                 "task": clip.task,
                 "source": clip.source,
                 "episode": clip.episode,
                 "camera": clip.camera,
-                "rho": progress_correlation(curve_z, z_goal, kind),
-                "curve": similarity(z, z_goal[None], kind).tolist(),
+                "rho": time_correlation(curve[judged]),
+                "curve": curve.tolist(),
                 **dict.fromkeys(GROUND_TRUTH_METRICS),
             }
             progress = None if clip.object_state is None else object_progress(clip.object_state)
             if goal_image is None and progress is not None:
-                values = similarity(curve_z, z_goal[None], kind).numpy()
-                row.update(ground_truth_metrics(values, progress), progress=progress.tolist())
+                row.update(ground_truth_metrics(curve[judged], progress), progress=progress.tolist())
             rows.append(row)
     return rows
 
