@@ -27,7 +27,11 @@ from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction
 from lerobot_ag2manip.policies.ag2manip_act import Ag2ManipACTConfig
 from lerobot_ag2manip.policies.ag2manip_awr import Ag2ManipAWRConfig
-from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import awr_weights
+from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import (
+    advantage_table,
+    awr_weights,
+    effective_sample_size,
+)
 from lerobot_ag2manip.policies.ag2manip_awr.processor_ag2manip_awr import fr3_action_limits
 
 CHUNK = 8
@@ -198,6 +202,40 @@ def test_policy_weights_are_the_known_advantages_of_a_progress_table(demos, tmp_
     assert weights[second - 3] == pytest.approx(np.exp(30 * 0.02 * 2), rel=1e-5)
     assert weights[second - 1] == pytest.approx(1.0)  # the last frame: no future, advantage 0
     assert weights[second : second + 10] == pytest.approx(np.exp(-30 * 0.08), rel=1e-5)
+    # The paper's next-observation advantage (k = 1), and RA-BC's hard mask of regressing samples.
+    config = make_config(
+        demos, progress_cache_dir=str(tmp_path), advantage_horizon=1, awr_mask_regressing=True
+    )
+    weights = make_policy(config, ds_meta=meta).sample_weights.numpy()
+    assert weights[: second - 1] == pytest.approx(np.exp(30 * 0.02), rel=1e-5)
+    assert weights[second : second + 10] == pytest.approx(0.0)
+
+
+def test_dataset_normalisation_does_not_magnify_an_episode_that_starts_near_the_goal():
+    """Two episodes gain the same similarity per frame; the second starts 4x nearer the goal. Per-episode
+    progress makes its advantage 4x larger; the dataset's scale keeps them equal."""
+    frames = np.arange(12)
+    table = pd.DataFrame(
+        {
+            "index": np.r_[frames, 12 + frames],
+            "episode_index": np.repeat([0, 1], 12),
+            "frame_index": np.r_[frames, frames],
+            "similarity": np.r_[-8.0 + 0.1 * frames, -2.0 + 0.1 * frames],
+        }
+    )
+    table["progress"] = table.groupby("episode_index")["similarity"].transform(
+        lambda s: (s - s.iloc[0]) / abs(s.iloc[0])
+    )
+    episode = advantage_table(table, 1, "episode")["advantage"].to_numpy()
+    dataset = advantage_table(table, 1, "dataset")["advantage"].to_numpy()
+    assert episode[0] == pytest.approx(0.1 / 8) and episode[12] == pytest.approx(0.1 / 2)
+    assert dataset[0] == pytest.approx(0.1 / 5) and dataset[12] == pytest.approx(0.1 / 5)
+    assert effective_sample_size(np.ones(10)) == pytest.approx(1.0)
+    assert effective_sample_size(np.r_[np.ones(5), np.zeros(5)]) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="advantage_normalization='step'"):
+        advantage_table(table, 1, "step")
+    with pytest.raises(ValueError, match="advantage_horizon=0: expected at least 1"):
+        Ag2ManipAWRConfig(encoder_path="x", advantage_horizon=0)
 
 
 def test_progress_cache_is_keyed_by_dataset_and_encoder(demos, tmp_path):

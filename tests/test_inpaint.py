@@ -134,8 +134,8 @@ def test_mask_cli_writes_an_agent_agnostic_dataset(recording, tmp_path):
     # Where the agent was, the output is closer to the agent-hidden render than the input is.
     truth, masks = load_agent_hidden(recording, 0)["left"], load_agent_masks(recording, 0)["left"]
     key = "observation.images.left"
-    before = psnr_in_mask(decode_episode(recording, source.meta, 0, key), truth, masks)
-    after = psnr_in_mask(decode_episode(out, result.meta, 0, key), truth, masks)
+    before = psnr_in_mask(decode_episode(source, 0, key), truth, masks)
+    after = psnr_in_mask(decode_episode(result, 0, key), truth, masks)
     assert before < 12.0 and after > 22.0, (before, after)  # measured 7.1 and 27.7 dB
     metadata = json.loads((out / "ag2manip_mask.json").read_text())
     assert (

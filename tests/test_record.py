@@ -12,6 +12,7 @@ from PIL import Image
 
 from lerobot_ag2manip.datasets.recorder import load_agent_masks, record
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.expert import FAILING_MODES
 
 
 @pytest.fixture(scope="module")
@@ -82,10 +83,26 @@ def test_existing_output_needs_resume_and_resume_extends(recording, tmp_path):
     subprocess.run(["cp", "-r", str(root), str(copy)], check=True)
     with pytest.raises(ValueError, match="image_height=64, not 96"):
         record("PickBag", 3, copy, cameras="front,left", image_height=96, image_width=64, resume=True)
+    # Resumed with a failing degradation, as a clean-then-poor recording is made: the new episode fails,
+    # ends when its plan ends, and says so in the summary; the first two are untouched.
     summary = record(
-        "PickBag", 3, copy, cameras="front,left", image_height=64, image_width=64, resume=True, progress=False
+        "PickBag",
+        3,
+        copy,
+        cameras="front,left",
+        image_height=64,
+        image_width=64,
+        resume=True,
+        progress=False,
+        suboptimal="failing",
+        suboptimal_choice="one",
     )
     assert summary["episodes"] == 3 and [r["seed"] for r in summary["episode_records"]] == [0, 1, 2]
+    first, last = summary["episode_records"][0], summary["episode_records"][2]
+    assert first == json.loads((root / "summary.json").read_text())["episode_records"][0]
+    assert not last["success"] and len(last["suboptimal"]) == 1 and last["suboptimal"][0] in FAILING_MODES
+    assert last["frames"] < Ag2ManipEnv("PickBag", obs_type="agent_pos").spec_task.episode_steps
+    assert summary["successes"] == 2
     assert LeRobotDataset("local/ag2manip_PickBag", root=copy).num_episodes == 3
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
 

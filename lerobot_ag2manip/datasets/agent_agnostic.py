@@ -85,15 +85,10 @@ def episode_frames(dataset, episode: int, keys: list[str]) -> tuple[list[dict], 
     items = [dict(dataset.hf_dataset[i]) for i in range(start, stop)]
     for item in items:
         item["task"] = meta.tasks.iloc[int(item["task_index"])].name
-    frames = {}
-    for key in keys:
-        if key in meta.video_keys:
-            frames[key] = decode_episode(dataset.root, meta, episode, key)
-        else:  # an image feature: stored in the rows, (3, H, W) float in [0, 1]
-            images = [item.pop(key) for item in items]
-            frames[key] = np.stack(
-                [(x.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8) for x in images]
-            )
+    for item in items:  # image features: read once below, not kept in the rows
+        for key in keys:
+            item.pop(key, None)
+    frames = {key: decode_episode(dataset, episode, key) for key in keys}
     return items, frames
 
 

@@ -39,7 +39,13 @@ os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per vid
 
 from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES, Ag2ManipEnv, parse_cameras
-from lerobot_ag2manip.sim.expert import parse_suboptimal, run_expert_episode, scripted_agent
+from lerobot_ag2manip.sim.expert import (
+    FAILING_MODES,
+    applicable_modes,
+    parse_suboptimal,
+    run_expert_episode,
+    scripted_agent,
+)
 
 MASKS_DIR = "agent_masks"
 HIDDEN_DIR = "agent_hidden"
@@ -170,8 +176,13 @@ def record(
     progress: bool = True,
     embodiment: str = "fr3",
     environment_state: bool = True,
+    suboptimal_choice: str = "all",
 ) -> dict:
-    """Record ``episodes`` scripted episodes of ``task`` into ``output_dir``; returns the summary dict."""
+    """Record ``episodes`` scripted episodes of ``task`` into ``output_dir``; returns the summary dict.
+
+    A degraded episode (chosen by seed, ``suboptimal_fraction`` of them) gets every mode of ``suboptimal``
+    (``suboptimal_choice="all"``) or one of them drawn by its seed among those that apply to the task
+    (``"one"``)."""
     quiet_dataset_writes()
 
     if episodes < 1:
@@ -183,6 +194,8 @@ def record(
     if not 0.0 <= suboptimal_fraction <= 1.0:
         raise ValueError(f"suboptimal_fraction={suboptimal_fraction}: expected a value in [0, 1]")
     modes = parse_suboptimal(suboptimal)
+    if suboptimal_choice not in ("all", "one"):
+        raise ValueError(f"suboptimal_choice={suboptimal_choice!r}: expected 'all' or 'one'")
     cams = parse_cameras(cameras)
     output_dir = Path(output_dir)
     repo_id = repo_id or f"local/ag2manip_{task}" + ("" if embodiment == "fr3" else f"_{embodiment}")
@@ -220,11 +233,16 @@ def record(
             output_dir if previous else None,
         )
         expert = scripted_agent(env, suboptimal=modes)
+        applicable = applicable_modes(env.spec_task, modes)
+        if modes and not applicable:
+            raise ValueError(f"suboptimal={','.join(modes)}: none of these modes applies to {task}")
         start = time.perf_counter()
         todo = range(len(records), episodes)
         for ep in tqdm(todo, desc=f"record {task}", disable=not progress, unit="episode"):
             ep_seed = seed + ep
             ep_modes = modes if modes and _is_suboptimal(ep_seed, suboptimal_fraction) else ()
+            if ep_modes and suboptimal_choice == "one":
+                ep_modes = (applicable[int(np.random.default_rng([ep_seed, 1]).integers(len(applicable)))],)
             expert.suboptimal = ep_modes
             records.append(record_episode(env, expert, dataset, ep, ep_seed, work, masks, agent_hidden))
         finalize_recording(dataset, work)
@@ -246,6 +264,7 @@ def record(
             "frames": sum(r.frames for r in records),
             "suboptimal": list(modes),
             "suboptimal_fraction": suboptimal_fraction,
+            "suboptimal_choice": suboptimal_choice,
             "seed": seed,
             "wall_s": previous.get("wall_s", 0.0) + time.perf_counter() - start,
             "episode_records": [asdict(r) for r in records],
@@ -299,6 +318,7 @@ def record_episode(
     masks: dict[str, list[np.ndarray]] = {cam: [] for cam in env.cameras}
     hidden: dict[str, list[np.ndarray]] = {cam: [] for cam in env.cameras}
     success, frames = False, 0
+    gives_up = any(m in FAILING_MODES for m in expert.suboptimal)  # the operator stops once the plan ends
     for _ in range(env.spec_task.episode_steps):
         action = expert.act()
         frame = {"observation.state": obs["agent_pos"], "action": action, "task": env.task_description}
@@ -317,6 +337,8 @@ def record_episode(
         obs, _, terminated, _, info = env.step(action)
         if terminated:
             success = True
+            break
+        if gives_up and expert.done:
             break
     dataset.save_episode()
     if masks_on:

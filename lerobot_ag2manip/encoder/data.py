@@ -72,7 +72,7 @@ def load_clips(
             start = record["dataset_from_index"]
             state = None if states is None else states[start : start + length]
             for key in keys:
-                frames = decode_episode(root, meta, ep, key)
+                frames = decode_episode(dataset, ep, key)
                 clips.append(Clip(str(root), ep, key, task, resize_frames(frames, image_size), state))
     if skipped:
         logger.warning("skipped %d clips shorter than %d frames", skipped, min_frames)
@@ -96,14 +96,19 @@ def recorded_object_states(dataset) -> np.ndarray | None:
     return values.reshape(len(values), -1)[:, columns]
 
 
-def decode_episode(root: Path, meta, episode: int, key: str) -> np.ndarray:
-    """One camera's frames of one episode of a LeRobotDataset as (T, H, W, 3) uint8, decoded as LeRobot
-    decodes them (its video backend, its timestamps). A video that cannot give every frame is named, with
-    the first episode frame it fails at."""
+def decode_episode(dataset, episode: int, key: str) -> np.ndarray:
+    """One camera's frames of one episode of a LeRobotDataset as (T, H, W, 3) uint8, read as LeRobot reads
+    them: a video with its backend and timestamps, an ``image`` feature from the frame tables. A video that
+    cannot give every frame is named, with the first episode frame it fails at."""
     from lerobot.datasets.video_utils import decode_video_frames
 
+    root, meta = dataset.root, dataset.meta
     record = meta.episodes[episode]
     length = record["dataset_to_index"] - record["dataset_from_index"]
+    if key not in meta.video_keys:  # PNGs in the rows, read back as (3, H, W) floats in [0, 1]
+        start, stop = record["dataset_from_index"], record["dataset_to_index"]
+        images = torch.stack(list(dataset.hf_dataset.select_columns([key])[start:stop][key]))
+        return images.mul(255).round().to(torch.uint8).permute(0, 2, 3, 1).contiguous().numpy()
     start = record[f"videos/{key}/from_timestamp"]
     timestamps = [start + t / meta.fps for t in range(length)]
     path = Path(root) / meta.get_video_file_path(episode, key)

@@ -31,8 +31,12 @@ class RecordConfig:
         cameras: comma-separated cameras recorded as ``observation.images.<camera>``.
         image_height, image_width: image size in pixels.
         fps: control and recording rate.
-        suboptimal: comma-separated expert degradations: detour, pause, failed_grasp, noise, or ``all``.
+        suboptimal: comma-separated expert degradations (``sim/expert.py``): detour, pause, failed_grasp,
+            noise (these still succeed; ``all`` is all four), stop_short, let_go, undo (these fail;
+            ``failing`` is all three). Which episode succeeded is in ``summary.json``.
         suboptimal_fraction: fraction of episodes (chosen by seed) that get the degradations.
+        suboptimal_choice: ``all`` gives a degraded episode every listed mode; ``one`` one of them, drawn
+            by the episode's seed among those that apply to the task.
         seed: episode ``i`` is seeded with ``seed + i``.
         repo_id: dataset repo id stored in its metadata (default ``local/ag2manip_<Task>``).
         masks: also store the per-frame agent masks.
@@ -40,7 +44,8 @@ class RecordConfig:
         environment_state: also store the objects' joints and poses as ``observation.environment_state``
             (ground truth for ``ag2manip-progress``). Plain ACT takes that key as an input when it is there,
             and the real arm has no such sensor: pass ``false`` for data that trains plain ACT for the arm.
-        resume: extend an existing recording in ``output_dir``.
+        resume: extend an existing recording in ``output_dir`` (with other ``suboptimal`` flags if wanted:
+            e.g. clean episodes first, then degraded ones).
         overwrite: replace an existing recording in ``output_dir`` (swapped in only once the new one is done).
     """
 
@@ -54,6 +59,7 @@ class RecordConfig:
     fps: int = 20
     suboptimal: str | None = None
     suboptimal_fraction: float = 1.0
+    suboptimal_choice: str = "all"
     seed: int = 0
     repo_id: str | None = None
     masks: bool = True
@@ -99,6 +105,7 @@ def run(cfg: RecordConfig) -> list[dict]:
                 overwrite=cfg.overwrite,
                 embodiment=cfg.embodiment,
                 environment_state=cfg.environment_state,
+                suboptimal_choice=cfg.suboptimal_choice,
             )
         )
     if cfg.task == "all":

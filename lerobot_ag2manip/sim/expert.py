@@ -8,11 +8,18 @@ Stages, each with a ``duration`` in seconds:
     follow_joint {joint, target}             carry the TCP rigidly with the joint's moving body to ``target``
     carry        {body, site, offset}        translate the TCP so the held body's centre reaches a site
     wait         {}
-A ``move`` marked ``grasp: true`` is where a failed first grasp is staged.
+A ``move`` marked ``grasp: true`` is where a failed first grasp is staged; the stage marked
+``moves_object: true`` (the push, the lift, the carry) is where the failing variants act.
 
-Suboptimal variants (for mixed-quality demonstrations): ``detour`` (a via point off the straight path),
-``pause`` (idle waits), ``failed_grasp`` (miss the first grasp, back off, retry), ``noise`` (joint-target
-noise).
+Suboptimal variants (for mixed-quality demonstrations, as people teleoperating an arm give them). These
+still succeed: ``detour`` (a via point off the straight path), ``pause`` (idle waits), ``failed_grasp`` (miss
+the first grasp, back off, retry), ``noise`` (joint-target noise). These fail (``FAILING_MODES``; the
+recorder ends such an episode when its plan ends, as an operator who gives up stops recording):
+``stop_short`` (the object moves only 15-45 % of its way, then the plan goes on from there), ``let_go``
+(halfway through moving the object the hand lets go: a held bag or basket falls, a pushed drawer or door is
+left, and the hand backs off), ``undo`` (the held object is lifted 40-55 % of its way, then lowered
+60-100 % of that back and released: progress undone; only where the plan grasps and lifts the object: a
+pushing contact cannot pull a part back, and carrying the basket back slides the fingers off its handle). One failing variant acts per episode (the first listed).
 """
 
 from __future__ import annotations
@@ -28,7 +35,9 @@ import numpy as np
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.scene import ARM_JOINTS, HOME_ARM_QPOS, TCP_SITE, fr3_model
 
-SUBOPTIMAL_MODES = ("detour", "pause", "failed_grasp", "noise")
+SUCCEEDING_MODES = ("detour", "pause", "failed_grasp", "noise")
+FAILING_MODES = ("stop_short", "let_go", "undo")
+SUBOPTIMAL_MODES = SUCCEEDING_MODES + FAILING_MODES
 _IK_ITERATIONS = 3
 # Joint speed cap of the plan (rad/s), well under the FR3's 2.62 rad/s: recorded actions must replay on the
 # real arm, where the robot plugin clamps anything faster.
@@ -36,16 +45,40 @@ MAX_JOINT_SPEED = 1.2
 
 
 def parse_suboptimal(modes: str | Sequence[str] | None) -> tuple[str, ...]:
+    """Mode names, with ``all`` for every succeeding variant (as before the failing ones existed) and
+    ``failing`` for every failing one."""
     if not modes:
         return ()
     names = [m.strip() for m in modes.split(",")] if isinstance(modes, str) else list(modes)
-    names = [m for m in names if m]
-    if names == ["all"]:
-        return SUBOPTIMAL_MODES
-    for m in names:
-        if m not in SUBOPTIMAL_MODES:
-            raise ValueError(f"unknown suboptimal mode {m!r}: expected any of {SUBOPTIMAL_MODES} or 'all'")
-    return tuple(names)
+    aliases = {"all": SUCCEEDING_MODES, "failing": FAILING_MODES}
+    expanded: list[str] = []
+    for m in (m for m in names if m):
+        if m not in SUBOPTIMAL_MODES and m not in aliases:
+            raise ValueError(
+                f"unknown suboptimal mode {m!r}: expected any of {SUBOPTIMAL_MODES}, 'all' or 'failing'"
+            )
+        expanded += [x for x in aliases.get(m, (m,)) if x not in expanded]
+    return tuple(expanded)
+
+
+def applicable_modes(spec, modes: Sequence[str]) -> tuple[str, ...]:
+    """The modes among ``modes`` that change the plan of task ``spec`` (the others would leave it clean)."""
+    stages = spec.expert
+    grasp = next((i for i, s in enumerate(stages) if s.get("grasp")), None)
+    target = next((i for i, s in enumerate(stages) if s.get("moves_object")), None)
+    holds = (
+        grasp is not None
+        and target is not None
+        and any(s["type"] == "gripper" and s["width"] == 0.0 for s in stages[grasp:target])
+    )
+    needs = {
+        "detour": any(s["type"] == "move" for s in stages),
+        "failed_grasp": grasp is not None,
+        "stop_short": target is not None,
+        "let_go": target is not None,
+        "undo": holds and stages[target]["type"] == "shift",
+    }
+    return tuple(m for m in modes if needs.get(m, True))
 
 
 def _min_jerk(s: float) -> float:
@@ -121,6 +154,9 @@ class StagePlan:
                         dict(retry),
                     ]
                     break
+        failing = [m for m in self.suboptimal if m in FAILING_MODES]
+        if failing:
+            stages = self._failing_variant(failing[0], stages)
         if "detour" in self.suboptimal:
             first_move = next(i for i, s in enumerate(stages) if s["type"] == "move")
             via = {
@@ -133,6 +169,34 @@ class StagePlan:
             for _ in range(2):
                 at = int(rng.integers(1, len(stages)))
                 stages.insert(at, {"type": "wait", "duration": float(rng.uniform(0.4, 1.0))})
+        return stages
+
+    def _failing_variant(self, mode: str, stages: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """The plan with the object stage cut short, let go of, or undone; unchanged where ``mode`` does not
+        apply (see ``applicable_modes``)."""
+        at = next((i for i, s in enumerate(stages) if s.get("moves_object")), None)
+        if at is None:
+            return stages
+        stage, rng = stages[at], self.rng
+        holds = any(s["type"] == "gripper" and s["width"] == 0.0 for s in stages[:at]) and any(
+            s.get("grasp") for s in stages[:at]
+        )
+        release = [{"type": "gripper", "width": "previous", "duration": 0.3}] if holds else []
+        back_off = [
+            {"type": "shift", "offset": [0.0, 0.0, 0.08], "duration": 0.8},
+            {"type": "wait", "duration": 1.0},
+        ]
+        if mode == "stop_short":
+            short = {**stage, "travel_scale": float(rng.uniform(0.15, 0.45))}
+            return [*stages[:at], short, *stages[at + 1 :]]
+        if mode == "let_go":
+            fraction = float(rng.uniform(0.3, 0.7))
+            partial = {**stage, "travel_scale": fraction, "duration": stage["duration"] * fraction}
+            return [*stages[:at], partial, *release, *back_off]
+        if mode == "undo" and holds and stage["type"] == "shift":
+            way = {**stage, "travel_scale": float(rng.uniform(0.4, 0.55))}
+            back = {"type": "return", "fraction": float(rng.uniform(0.6, 1.0)), "duration": stage["duration"]}
+            return [*stages[:at], way, back, *release, *back_off]
         return stages
 
     def _next_stage(self) -> None:
@@ -149,6 +213,8 @@ class StagePlan:
         kind = stage["type"]
         m, d = self.env.model, self.env.data
         pos, quat = self._start_pose
+        if stage.get("moves_object"):
+            self._object_stage_start = pos.copy()
         if kind == "gripper":
             self._target_width = self._width_before_close if stage["width"] == "previous" else stage["width"]
             if stage["width"] == 0.0:
@@ -178,10 +244,18 @@ class StagePlan:
             self._joint = (m.jnt_type[joint], d.xanchor[joint].copy(), d.xaxis[joint].copy())
             self._joint_travel = stage["target"] - d.qpos[m.jnt_qposadr[joint]]
             self._target_pose = None
+        elif kind == "return":  # back toward where the object stage started
+            start = self._object_stage_start
+            self._target_pose = (pos + stage["fraction"] * (start - pos), quat)
         elif kind == "wait":
             self._target_pose = self._start_pose
         else:
             raise ValueError(f"unknown expert stage type {kind!r} in task {self.env.task}")
+        scale = stage.get("travel_scale", 1.0)
+        if kind == "follow_joint":
+            self._joint_travel *= scale
+        elif scale != 1.0:
+            self._target_pose = (pos + scale * (self._target_pose[0] - pos), self._target_pose[1])
 
     def _stage_pose(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         pos0, quat0 = self._start_pose

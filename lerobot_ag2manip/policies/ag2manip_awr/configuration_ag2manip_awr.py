@@ -11,6 +11,7 @@ from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default
 
 BACKBONES = ("encoder", "resnet18")
 WEIGHTINGS = ("awr", "uniform")
+NORMALIZATIONS = ("episode", "dataset")
 ACTION_LIMITS = ("fr3", "none")
 
 
@@ -20,8 +21,8 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     """Few-shot imitation with advantage-weighted regression on agent-agnostic progress (paper Sec. IV-D).
 
     Each training sample (an observation and the next ``chunk_size`` actions) is weighted by
-    w_t = min(exp(awr_temperature * (p_{t+k} - p_t)), awr_max_weight), with k = ``chunk_size`` and p the
-    per-episode progress toward the goal in the frozen encoder's embedding (see
+    w_t = min(exp(awr_temperature * (p_{t+k} - p_t)), awr_max_weight), with k = ``advantage_horizon``
+    (default ``chunk_size``) and p the progress toward the goal in the frozen encoder's embedding (see
     ``lerobot_ag2manip.datasets.progress_annotation``); the loss is normalised by the batch's weights.
     The progress table is computed once per dataset and encoder and cached.
 
@@ -60,6 +61,13 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
             ``~/.cache/lerobot_ag2manip/progress``).
         awr_temperature: tau, the inverse temperature of the advantage weights.
         awr_max_weight: w_max, the clip on the weights.
+        advantage_horizon: k, the frames between the two observations compared to the goal (default
+            ``chunk_size``: the span of the predicted chunk; the paper compares the next observation, 1).
+        advantage_normalization: ``episode`` divides each episode's similarity gain by its own start
+            distance to the goal (progress 0 at the first frame, 1 at the goal); ``dataset`` divides by the
+            mean start distance of all episodes, so an episode that starts near the goal is not magnified.
+        awr_mask_regressing: weight 0 for samples whose advantage is negative (the hard mask of LeRobot's
+            RA-BC), instead of exp(tau A) > 0.
         action_limits: ``fr3`` clamps the postprocessed actions to the Franka FR3's joint limits and
             gripper width (the policy drives a real arm); ``none`` leaves them as predicted.
         encoder_config: the backbone encoder's architecture, filled in when the policy is first built, so
@@ -98,6 +106,9 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     progress_cache_dir: str | None = None
     awr_temperature: float = 30.0
     awr_max_weight: float = 20.0
+    advantage_horizon: int | None = None
+    advantage_normalization: str = "episode"
+    awr_mask_regressing: bool = False
 
     action_limits: str = "fr3"
     encoder_config: dict | None = None
@@ -118,6 +129,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         choices = {
             "vision_backbone": BACKBONES,
             "weighting": WEIGHTINGS,
+            "advantage_normalization": NORMALIZATIONS,
             "action_limits": ACTION_LIMITS,
         }
         for name, allowed in choices.items():
@@ -134,6 +146,8 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
                 f"awr_temperature={self.awr_temperature}, awr_max_weight={self.awr_max_weight}: expected "
                 "tau >= 0 and w_max > 0"
             )
+        if self.advantage_horizon is not None and self.advantage_horizon < 1:
+            raise ValueError(f"advantage_horizon={self.advantage_horizon}: expected at least 1 frame")
         if not 32 <= self.image_size <= 1024:
             raise ValueError(f"image_size={self.image_size}: expected 32 to 1024 px")
 
@@ -166,6 +180,11 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
                 f"action_limits='fr3' expects 8 actions (fr3_joint1..7.pos, gripper.pos), the dataset has "
                 f"{self.action_feature.shape}; pass --policy.action_limits=none for another robot"
             )
+
+    @property
+    def horizon(self) -> int:
+        """k of the advantage p_{t+k} - p_t."""
+        return self.chunk_size if self.advantage_horizon is None else self.advantage_horizon
 
     @property
     def progress_key(self) -> str:

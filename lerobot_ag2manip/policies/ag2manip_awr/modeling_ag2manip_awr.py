@@ -75,9 +75,33 @@ def load_saved_encoder(path: str, flag: str) -> AgentAgnosticEncoder:
         raise ValueError(f"policy.{flag}={path!r} does not load as an encoder: {error}") from None
 
 
-def awr_weights(advantage: np.ndarray, temperature: float, max_weight: float) -> np.ndarray:
-    """w = min(exp(tau * A), w_max)."""
-    return np.minimum(np.exp(temperature * advantage), max_weight).astype(np.float32)
+def awr_weights(
+    advantage: np.ndarray, temperature: float, max_weight: float, mask_regressing: bool = False
+) -> np.ndarray:
+    """w = min(exp(tau * A), w_max); 0 where A < 0 with ``mask_regressing``."""
+    weights = np.minimum(np.exp(temperature * advantage), max_weight).astype(np.float32)
+    return np.where(advantage < 0, 0.0, weights).astype(np.float32) if mask_regressing else weights
+
+
+def advantage_table(table, horizon: int, normalization: str = "episode"):
+    """A progress table (``progress_annotation.COLUMNS``) with ``advantage`` = p_{t+k} - p_t, where p is
+    the per-episode progress (``episode``) or the similarity gain over the mean start distance of all
+    episodes (``dataset``)."""
+    from lerobot_ag2manip.datasets.progress_annotation import progress_advantage
+
+    if normalization == "dataset":
+        table = table.sort_values("index")
+        start = table.groupby("episode_index")["similarity"].transform("first")
+        scale = table.groupby("episode_index")["similarity"].first().abs().mean()
+        table = table.assign(progress=(table["similarity"] - start) / scale)
+    elif normalization != "episode":
+        raise ValueError(f"advantage_normalization={normalization!r}: expected 'episode' or 'dataset'")
+    return progress_advantage(table, horizon)
+
+
+def effective_sample_size(weights: np.ndarray) -> float:
+    """(sum w)^2 / (N sum w^2): the share of the frames the weights leave (1 for uniform weights)."""
+    return float(weights.sum() ** 2 / max((weights**2).sum(), 1e-12) / len(weights))
 
 
 class Ag2ManipAWRPolicy(PreTrainedPolicy):
@@ -143,15 +167,15 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
                 )
         require_finite_columns(Path(dataset_meta.root), [OBS_STATE, ACTION])
         lengths = np.asarray(dataset_meta.episodes["length"])
-        short = np.flatnonzero(lengths < self.config.chunk_size)
+        short = np.flatnonzero(lengths < self.config.horizon)
         if self.config.weighting == "awr" and len(short):
             raise ValueError(
                 f"episodes {short.tolist()} have fewer frames ({lengths[short].tolist()}) than the advantage "
-                f"horizon k = chunk_size = {self.config.chunk_size}"
+                f"horizon k = {self.config.horizon}"
             )
 
     def build_sample_weights(self, dataset_meta) -> Tensor:
-        from lerobot_ag2manip.datasets.progress_annotation import cached_progress, progress_advantage
+        from lerobot_ag2manip.datasets.progress_annotation import cached_progress
 
         config = self.config
         root = Path(config.progress_root or dataset_meta.root)
@@ -161,8 +185,13 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         table, path = cached_progress(
             root, config.encoder_path, camera, config.goal_image, config.progress_cache_dir
         )
-        table = progress_advantage(table, config.chunk_size)
-        weights = awr_weights(table["advantage"].to_numpy(), config.awr_temperature, config.awr_max_weight)
+        table = advantage_table(table, config.horizon, config.advantage_normalization)
+        weights = awr_weights(
+            table["advantage"].to_numpy(),
+            config.awr_temperature,
+            config.awr_max_weight,
+            config.awr_mask_regressing,
+        )
         total = dataset_meta.total_frames
         index = table["index"].to_numpy()
         if index.min() < 0 or index.max() >= total:
@@ -170,9 +199,8 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         lookup = torch.full((total,), float("nan"))
         lookup[torch.as_tensor(index)] = torch.as_tensor(weights)
         require_every_frame(~torch.isnan(lookup), dataset_meta, f"AWR weight (progress table {path})")
-        # Effective sample size (sum w)^2 / sum w^2 as a fraction of the frames: how much data the weighting
-        # leaves; a large tau trades it for selectivity.
-        ess = weights.sum() ** 2 / (weights**2).sum() / len(weights)
+        # How much data the weighting leaves; a large tau trades it for selectivity.
+        ess = effective_sample_size(weights)
         logger.info(
             "AWR weights from %s: median %.3f, min %.3f, max %.3f, %.1f %% clipped at w_max, effective "
             "sample size %.0f %%",
@@ -188,28 +216,12 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def build_feature_cache(self, root: Path) -> dict[str, Tensor]:
         """The frozen backbone on every frame of the dataset, once: training steps then cost the head only.
-        Frames are decoded as the dataset decodes them and go through the same resize and backbone as in
+        Frames are read as the data loader reads them and go through the same resize and backbone as in
         ``image_features``."""
-        from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-        from lerobot_ag2manip.encoder.data import load_clips
-
-        meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
-        cache = {}
-        for key in self.image_keys:
-            features = torch.zeros(meta.total_frames, self.backbone.out_dim)
-            filled = torch.zeros(meta.total_frames, dtype=torch.bool)
-            clips, _ = load_clips([root], key, image_size=None, min_frames=1)
-            for clip in clips:
-                start = int(meta.episodes[clip.episode]["dataset_from_index"])
-                frames = torch.from_numpy(clip.frames).permute(0, 3, 1, 2)  # (T, 3, H, W) uint8
-                for i in range(0, len(frames), 256):
-                    images = frames[i : i + 256].float().div_(255.0)
-                    features[start + i : start + i + len(images)] = self.backbone_features(images)
-                filled[start : start + len(frames)] = True
-            require_every_frame(filled & torch.isfinite(features).all(1), meta, f"{key} feature")
-            cache[key] = features
-        return cache
+        dataset = LeRobotDataset(f"local/{root.name}", root=root)
+        return dataset_backbone_features(self.backbone, dataset, self.image_keys)
 
     def get_optim_params(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]
@@ -250,10 +262,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
 
     def backbone_features(self, images: Tensor) -> Tensor:
         """images (B, 3, H, W) in [0, 1] -> (B, out_dim), resized to the backbone's input size."""
-        size = self.backbone.image_size
-        if images.shape[-2:] != (size, size):
-            images = F.interpolate(images, size=(size, size), mode="bilinear", antialias=True)
-        return self.backbone(images.to(next(self.backbone.parameters()).device))
+        return frame_features(self.backbone, images)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -289,7 +298,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         if reduction == "none":
             return per_sample, {"l1_loss": per_sample.mean().item()}
         weights = self.batch_weights(batch, per_sample)
-        loss = (weights * per_sample).sum() / weights.sum()
+        loss = (weights * per_sample).sum() / weights.sum().clamp_min(1e-8)  # a masked batch: 0
         return loss, {"l1_loss": per_sample.mean().item(), "awr_weight_mean": weights.mean().item()}
 
     def batch_weights(self, batch: dict[str, Tensor], per_sample: Tensor) -> Tensor:
@@ -297,6 +306,36 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
             return torch.ones_like(per_sample)
         index = batch["index"].long().cpu()
         return self.sample_weights[index].to(per_sample.device, per_sample.dtype)
+
+
+def frame_features(backbone: nn.Module, images: Tensor) -> Tensor:
+    """images (B, 3, H, W) in [0, 1] -> (B, out_dim), resized to the backbone's input size."""
+    size = backbone.image_size
+    if images.shape[-2:] != (size, size):
+        images = F.interpolate(images, size=(size, size), mode="bilinear", antialias=True)
+    return backbone(images.to(next(backbone.parameters()).device))
+
+
+def dataset_backbone_features(backbone: nn.Module, dataset, keys: list[str]) -> dict[str, Tensor]:
+    """Camera key -> (frames, out_dim) backbone features of every frame of a LeRobotDataset, by global frame
+    index; frames are read as the data loader reads them (``decode_episode``)."""
+    from lerobot_ag2manip.encoder.data import decode_episode
+
+    meta = dataset.meta
+    cache = {}
+    for key in keys:
+        features = torch.zeros(meta.total_frames, backbone.out_dim)
+        filled = torch.zeros(meta.total_frames, dtype=torch.bool)
+        for episode in range(meta.total_episodes):
+            start = int(meta.episodes[episode]["dataset_from_index"])
+            frames = torch.from_numpy(decode_episode(dataset, episode, key)).permute(0, 3, 1, 2)
+            for i in range(0, len(frames), 256):
+                images = frames[i : i + 256].float().div_(255.0)
+                features[start + i : start + i + len(images)] = frame_features(backbone, images)
+            filled[start : start + len(frames)] = True
+        require_every_frame(filled & torch.isfinite(features).all(1), meta, f"{key} feature")
+        cache[key] = features
+    return cache
 
 
 def require_finite_columns(root: Path, columns: list[str]) -> None:

@@ -15,5 +15,5 @@ expert:
   - {type: gripper, width: 0.0, duration: 0.4}
   - {type: move, site: door_push, offset: [0.0, 0.0, -0.14], duration: 1.8}
   - {type: move, site: door_push, offset: [0.0, 0.0, 0.0], duration: 1.0, grasp: true}
-  - {type: follow_joint, joint: door_hinge, target: -0.06, duration: 3.2}
+  - {type: follow_joint, joint: door_hinge, target: -0.06, duration: 3.2, moves_object: true}
   - {type: wait, duration: 1.0}

@@ -16,7 +16,7 @@ expert:
   - {type: move, site: basket_grasp, offset: [0.0, 0.0, 0.0], duration: 1.0, grasp: true}
   - {type: gripper, width: 0.0, duration: 0.6}
   - {type: shift, offset: [0.0, 0.0, 0.08], duration: 1.0}
-  - {type: carry, body: basket, site: target_zone, offset: [0.0, 0.0, 0.08], duration: 2.2}
+  - {type: carry, body: basket, site: target_zone, offset: [0.0, 0.0, 0.08], duration: 2.2, moves_object: true}
   - {type: shift, offset: [0.0, 0.0, -0.075], duration: 1.0}
   - {type: gripper, width: 0.08, duration: 0.5}
   - {type: shift, offset: [0.0, 0.0, 0.1], duration: 1.0}

@@ -15,5 +15,5 @@ expert:
   - {type: move, site: bag_grasp, offset: [0.0, 0.0, -0.12], duration: 1.6}
   - {type: move, site: bag_grasp, offset: [0.0, 0.0, 0.0], duration: 1.0, grasp: true}
   - {type: gripper, width: 0.0, duration: 0.6}
-  - {type: shift, offset: [0.0, 0.0, 0.18], duration: 1.5}
+  - {type: shift, offset: [0.0, 0.0, 0.18], duration: 1.5, moves_object: true}
   - {type: wait, duration: 2.0}

@@ -17,5 +17,5 @@ expert:
   - {type: move, site: drawer_push, offset: [-0.07, 0.0, -0.1], duration: 1.6}
   - {type: move, site: drawer_push, offset: [-0.07, 0.0, 0.0], duration: 0.8}
   - {type: move, site: drawer_push, offset: [0.0, 0.0, 0.0], duration: 0.8, grasp: true}
-  - {type: follow_joint, joint: drawer_slide, target: -0.015, duration: 2.2}
+  - {type: follow_joint, joint: drawer_slide, target: -0.015, duration: 2.2, moves_object: true}
   - {type: wait, duration: 1.0}
