@@ -4,7 +4,12 @@
   after the first), for ag2manip_awr (frozen encoder backbone), ag2manip_awr with a trainable ResNet-18,
   the small ACT of the Table III experiment and ACT at its defaults;
 - ``select_action`` latency on the CPU when a new chunk is predicted (queue emptied before every call):
-  median and p95 over ``--calls`` calls, batch 1.
+  median and p95 over ``--calls`` calls, batch 1;
+- (``--sections=loader``) where a training sample's time goes in LeRobot's data loader: ``dataset[i]``
+  samples/s at random indices (one process, the 10-action chunk as ag2manip_awr asks for it) on the
+  recording, on a copy without its video (LeRobot's ``remove_feature``: what removing all decoding could
+  give at most) and on a copy with the frozen backbone's features in the frame rows instead of the video
+  (LeRobot's ``modify_features``).
 
     MUJOCO_GL=egl python benchmarks/bench_awr.py --dataset=outputs/table3/demos/PushDrawer \
         --encoder=outputs/table2/encoders/tcn/encoder
@@ -75,7 +80,8 @@ def variants(encoder: str, cache: str) -> dict[str, tuple[object, list[str]]]:
     }  # fmt: skip
 
 
-def train_rate(flags: list[str], dataset: Path, steps: int, batch: int, out: Path) -> float:
+def train_rate(flags: list[str], dataset: Path, steps: int, batch: int, out: Path) -> dict[str, float]:
+    """LeRobot's logged samples/s, and its per-step seconds waiting for data and updating the policy."""
     env = {**os.environ, "WANDB_MODE": "disabled"}
     proc = subprocess.run(
         [
@@ -89,8 +95,13 @@ def train_rate(flags: list[str], dataset: Path, steps: int, batch: int, out: Pat
     )  # fmt: skip
     if proc.returncode != 0:
         raise RuntimeError(f"lerobot-train failed:\n{proc.stderr[-3000:]}")
-    rates = [float(r) for r in re.findall(r"smp/s:([0-9.]+)", proc.stdout + proc.stderr)]
-    return float(np.median(rates[1:] if len(rates) > 1 else rates))
+    log = proc.stdout + proc.stderr
+
+    def logged(field: str) -> float:
+        values = [float(v) for v in re.findall(rf"{field}:([0-9.]+)", log)]
+        return float(np.median(values[1:] if len(values) > 1 else values))
+
+    return {"samples_per_s": logged("smp/s"), "data_s": logged("data_s"), "update_s": logged("updt_s")}
 
 
 def latency(config, meta, dataset: Path, calls: int) -> tuple[float, float]:
@@ -111,6 +122,47 @@ def latency(config, meta, dataset: Path, calls: int) -> tuple[float, float]:
     return float(np.median(ms)), float(np.percentile(ms, 95))
 
 
+def loader_rates(dataset: Path, encoder: str, samples: int, work: Path) -> dict:
+    """samples/s of ``LeRobotDataset[i]`` on the recording and on two copies without its video."""
+    from lerobot.datasets.dataset_tools import modify_features, remove_feature
+
+    from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import (
+        EncoderBackbone,
+        dataset_backbone_features,
+        load_saved_encoder,
+    )
+
+    source = LeRobotDataset(f"local/{dataset.name}", root=dataset)
+    cameras = list(source.meta.camera_keys)
+    no_video = work / "no_video"
+    remove_feature(source, cameras, no_video, repo_id=source.repo_id)
+    backbone = EncoderBackbone(load_saved_encoder(encoder, "encoder")).eval()
+    with torch.no_grad():
+        features = dataset_backbone_features(backbone, source, cameras)
+    in_rows = work / "features_in_rows"
+    added = {
+        f"{key}.features": (values.numpy(), {"dtype": "float32", "shape": [backbone.out_dim], "names": None})
+        for key, values in features.items()
+    }
+    modify_features(source, add_features=added, remove_features=cameras, output_dir=in_rows, repo_id="x/y")
+    chunk = {"action": [i / source.fps for i in range(10)]}
+    indices = np.random.default_rng(0).integers(0, source.num_frames, samples)
+    rows = {}
+    for name, root in [
+        ("recording (AV1 video)", dataset),
+        ("copy without the video", no_video),
+        ("copy with backbone features in the rows", in_rows),
+    ]:
+        reader = LeRobotDataset(f"local/{root.name}", root=root, delta_timestamps=chunk, return_uint8=True)
+        reader[0]
+        start = time.perf_counter()
+        for i in indices:
+            reader[int(i)]
+        rows[name] = samples / (time.perf_counter() - start)
+        print(f"{name:45s} {rows[name]:7.0f} samples/s")
+    return {"samples": samples, "samples_per_s": rows}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--dataset", type=Path, required=True)
@@ -119,29 +171,44 @@ def main() -> None:
     parser.add_argument("--batch_size", type=int, default=32)
     parser.add_argument("--calls", type=int, default=50)
     parser.add_argument("--only", help="comma-separated substrings of the variant names to run")
+    parser.add_argument("--sections", default="train,loader")
+    parser.add_argument("--samples", type=int, default=400, help="dataset reads per loader measurement")
     parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_awr.json"))
     args = parser.parse_args()
     torch.set_num_threads(os.cpu_count() or 1)
+    sections = args.sections.split(",")
+    results = json.loads(args.output.read_text()) if args.output.is_file() else {}
+    results.update({"dataset": str(args.dataset), "batch_size": args.batch_size})
+    with tempfile.TemporaryDirectory() as tmp:
+        if "loader" in sections:
+            results["loader"] = loader_rates(args.dataset, args.encoder, args.samples, Path(tmp))
+        if "train" in sections:
+            results["rows"] = train_rows(args, Path(tmp))
+    args.output.write_text(json.dumps(results, indent=2))
+
+
+def train_rows(args, tmp: Path) -> list[dict]:
     meta = LeRobotDatasetMetadata(f"local/{args.dataset.name}", root=args.dataset)
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for i, (name, (config, flags)) in enumerate(variants(args.encoder, f"{tmp}/cache").items()):
-            if args.only and not any(s in name for s in args.only.split(",")):
-                continue
-            median, p95 = latency(config, meta, args.dataset, args.calls)
-            steps = min(args.steps, 20) if "defaults" in name else args.steps  # 3-6 s per step
-            rate = train_rate(flags, args.dataset, steps, args.batch_size, Path(tmp) / f"run{i}")
-            rows.append({"policy": name, "train_samples_per_s": rate, "select_ms_median": median,
-                         "select_ms_p95": p95})  # fmt: skip
-            print(f"{name:40s} train {rate:7.1f} samples/s   select_action {median:6.1f} ms (p95 {p95:.1f})")
+    for i, (name, (config, flags)) in enumerate(variants(args.encoder, f"{tmp}/cache").items()):
+        if args.only and not any(s in name for s in args.only.split(",")):
+            continue
+        median, p95 = latency(config, meta, args.dataset, args.calls)
+        steps = min(args.steps, 20) if "defaults" in name else args.steps  # 3-6 s per step
+        rate = train_rate(flags, args.dataset, steps, args.batch_size, tmp / f"run{i}")
+        rows.append({"policy": name, "train_samples_per_s": rate["samples_per_s"],
+                     "train_data_s": rate["data_s"], "train_update_s": rate["update_s"],
+                     "select_ms_median": median, "select_ms_p95": p95})  # fmt: skip
+        print(
+            f"{name:40s} train {rate['samples_per_s']:7.1f} samples/s ({rate['data_s']:.3f} s data, "
+            f"{rate['update_s']:.3f} s update per step)   select_action {median:6.1f} ms (p95 {p95:.1f})"
+        )
     reference = next((r for r in rows if r["policy"].startswith("ACT (small")), None)
     if reference:
         for row in rows:
             row["train_vs_small_act"] = row["train_samples_per_s"] / reference["train_samples_per_s"]
             row["select_vs_small_act"] = row["select_ms_median"] / reference["select_ms_median"]
-    args.output.write_text(
-        json.dumps({"dataset": str(args.dataset), "batch_size": args.batch_size, "rows": rows}, indent=2)
-    )
+    return rows
 
 
 if __name__ == "__main__":

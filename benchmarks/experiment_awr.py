@@ -79,9 +79,11 @@ DATA = {
 }
 
 
-def run(cmd: list[str], log: Path) -> float:
+def run(cmd: list[str], log: Path, threads: int | None = None) -> float:
     start = time.perf_counter()
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
+    if threads is not None:  # torch's intra-op threads; LeRobot's data workers share the cores
+        env["OMP_NUM_THREADS"] = str(threads)
     with open(log, "w") as out:
         proc = subprocess.run([str(BIN / cmd[0]), *cmd[1:]], stdout=out, stderr=subprocess.STDOUT, env=env)
     if proc.returncode != 0:
@@ -251,6 +253,7 @@ def run_cell(layout: Layout, data: str, task: str, variant: str, setting: str, s
             "--wandb.enable=false", f"--output_dir={out / 'train'}",
         ],
         logs / f"train_{tag}.log",
+        args.torch_threads,
     )  # fmt: skip
     print(f"[run ] eval {name}", flush=True)
     eval_s = run(
@@ -262,6 +265,7 @@ def run_cell(layout: Layout, data: str, task: str, variant: str, setting: str, s
             f"--seed={args.eval_seed}", "--policy.device=cpu", f"--output_dir={out / 'eval'}",
         ],
         logs / f"eval_{tag}.log",
+        args.torch_threads,
     )  # fmt: skip
     info = json.loads((out / "eval" / "eval_info.json").read_text())["overall"]
     entry = {
@@ -281,6 +285,7 @@ def run_cell(layout: Layout, data: str, task: str, variant: str, setting: str, s
         "batch_size": batch_size,
         "train_s": round(train_s, 1),
         "eval_s": round(eval_s, 1),
+        "torch_threads": args.torch_threads,
     }
     (out / "cell.json").write_text(json.dumps(entry, indent=2))
     return name, entry
@@ -496,6 +501,9 @@ def main() -> None:
     parser.add_argument("--eval_batch", type=int, default=10)
     parser.add_argument("--eval_seed", type=int, default=100_000, help="disjoint from the demos' seeds")
     parser.add_argument("--demo_seed", type=int, default=1000)
+    parser.add_argument(
+        "--torch_threads", type=int, default=1, help="OMP_NUM_THREADS of lerobot-train/eval (BENCHMARKS.md)"
+    )
     parser.add_argument("--diagnostics", action="store_true", help="tabulate every setting's weights")
     parser.add_argument("--results", type=Path, default=Path(__file__).with_name("results_table3.json"))
     parser.add_argument("--figures", type=Path, default=Path(__file__).parent.parent / "docs")
@@ -507,6 +515,10 @@ def main() -> None:
     results.setdefault("runs", {})
     results.setdefault("diagnostics", {})
     results["settings"] = {k: str(v) for k, v in vars(args).items()}
+    for finished in sorted((layout.work / "runs").glob("**/cell.json")):  # every cell of the work dir
+        entry = json.loads(finished.read_text())
+        key = (entry["data"], entry["task"], entry["variant"], entry["setting"], entry["train_seed"])
+        results["runs"]["/".join(map(str, key))] = entry
     seeds = [int(s) for s in args.train_seeds.split(",")]
     for data in args.data.split(","):
         for task in args.tasks.split(","):

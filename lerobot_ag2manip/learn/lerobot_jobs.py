@@ -27,14 +27,22 @@ def child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
-def run_module(module: str, args: list[str], log: Path, on_output: Callable[[str], None]) -> None:
+def run_module(
+    module: str,
+    args: list[str],
+    log: Path,
+    on_output: Callable[[str], None],
+    env: dict[str, str] | None = None,
+) -> None:
     """``python -m module args`` with stdout and stderr into ``log``; ``on_output`` sees every line (and
     every tqdm redraw). Raises with the log's last lines when the process fails."""
     log.parent.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, "-m", module, *args]
     with open(log, "wb") as sink:
         sink.write(("$ " + " ".join(command) + "\n").encode())
-        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=child_env())
+        process = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env or child_env()
+        )
         carry = ""
         try:
             for chunk in iter(lambda: process.stdout.read1(1 << 16), b""):
@@ -63,8 +71,11 @@ def lerobot_train(args: list[str], log: Path, steps: int, log_freq: int, first_s
             bar.update(min(log_freq, steps - bar.n))
             bar.set_postfix(loss=match.group(1))
 
+    # One torch thread: the data-loader workers share the cores, and two intra-op threads beside them made
+    # each step slower (BENCHMARKS.md, "Training and inference speed"); a user's OMP_NUM_THREADS wins.
+    env = child_env({"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")})
     try:
-        run_module(TRAIN_MODULE, args, log, progress)
+        run_module(TRAIN_MODULE, args, log, progress, env)
         bar.update(steps - bar.n)
     finally:
         bar.close()

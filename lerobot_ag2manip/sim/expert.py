@@ -19,7 +19,8 @@ recorder ends such an episode when its plan ends, as an operator who gives up st
 (halfway through moving the object the hand lets go: a held bag or basket falls, a pushed drawer or door is
 left, and the hand backs off), ``undo`` (the held object is lifted 40-55 % of its way, then lowered
 60-100 % of that back and released: progress undone; only where the plan grasps and lifts the object: a
-pushing contact cannot pull a part back, and carrying the basket back slides the fingers off its handle). One failing variant acts per episode (the first listed).
+pushing contact cannot pull a part back, and carrying the basket back slides the fingers off its handle).
+One failing variant acts per episode (the first listed).
 """
 
 from __future__ import annotations
