@@ -80,9 +80,12 @@ def variants(encoder: str, cache: str) -> dict[str, tuple[object, list[str]]]:
     }  # fmt: skip
 
 
-def train_rate(flags: list[str], dataset: Path, steps: int, batch: int, out: Path) -> dict[str, float]:
-    """LeRobot's logged samples/s, and its per-step seconds waiting for data and updating the policy."""
-    env = {**os.environ, "WANDB_MODE": "disabled"}
+def train_rate(
+    flags: list[str], dataset: Path, steps: int, batch: int, out: Path, threads: int
+) -> dict[str, float]:
+    """LeRobot's logged samples/s, and its per-step seconds waiting for data and updating the policy, with
+    ``threads`` torch intra-op threads in the training process (its 2 data-loader workers beside it)."""
+    env = {**os.environ, "WANDB_MODE": "disabled", "OMP_NUM_THREADS": str(threads)}
     proc = subprocess.run(
         [
             str(BIN / "lerobot-train"), f"--dataset.repo_id=local/{dataset.name}",
@@ -195,15 +198,18 @@ def train_rows(args, tmp: Path) -> list[dict]:
             continue
         median, p95 = latency(config, meta, args.dataset, args.calls)
         steps = min(args.steps, 20) if "defaults" in name else args.steps  # 3-6 s per step
-        rate = train_rate(flags, args.dataset, steps, args.batch_size, tmp / f"run{i}")
-        rows.append({"policy": name, "train_samples_per_s": rate["samples_per_s"],
-                     "train_data_s": rate["data_s"], "train_update_s": rate["update_s"],
-                     "select_ms_median": median, "select_ms_p95": p95})  # fmt: skip
-        print(
-            f"{name:40s} train {rate['samples_per_s']:7.1f} samples/s ({rate['data_s']:.3f} s data, "
-            f"{rate['update_s']:.3f} s update per step)   select_action {median:6.1f} ms (p95 {p95:.1f})"
-        )
-    reference = next((r for r in rows if r["policy"].startswith("ACT (small")), None)
+        # LeRobot's default (one thread per core) next to ours (1), for the two policies of Table III
+        for threads in (1, 2) if "frozen" in name or "small" in name else (1,):
+            rate = train_rate(flags, args.dataset, steps, args.batch_size, tmp / f"run{i}_{threads}", threads)
+            rows.append({"policy": name, "torch_threads": threads,
+                         "train_samples_per_s": rate["samples_per_s"], "train_data_s": rate["data_s"],
+                         "train_update_s": rate["update_s"], "select_ms_median": median,
+                         "select_ms_p95": p95})  # fmt: skip
+            print(f"{name:36s} {threads} thread(s): train {rate['samples_per_s']:7.1f} samples/s "
+                  f"({rate['data_s']:.3f} s data, {rate['update_s']:.3f} s update per step)   "
+                  f"select_action {median:6.1f} ms (p95 {p95:.1f})")  # fmt: skip
+    small = [r for r in rows if r["policy"].startswith("ACT (small") and r["torch_threads"] == 1]
+    reference = small[0] if small else None
     if reference:
         for row in rows:
             row["train_vs_small_act"] = row["train_samples_per_s"] / reference["train_samples_per_s"]

@@ -85,17 +85,9 @@ def test_existing_output_needs_resume_and_resume_extends(recording, tmp_path):
         record("PickBag", 3, copy, cameras="front,left", image_height=96, image_width=64, resume=True)
     # Resumed with a failing degradation, as a clean-then-poor recording is made: the new episode fails,
     # ends when its plan ends, and says so in the summary; the first two are untouched.
+    size = {"cameras": "front,left", "image_height": 64, "image_width": 64}
     summary = record(
-        "PickBag",
-        3,
-        copy,
-        cameras="front,left",
-        image_height=64,
-        image_width=64,
-        resume=True,
-        progress=False,
-        suboptimal="failing",
-        suboptimal_choice="one",
+        "PickBag", 3, copy, **size, resume=True, progress=False, suboptimal="failing", suboptimal_choice="one"
     )
     assert summary["episodes"] == 3 and [r["seed"] for r in summary["episode_records"]] == [0, 1, 2]
     first, last = summary["episode_records"][0], summary["episode_records"][2]
