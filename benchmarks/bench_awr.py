@@ -174,7 +174,7 @@ def main() -> None:
     parser.add_argument("--batch_size", type=int, default=32)
     parser.add_argument("--calls", type=int, default=50)
     parser.add_argument("--only", help="comma-separated substrings of the variant names to run")
-    parser.add_argument("--sections", default="train,loader")
+    parser.add_argument("--sections", default="train,loader", help="'ratios' alone recomputes the ratios")
     parser.add_argument("--samples", type=int, default=400, help="dataset reads per loader measurement")
     parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_awr.json"))
     args = parser.parse_args()
@@ -187,7 +187,16 @@ def main() -> None:
             results["loader"] = loader_rates(args.dataset, args.encoder, args.samples, Path(tmp))
         if "train" in sections:
             results["rows"] = train_rows(args, Path(tmp))
+    add_ratios(results.get("rows", []))
     args.output.write_text(json.dumps(results, indent=2))
+
+
+def add_ratios(rows: list[dict]) -> None:
+    """Each row against the small ACT as LeRobot runs it (one torch thread per core: its faster setting)."""
+    small = [r for r in rows if r["policy"].startswith("ACT (small") and r["torch_threads"] == 2]
+    for row in rows if small else []:
+        row["train_vs_small_act"] = row["train_samples_per_s"] / small[0]["train_samples_per_s"]
+        row["select_vs_small_act"] = row["select_ms_median"] / small[0]["select_ms_median"]
 
 
 def train_rows(args, tmp: Path) -> list[dict]:
@@ -208,12 +217,6 @@ def train_rows(args, tmp: Path) -> list[dict]:
             print(f"{name:36s} {threads} thread(s): train {rate['samples_per_s']:7.1f} samples/s "
                   f"({rate['data_s']:.3f} s data, {rate['update_s']:.3f} s update per step)   "
                   f"select_action {median:6.1f} ms (p95 {p95:.1f})")  # fmt: skip
-    small = [r for r in rows if r["policy"].startswith("ACT (small") and r["torch_threads"] == 1]
-    reference = small[0] if small else None
-    if reference:
-        for row in rows:
-            row["train_vs_small_act"] = row["train_samples_per_s"] / reference["train_samples_per_s"]
-            row["select_vs_small_act"] = row["select_ms_median"] / reference["select_ms_median"]
     return rows
 
 

@@ -253,7 +253,7 @@ def run_cell(layout: Layout, data: str, task: str, variant: str, setting: str, s
             "--wandb.enable=false", f"--output_dir={out / 'train'}",
         ],
         logs / f"train_{tag}.log",
-        args.torch_threads,
+        None if act else args.torch_threads,  # ACT trains its ResNet: faster on every core
     )  # fmt: skip
     print(f"[run ] eval {name}", flush=True)
     eval_s = run(
@@ -265,7 +265,7 @@ def run_cell(layout: Layout, data: str, task: str, variant: str, setting: str, s
             f"--seed={args.eval_seed}", "--policy.device=cpu", f"--output_dir={out / 'eval'}",
         ],
         logs / f"eval_{tag}.log",
-        args.torch_threads,
+        None if act else args.torch_threads,
     )  # fmt: skip
     info = json.loads((out / "eval" / "eval_info.json").read_text())["overall"]
     entry = {
@@ -285,7 +285,7 @@ def run_cell(layout: Layout, data: str, task: str, variant: str, setting: str, s
         "batch_size": batch_size,
         "train_s": round(train_s, 1),
         "eval_s": round(eval_s, 1),
-        "torch_threads": args.torch_threads,
+        "torch_threads": None if act else args.torch_threads,
     }
     (out / "cell.json").write_text(json.dumps(entry, indent=2))
     return name, entry
@@ -502,7 +502,7 @@ def main() -> None:
     parser.add_argument("--eval_seed", type=int, default=100_000, help="disjoint from the demos' seeds")
     parser.add_argument("--demo_seed", type=int, default=1000)
     parser.add_argument(
-        "--torch_threads", type=int, default=1, help="OMP_NUM_THREADS of lerobot-train/eval (BENCHMARKS.md)"
+        "--torch_threads", type=int, default=1, help="ag2manip_awr cells' OMP_NUM_THREADS (BENCHMARKS.md)"
     )
     parser.add_argument("--diagnostics", action="store_true", help="tabulate every setting's weights")
     parser.add_argument("--results", type=Path, default=Path(__file__).with_name("results_table3.json"))

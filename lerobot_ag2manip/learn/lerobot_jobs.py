@@ -61,8 +61,16 @@ def run_module(
         raise RuntimeError(f"{module} failed (exit {process.returncode}): {tail[-600:]} (full log: {log})")
 
 
-def lerobot_train(args: list[str], log: Path, steps: int, log_freq: int, first_step: int = 0) -> None:
-    """``lerobot-train args``; the bar counts optimisation steps from LeRobot's log lines."""
+def lerobot_train(
+    args: list[str],
+    log: Path,
+    steps: int,
+    log_freq: int,
+    first_step: int = 0,
+    torch_threads: int | None = None,
+) -> None:
+    """``lerobot-train args``; the bar counts optimisation steps from LeRobot's log lines. ``torch_threads``
+    sets the child's OMP_NUM_THREADS unless the user set it (None: torch's default, one per core)."""
     bar = tqdm(total=steps, initial=first_step, desc="lerobot-train", unit="step")
 
     def progress(line: str) -> None:
@@ -71,9 +79,8 @@ def lerobot_train(args: list[str], log: Path, steps: int, log_freq: int, first_s
             bar.update(min(log_freq, steps - bar.n))
             bar.set_postfix(loss=match.group(1))
 
-    # One torch thread: the data-loader workers share the cores, and two intra-op threads beside them made
-    # each step slower (BENCHMARKS.md, "Training and inference speed"); a user's OMP_NUM_THREADS wins.
-    env = child_env({"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")})
+    threads = os.environ.get("OMP_NUM_THREADS", None if torch_threads is None else str(torch_threads))
+    env = child_env(None if threads is None else {"OMP_NUM_THREADS": threads})
     try:
         run_module(TRAIN_MODULE, args, log, progress, env)
         bar.update(steps - bar.n)

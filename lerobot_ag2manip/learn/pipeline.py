@@ -373,9 +373,17 @@ def _train(run: LearnRun, number: int) -> None:
             ]
         else:
             args = [f"--config_path={last / 'pretrained_model' / 'train_config.json'}", "--resume=true"]
+        # A frozen backbone leaves a small head to train: one torch thread beside the data-loader workers
+        # trains it 1.55x faster than one per core; a trained backbone wants them all (BENCHMARKS.md).
+        trains_backbone = any(f in policy.extra_args for f in ("freeze_backbone=false", "backbone=resnet18"))
         if first_step != policy.steps:
             lerobot_train(
-                args, run.dirs["logs"] / "lerobot_train.log", policy.steps, log_freq, first_step or 0
+                args,
+                run.dirs["logs"] / "lerobot_train.log",
+                policy.steps,
+                log_freq,
+                first_step or 0,
+                torch_threads=None if trains_backbone else 1,
             )
         step = _checkpoint_step(last)
         if step != policy.steps:
