@@ -305,8 +305,10 @@ def save(results: dict, path: Path) -> None:
 
 
 def weight_diagnostics(layout: Layout, data: str, task: str, variants: str, args) -> dict:
-    """Per weighted variant and setting, without training: the effective sample size and the weight on the
-    failing demonstrations relative to their share of the frames (1: no filtering; 0: all filtered)."""
+    """Per weighted variant and setting, without training: the effective sample size, the weight on the
+    failing demonstrations relative to their share of the frames (1: no filtering; 0: all filtered), and the
+    mean progress at the last frame of the successful and of the failing demonstrations (how well the
+    progress tells them apart)."""
     from lerobot_ag2manip.datasets.progress_annotation import cached_progress
     from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import (
         advantage_table,
@@ -335,10 +337,14 @@ def weight_diagnostics(layout: Layout, data: str, task: str, variants: str, args
             )
             on_failed = advantage["episode_index"].isin(failed).to_numpy()
             ratio = (weights[on_failed].sum() / weights.sum()) / on_failed.mean() if on_failed.any() else None
+            final = advantage.groupby("episode_index")["progress"].last()
+            failing_final = final[final.index.isin(failed)]
             rows[f"{data}/{task}/{variant}/{setting}"] = {
                 "effective_sample_size": round(effective_sample_size(weights), 3),
                 "failing_weight_ratio": None if ratio is None else round(float(ratio), 3),
                 "failing_frame_share": round(float(on_failed.mean()), 3),
+                "final_progress_successful": round(float(final[~final.index.isin(failed)].mean()), 3),
+                "final_progress_failing": round(float(failing_final.mean()), 3) if failed else None,
             }
     return rows
 
@@ -408,12 +414,15 @@ def format_tables(summary: dict, diagnostics: dict) -> str:
             lines.append("")
     if diagnostics:
         lines += ["### What each weighting does to the data (no training)", ""]
-        lines += ["| data / task / variant / setting | ESS | weight on failing demos / their frame share |"]
-        lines += ["|---|---|---|"]
+        lines += [
+            "| data / task / variant / setting | ESS | weight on failing demos / their frame share "
+            "| final progress: successful / failing demos |",
+            "|---|---|---|---|",
+        ]
         for key, d in diagnostics.items():
-            lines.append(
-                f"| {key} | {100 * d['effective_sample_size']:.0f} % | {d['failing_weight_ratio']} |"
-            )
+            final = f"{d.get('final_progress_successful')} / {d.get('final_progress_failing')}"
+            share = d["failing_weight_ratio"]
+            lines.append(f"| {key} | {100 * d['effective_sample_size']:.0f} % | {share} | {final} |")
     return "\n".join(lines)
 
 
