@@ -57,16 +57,16 @@ VARIANTS = {
 }
 WEIGHTED = "acde"
 WEIGHTS_FROM = {"a": "tcn", "c": "r3m", "d": "vip", "e": "untrained"}  # the encoder behind the weights
-# name -> ag2manip_awr flags on top of the defaults (k = chunk = 10, tau = 30, per-episode progress, no
+# name -> Ag2ManipAWRConfig fields on top of the defaults (k = chunk = 10, tau = 30, per-episode progress, no
 # mask, w_max = 20)
 SETTINGS = {
-    "default": [],
-    "k1": ["--policy.advantage_horizon=1"],
-    "tau10": ["--policy.awr_temperature=10"],
-    "tau100": ["--policy.awr_temperature=100"],
-    "mask": ["--policy.awr_mask_regressing=true"],
-    "wmax5": ["--policy.awr_max_weight=5"],
-    "dataset_norm": ["--policy.advantage_normalization=dataset"],
+    "default": {},
+    "k1": {"advantage_horizon": 1},
+    "tau10": {"awr_temperature": 10.0},
+    "tau100": {"awr_temperature": 100.0},
+    "mask": {"awr_mask_regressing": True},
+    "wmax5": {"awr_max_weight": 5.0},
+    "dataset_norm": {"advantage_normalization": "dataset"},
 }
 DATA = {
     # name -> the recording passes (episodes in total after each, ag2manip-record flags)
@@ -218,7 +218,7 @@ def policy_flags(variant: str, setting: str, data: str, task: str, layout: Layou
             f"--policy.encoder_path={encoder}",
             f"--policy.progress_root={root}",
             f"--policy.goal_image={goal}",
-            *SETTINGS[setting],
+            *(f"--policy.{k}={str(v).lower()}" for k, v in SETTINGS[setting].items()),
         ]
     if variant == "b":
         return [*awr, f"--policy.encoder_path={layout.encoder('tcn')}", "--policy.weighting=uniform"]
@@ -310,6 +310,7 @@ def weight_diagnostics(layout: Layout, data: str, task: str, variants: str, args
     mean progress at the last frame of the successful and of the failing demonstrations (how well the
     progress tells them apart)."""
     from lerobot_ag2manip.datasets.progress_annotation import cached_progress
+    from lerobot_ag2manip.policies.ag2manip_awr import Ag2ManipAWRConfig
     from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import (
         advantage_table,
         awr_weights,
@@ -322,18 +323,16 @@ def weight_diagnostics(layout: Layout, data: str, task: str, variants: str, args
     for variant in (v for v in variants if v in WEIGHTED):
         encoder, root, goal = layout.weight_source(variant, data, task)
         table, _ = cached_progress(root, encoder, "front", goal, layout.work / "progress_cache")
-        for setting, flags in SETTINGS.items():
-            options = dict(f.removeprefix("--policy.").split("=") for f in flags)
-            advantage = advantage_table(
-                table,
-                int(options.get("advantage_horizon", args.chunk)),
-                options.get("advantage_normalization", "episode"),
-            )
+        for setting, fields in SETTINGS.items():
+            config = Ag2ManipAWRConfig(
+                encoder_path=str(encoder), chunk_size=args.chunk, n_action_steps=args.n_action_steps, **fields
+            )  # the policy's own defaults, as lerobot-train applies these flags
+            advantage = advantage_table(table, config.horizon, config.advantage_normalization)
             weights = awr_weights(
                 advantage["advantage"].to_numpy(),
-                float(options.get("awr_temperature", 30.0)),
-                float(options.get("awr_max_weight", 20.0)),
-                options.get("awr_mask_regressing") == "true",
+                config.awr_temperature,
+                config.awr_max_weight,
+                config.awr_mask_regressing,
             )
             on_failed = advantage["episode_index"].isin(failed).to_numpy()
             ratio = (weights[on_failed].sum() / weights.sum()) / on_failed.mean() if on_failed.any() else None
