@@ -45,6 +45,7 @@ log = logging.getLogger(__name__)
 SUMMARY = "summary.json"
 REPORT = "report.html"
 STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
+EPISODES_DIR = "episodes"  # eval/episodes/: every evaluation episode's trace, failure cause and key frames
 # Seconds per unit on 2 CPU cores (BENCHMARKS.md, "One command"), for the plan printed at the start.
 ESTIMATE_S = {
     "proxy_eval": 15.0,
@@ -428,12 +429,15 @@ def _eval(run: LearnRun, number: int) -> None:
             f"--policy.device={cfg.device}",
             f"--job_name=ag2manip_learn_{run.task}",
             f"--output_dir={eval_dir}",
+            f"--env.diagnosis_dir={eval_dir / EPISODES_DIR}",
         ]
         lerobot_eval(
             args, run.dirs["logs"] / "lerobot_eval.log", ev.episodes, min(ev.batch_size, ev.episodes)
         )
-        info = json.loads((eval_dir / "eval_info.json").read_text())["overall"]
+        eval_info = json.loads((eval_dir / "eval_info.json").read_text())
+        info = eval_info["overall"]
         return {
+            "failures": failure_causes(eval_dir / EPISODES_DIR, eval_info),
             "pc_success": info["pc_success"],
             "success_rate": info["pc_success"] / 100,
             "n_episodes": info["n_episodes"],
@@ -444,6 +448,24 @@ def _eval(run: LearnRun, number: int) -> None:
         }
 
     _run_stage(run, stage, number, f"lerobot-eval ({ev.episodes} episodes)", work)
+
+
+def failure_causes(directory: Path, eval_info: dict) -> dict:
+    """``summarize_failures`` over the episodes ``lerobot-eval`` counted (its ``per_episode`` seeds), with
+    whether every record's success agrees with LeRobot's."""
+    from lerobot_ag2manip.sim.diagnosis import summarize_failures
+
+    episodes = eval_info["per_episode"]
+    failures = summarize_failures(directory, [e["seed"] for e in episodes])
+    lerobot_successes = sum(bool(e["success"]) for e in episodes)
+    failures["agrees_with_lerobot"] = failures["successes"] == lerobot_successes
+    if not failures["agrees_with_lerobot"]:
+        log.warning(
+            "eval: the episode records count %d successes, lerobot-eval %d (its number is the one reported)",
+            failures["successes"],
+            lerobot_successes,
+        )
+    return failures
 
 
 # -- helpers ------------------------------------------------------------------------------------------------
@@ -470,7 +492,9 @@ def _headline(name: str, result: dict) -> str:
             f"{result['proxy_success_rate']:.0%}, FR3 {result['retargeted_success_rate']:.0%})"
         )
     if name == "eval":
-        return f"(success {result['pc_success']:.1f} % over {result['n_episodes']} episodes)"
+        causes = ", ".join(f"{n} {c}" for c, n in result["failures"]["causes"].items() if n)
+        failed = f"; failed: {causes}" if causes else ""
+        return f"(success {result['pc_success']:.1f} % over {result['n_episodes']} episodes{failed})"
     return ""
 
 
@@ -530,6 +554,7 @@ def _summary(run: LearnRun, wall_s: float, failure: str | None) -> dict:
             "policy": evaluation.result.get("success_rate") if evaluation else None,
         },
         "policy_pc_success": evaluation.result.get("pc_success") if evaluation else None,
+        "failure_causes": (evaluation.result.get("failures") or {}).get("causes") if evaluation else None,
         "eval_info": evaluation.result.get("eval_info") if evaluation else None,
         "checkpoint": checkpoint,
         "deploy_command": deploy_command(run, checkpoint) if checkpoint else None,

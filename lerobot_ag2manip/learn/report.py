@@ -69,6 +69,13 @@ def write_report(run, summary: dict) -> Path:
             _stage_note(summary, "eval"),
         ),
         _section(
+            "Why policy episodes failed",
+            _failures(summary, rel),
+            "One cause per failed evaluation episode, from its object and robot state (the first that fits, "
+            "in this order; see <code>lerobot_ag2manip/sim/diagnosis.py</code>); each picture is one such "
+            "episode's key frames. Every episode's trace: <code>eval/episodes/</code>.",
+        ),
+        _section(
             "Success per stage and timings",
             _img(rel(pictures / "stages.png"), "stages", 760),
             _table(summary),
@@ -189,6 +196,24 @@ def _stage_note(summary: dict, name: str) -> str:
         f"{s['pc_success']:.1f} % success over {s['n_episodes']} episodes (reset seeds {s['seeds'][0]}–"
         f"{s['seeds'][1]}, none used by an earlier stage); the number is LeRobot's, from "
         "<code>eval/eval_info.json</code>."
+    )
+
+
+def _failures(summary: dict, rel) -> str:
+    failures = summary["stages"].get("eval", {}).get("failures")
+    if not failures:
+        return "<p class='missing'>(no evaluation yet)</p>"
+    if not failures["failures"]:
+        return f"<p>None: all {failures['episodes']} episodes succeeded.</p>"
+    rows = []
+    for cause, count in failures["causes"].items():
+        example = failures["examples"].get(cause)
+        picture = _img(rel(example["picture"]), cause, 600) if example and example["picture"] else ""
+        seed = f"<br>reset seed {example['seed']}" if example else ""
+        rows.append(f"<tr><td>{cause.replace('_', ' ')}{seed}</td><td>{count}</td><td>{picture}</td></tr>")
+    return (
+        f"<p>{failures['failures']} of {failures['episodes']} episodes failed.</p><table>"
+        f"<tr><th>cause</th><th>episodes</th><th>one of them</th></tr>{''.join(rows)}</table>"
     )
 
 

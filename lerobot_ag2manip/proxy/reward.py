@@ -20,13 +20,25 @@ from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import REWARDS, similarity, visual_reward
 
 PROXY_REWARDS = (*REWARDS, "oracle")
-PRECISIONS = ("bf16", "fp32")
+PRECISIONS = ("auto", "bf16", "fp32")
 
 
-def embed(encoder: AgentAgnosticEncoder, images: np.ndarray, precision: str = "bf16") -> torch.Tensor:
-    """(N, K) float32 embeddings of uint8 images (N, S, S, 3), under bf16 autocast unless ``fp32``."""
+def resolve_precision(precision: str) -> str:
+    """``auto``: bf16 autocast where the CPU computes bf16 natively (AVX-512 BF16 or AMX: 1.35-2.15x the
+    fp32 rate there), fp32 elsewhere (an AVX2 CPU emulates bf16 at about 1/17 of its fp32 rate)."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision={precision!r}: expected one of {PRECISIONS}")
+    if precision == "auto":
+        return "bf16" if torch.ops.mkldnn._is_mkldnn_bf16_supported() else "fp32"
+    return precision
+
+
+def embed(encoder: AgentAgnosticEncoder, images: np.ndarray, precision: str = "auto") -> torch.Tensor:
+    """(N, K) float32 embeddings of uint8 images (N, S, S, 3), under bf16 autocast where ``precision``
+    resolves to it (``resolve_precision``)."""
+    bf16 = resolve_precision(precision) == "bf16"
     # no_grad, not inference_mode: the wrapper updates its start embeddings in place at auto-resets.
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
         return encoder.embed(images).float()
 
 
@@ -39,8 +51,9 @@ class VisualRewardVecEnv(VecEnvWrapper):
         goal_image: (S, S, 3) uint8 at the encoder's input size.
         reward: ``shaped`` (Eq. 4), ``similarity``, ``authors`` or the ``oracle`` diagnostic.
         alpha: Eq. 4's bonus factor for progress past the start.
-        precision: ``bf16`` (autocast; 1.35-2.15x the fp32 encoder rate on this CPU, BENCHMARKS.md "Speed"
-            of the proxy agent) or ``fp32``.
+        precision: ``auto`` (bf16 where the CPU has it natively, see ``resolve_precision``), ``bf16``
+            (autocast; 1.35-2.15x the fp32 encoder rate on an AVX-512 BF16 CPU, BENCHMARKS.md "Speed" of the
+            proxy agent) or ``fp32``.
     """
 
     def __init__(
@@ -50,14 +63,12 @@ class VisualRewardVecEnv(VecEnvWrapper):
         goal_image: np.ndarray | None,
         reward: str = "shaped",
         alpha: float = 3.0,
-        precision: str = "bf16",
+        precision: str = "auto",
     ):
         super().__init__(venv)
         if reward not in PROXY_REWARDS:
             raise ValueError(f"reward={reward!r}: expected one of {PROXY_REWARDS}")
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision={precision!r}: expected one of {PRECISIONS}")
-        self.precision = precision
+        self.precision = resolve_precision(precision)
         self.reward, self.alpha = reward, alpha
         self.encoder = encoder
         self.frames_encoded = 0

@@ -30,7 +30,13 @@ from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
-from lerobot_ag2manip.proxy.reward import PROXY_REWARDS, VisualRewardVecEnv, check_goal_differs, embed
+from lerobot_ag2manip.proxy.reward import (
+    PRECISIONS,
+    PROXY_REWARDS,
+    VisualRewardVecEnv,
+    check_goal_differs,
+    embed,
+)
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder, record_rollout
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
@@ -82,7 +88,9 @@ class TrainProxyConfig:
         reward: ``shaped`` (the paper's Eq. 4, default), ``similarity`` (the ablation), ``authors`` (the
             public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
         alpha: Eq. 4's bonus factor.
-        reward_precision: ``bf16`` (autocast, faster on CPUs with bf16 support) or ``fp32`` for the encoder.
+        reward_precision: the encoder's: ``auto`` (bf16 autocast where the CPU computes bf16 natively, fp32
+            elsewhere: emulated bf16 is about 17x slower), ``bf16`` or ``fp32``. The two give slightly
+            different rewards, so PPO takes another course on a CPU that resolves ``auto`` otherwise.
         goal_image: the goal image (RGB, square; another size is resized to the encoder's input). Default: the
             reward camera's agent-free render of the task's solved state from the ``seed`` scene.
         output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
@@ -104,7 +112,7 @@ class TrainProxyConfig:
     encoder: EncoderArgs = field(default_factory=EncoderArgs)
     reward: str = "shaped"
     alpha: float = 3.0
-    reward_precision: str = "bf16"
+    reward_precision: str = "auto"
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/proxy")
     total_steps: int = 150_000
@@ -121,6 +129,8 @@ class TrainProxyConfig:
     def __post_init__(self):
         if self.reward not in PROXY_REWARDS:
             raise ValueError(f"reward={self.reward!r}: expected one of {PROXY_REWARDS}")
+        if self.reward_precision not in PRECISIONS:
+            raise ValueError(f"reward_precision={self.reward_precision!r}: expected one of {PRECISIONS}")
         if self.reward != "oracle":
             self.encoder.path = encoder_or_default(self.encoder.path, "--encoder.path")
         if self.total_steps <= 0 or self.eval_episodes <= 0:
@@ -195,10 +205,19 @@ class _Progress(BaseCallback):
             save_checkpoint(self.model, self.out, self.history, self.identity)
 
     def should_stop(self) -> bool:
+        return self.stop_reason() is not None
+
+    def stop_reason(self, steps: int | None = None) -> str | None:
+        """Why training stops after the last iteration: ``success`` (``stop_success_rate``), ``time``
+        (``max_minutes``: a machine-dependent number of steps), ``steps`` (``total_steps``), or None."""
         row = self.history[-1] if self.history else None
-        if row is None:
-            return False
-        return row["wall_s"] >= 60 * self.cfg.max_minutes or row["success_rate"] >= self.cfg.stop_success_rate
+        if row is not None and row["success_rate"] >= self.cfg.stop_success_rate:
+            return "success"
+        if row is not None and row["wall_s"] >= 60 * self.cfg.max_minutes:
+            return "time"
+        if steps is not None and steps >= self.cfg.total_steps:
+            return "steps"
+        return None
 
 
 def save_checkpoint(model: PPO, out: Path, history: list[dict], identity: dict) -> None:
@@ -322,6 +341,8 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
         "seed": cfg.seed,
         "reward": cfg.reward,
         "encoder": cfg.encoder.path,
+        "reward_precision": reward_env.precision,
+        "stopped_by": callback.stop_reason(model.num_timesteps),
         "eval_success_rate": evaluation["success_rate"],
         "eval_successes": evaluation["successes"],
         "eval_episodes": cfg.eval_episodes,

@@ -10,11 +10,13 @@ measuring progress; a policy that reads it is privileged and cannot run on the r
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
+from lerobot_ag2manip.sim.diagnosis import EpisodeTracer
 from lerobot_ag2manip.sim.embodiment import FR3Embodiment, make_embodiment
 from lerobot_ag2manip.sim.objects import ObjectState
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
@@ -54,6 +56,8 @@ class Ag2ManipEnv(gym.Env):
         render_mode: only ``"rgb_array"``: ``render()`` returns the observation cameras side by side.
         obs_type: ``"pixels_agent_pos"`` (images and joint state) or ``"agent_pos"`` (no rendering at all).
         embodiment: ``"fr3"`` (the robot) or ``"hand"`` (the floating human hand; see ``sim/hand.py``).
+        diagnosis_dir: write every seeded episode's trace, failure cause and key frames there when it ends
+            (at the next reset or at ``close``; see ``sim/diagnosis.py``). None: no tracing.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -71,6 +75,7 @@ class Ag2ManipEnv(gym.Env):
         render_mode: str | None = "rgb_array",
         obs_type: str = "pixels_agent_pos",
         embodiment: str = "fr3",
+        diagnosis_dir: str | Path | None = None,
     ):
         self.spec_task = get_task(task)
         self.cameras = parse_cameras(cameras)
@@ -133,6 +138,10 @@ class Ag2ManipEnv(gym.Env):
             spaces["pixels"] = gym.spaces.Dict({cam: image_space for cam in self.cameras})
         self.observation_space = gym.spaces.Dict(spaces)
         self._is_success = False
+        self.diagnosis_dir = None if diagnosis_dir is None else Path(diagnosis_dir)
+        self.tracer = None
+        if diagnosis_dir is not None:
+            self.tracer = EpisodeTracer(self.model, self.spec_task, agent_geoms)
 
     # -- gymnasium API -----------------------------------------------------------------------------------
 
@@ -145,6 +154,9 @@ class Ag2ManipEnv(gym.Env):
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, nstep=SETTLE_SUBSTEPS)
         self.success.reset(m, d)
+        if self.tracer is not None:
+            self._write_diagnosis()
+            self.tracer.reset(m, d, seed)
         self._is_success = False
         return self._observation(), {"is_success": False}
 
@@ -153,12 +165,19 @@ class Ag2ManipEnv(gym.Env):
         self.embodiment.step(self.model, self.data, action, self.n_substeps)
         self._is_success = self.success(self.model, self.data, self.control_dt)
         reward = float(self._is_success)
-        return self._observation(), reward, self._is_success, False, {"is_success": self._is_success}
+        observation = self._observation()
+        if self.tracer is not None:
+            self.tracer.step(self.model, self.data)
+            if "pixels" in observation:
+                self.tracer.keep_frame(observation["pixels"][self.cameras[0]], self.spec_task.episode_steps)
+        return observation, reward, self._is_success, False, {"is_success": self._is_success}
 
     def render(self) -> np.ndarray:
         return np.concatenate([self.renderer.rgb(self.data, cam) for cam in self.cameras], axis=1)
 
     def close(self) -> None:
+        if getattr(self, "tracer", None) is not None:
+            self._write_diagnosis()
         if getattr(self, "renderer", None) is not None:
             self.renderer.close()
             self.renderer = None
@@ -189,6 +208,13 @@ class Ag2ManipEnv(gym.Env):
         apply_solved_state(self.model, self.data, self.spec_task)
 
     # -- internals --------------------------------------------------------------------------------------
+
+    def _write_diagnosis(self) -> None:
+        """The episode that just ended, once (a seeded episode with at least one step)."""
+        tracer = self.tracer
+        if tracer.seed is not None and tracer.steps:
+            tracer.write(self.diagnosis_dir, self._is_success)
+        tracer.seed = None
 
     def _observation(self) -> dict:
         obs = {"agent_pos": self.agent_pos(), "environment_state": self.environment_state()}

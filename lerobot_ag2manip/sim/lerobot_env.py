@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
@@ -31,6 +32,8 @@ class Ag2ManipEnvConfig(EnvConfig):
             limits by a hair, as a real controller would clamp them) or ``error``. NaN actions always raise.
         shadows, multisamples: rendering quality; off by default (software rendering).
         render_mode: ``rgb_array``; ``render()`` gives the observation cameras side by side (eval videos).
+        diagnosis_dir: where every evaluation episode's trace, failure cause and key frames go, named by
+            its reset seed (``sim/diagnosis.py``; each ``lerobot-eval`` worker writes its own). None: off.
     """
 
     task: str | None = "PushDrawer"
@@ -44,6 +47,7 @@ class Ag2ManipEnvConfig(EnvConfig):
     shadows: bool = False
     multisamples: int = 0
     render_mode: str = "rgb_array"
+    diagnosis_dir: str | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
@@ -97,4 +101,6 @@ class Ag2ManipEnvConfig(EnvConfig):
         }
         if self.episode_length is not None:
             kwargs["max_episode_steps"] = self.episode_length
+        if self.diagnosis_dir is not None:
+            kwargs["diagnosis_dir"] = str(Path(self.diagnosis_dir).resolve())
         return kwargs

@@ -1,0 +1,236 @@
+"""Why an episode failed: a per-step trace of the object's progress and the agent's contacts, and one cause
+per failed episode.
+
+The trace, per control step: the object's progress toward the task's solved state (0 at the start, 1 at the
+goal; the object joint's value, or a free body's centre of mass), whether the agent touches the object (the
+body its joint moves, and that body's subtree), the strongest contact between the agent and anything else
+(the table, a cabinet's carcass), and a free object's height above its start.
+
+``classify`` gives a failed episode the first cause that fits, in the order of ``CAUSES``:
+
+- ``dropped``: a free object fell while out of the agent's contact, from at least ``drop_height`` up;
+- ``timed_out_near_goal``: the episode ended with the object at least ``near_goal`` of its way;
+- ``collided``: the agent pressed on something other than the object (``collision_force``) for
+  ``collision_steps`` control steps;
+- ``never_reached``: the agent never touched the object;
+- ``stopped_short``: the object moved at least ``moved`` of its way toward the goal, then no further;
+- ``wrong_contact``: the agent touched the object but never moved it ``moved`` of its way.
+
+The env writes one record per episode when built with ``diagnosis_dir`` (``lerobot-eval
+--env.diagnosis_dir=...``: every worker writes its own episodes, named by reset seed), and
+``summarize_failures`` turns a folder of records into counts and one example per cause. An episode reset
+without a seed is not recorded (its record would have no name).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import Counter
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from lerobot_ag2manip.sim.tasks import TaskSpec, apply_solved_state
+
+CAUSES = ("dropped", "timed_out_near_goal", "collided", "never_reached", "stopped_short", "wrong_contact")
+RECORD_PREFIX = "episode_seed"
+STRIP_FRAMES = 8  # key frames kept per episode for its picture
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """What counts as each cause (see the module's docstring); progress is a fraction of the way."""
+
+    moved: float = 0.1
+    near_goal: float = 0.8
+    collision_force: float = 20.0  # N, the normal force of one contact
+    collision_steps: int = 3
+    drop_height: float = 0.02  # m above the start
+    drop_fall: float = 0.01  # m per control step (0.2 m/s at 20 Hz)
+
+
+def classify(trace: dict, success: bool, thresholds: Thresholds = Thresholds()) -> str | None:
+    """The cause of a failed episode (None for a success) from its trace: ``progress``, ``touch``,
+    ``collision_force`` and, for a free object, ``height``, each a per-step list."""
+    if success:
+        return None
+    t = thresholds
+    progress = np.asarray(trace["progress"], dtype=float)
+    touch = np.asarray(trace["touch"], dtype=bool)
+    force = np.asarray(trace["collision_force"], dtype=float)
+    if len(progress) == 0:
+        return "never_reached"
+    height = trace.get("height")
+    if height is not None and len(height) > 1:
+        h = np.asarray(height, dtype=float)
+        free = ~touch[1:] & ~touch[:-1]
+        falling = (h[:-1] >= t.drop_height) & (h[:-1] - h[1:] >= t.drop_fall)
+        if np.any(free & falling):
+            return "dropped"
+    if progress[-1] >= t.near_goal:
+        return "timed_out_near_goal"
+    if _longest_run(force >= t.collision_force) >= t.collision_steps:
+        return "collided"
+    if not touch.any():
+        return "never_reached"
+    if progress.max() >= t.moved:
+        return "stopped_short"
+    return "wrong_contact"
+
+
+def _longest_run(flags: np.ndarray) -> int:
+    best = run = 0
+    for flag in flags:
+        run = run + 1 if flag else 0
+        best = max(best, run)
+    return best
+
+
+class EpisodeTracer:
+    """Builds the trace of one episode, a control step at a time (``reset``, then ``step`` after each
+    action), for a scene's object joint and agent geoms."""
+
+    def __init__(self, model: mujoco.MjModel, spec: TaskSpec, agent_geoms: np.ndarray):
+        self.spec = spec
+        joint = model.joint(spec.object_joint)
+        self.free = int(model.jnt_type[joint.id]) == int(mujoco.mjtJoint.mjJNT_FREE)
+        self.qpos_adr = int(model.jnt_qposadr[joint.id])
+        self.body = int(model.jnt_bodyid[joint.id])
+        moving = [b for b in range(model.nbody) if _in_subtree(model, b, self.body)]
+        self.is_object = np.isin(model.geom_bodyid, moving)
+        self.is_agent = np.zeros(model.ngeom, dtype=bool)
+        self.is_agent[agent_geoms] = True
+        self._force = np.zeros(6)
+        self._scratch = mujoco.MjData(model)
+        self.seed: int | None = None
+        self._clear()
+
+    def _clear(self) -> None:
+        self.progress: list[float] = []
+        self.touch: list[bool] = []
+        self.collision_force: list[float] = []
+        self.height: list[float] = []
+        self.frames: list[np.ndarray] = []
+        self.last_frame: np.ndarray | None = None
+
+    def _position(self, data: mujoco.MjData) -> np.ndarray:
+        if self.free:
+            return data.xipos[self.body].copy()
+        return data.qpos[self.qpos_adr : self.qpos_adr + 1].copy()
+
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, seed: int | None) -> None:
+        """Start a new episode from the env's reset state: the goal is the task's solved state of this
+        scene (the object placed as it is now)."""
+        self._clear()
+        self.seed = seed
+        scratch = self._scratch
+        scratch.qpos[:], scratch.qvel[:] = data.qpos, data.qvel
+        apply_solved_state(model, scratch, self.spec)
+        self.start, self.goal = self._position(data), self._position(scratch)
+        self.start_height = float(data.xipos[self.body, 2])
+        self.span = max(float(np.linalg.norm(self.goal - self.start)), 1e-9)
+
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        distance = float(np.linalg.norm(self._position(data) - self.goal))
+        self.progress.append(1.0 - distance / self.span)
+        touch, strongest = False, 0.0
+        n = data.ncon
+        if n:
+            g1, g2 = data.contact.geom1[:n], data.contact.geom2[:n]
+            agent1, agent2 = self.is_agent[g1], self.is_agent[g2]
+            one_agent = agent1 ^ agent2
+            other = np.where(agent1, g2, g1)
+            touch = bool(np.any(one_agent & self.is_object[other]))
+            for i in np.flatnonzero(one_agent & ~self.is_object[other]):
+                mujoco.mj_contactForce(model, data, int(i), self._force)
+                strongest = max(strongest, abs(float(self._force[0])))
+        self.touch.append(touch)
+        self.collision_force.append(round(strongest, 2))
+        if self.free:
+            self.height.append(float(data.xipos[self.body, 2]) - self.start_height)
+
+    @property
+    def steps(self) -> int:
+        return len(self.progress)
+
+    def keep_frame(self, image: np.ndarray, episode_steps: int) -> None:
+        """After ``step``: keep about ``STRIP_FRAMES`` evenly spaced frames, and the latest, for the
+        episode's picture."""
+        if (self.steps - 1) % max(1, episode_steps // STRIP_FRAMES) == 0:
+            self.frames.append(image.copy())
+        self.last_frame = image
+
+    def record(self, success: bool, thresholds: Thresholds = Thresholds()) -> dict:
+        trace = {
+            "progress": [round(p, 4) for p in self.progress],
+            "touch": self.touch,
+            "collision_force": self.collision_force,
+            "height": [round(h, 4) for h in self.height] if self.free else None,
+        }
+        return {
+            "seed": self.seed,
+            "task": self.spec.name,
+            "success": bool(success),
+            "cause": classify(trace, success, thresholds),
+            "steps": len(self.progress),
+            "final_progress": round(self.progress[-1], 4) if self.progress else None,
+            "max_progress": round(max(self.progress), 4) if self.progress else None,
+            "touched": bool(any(self.touch)),
+            "max_collision_force": max(self.collision_force, default=0.0),
+            "thresholds": asdict(thresholds),
+            "trace": trace,
+        }
+
+    def write(self, directory: Path, success: bool) -> Path:
+        """The record as ``<directory>/episode_seed<seed>.json`` (and its key frames as ``.png``), each
+        written beside and moved into place."""
+        from PIL import Image
+
+        directory.mkdir(parents=True, exist_ok=True)
+        stem = directory / f"{RECORD_PREFIX}{self.seed}"
+        if self.frames:
+            strip = np.concatenate([*self.frames[:STRIP_FRAMES], self.last_frame], axis=1)
+            tmp = stem.with_name(f".{stem.name}.{os.getpid()}.png")
+            Image.fromarray(strip).save(tmp)
+            os.replace(tmp, stem.with_suffix(".png"))
+        tmp = stem.with_name(f".{stem.name}.{os.getpid()}.json")
+        tmp.write_text(json.dumps(self.record(success)))
+        os.replace(tmp, stem.with_suffix(".json"))
+        return stem.with_suffix(".json")
+
+
+def _in_subtree(model: mujoco.MjModel, body: int, root: int) -> bool:
+    while body != root and body != 0:
+        body = int(model.body_parentid[body])
+    return body == root
+
+
+def summarize_failures(directory: Path, seeds: list[int] | None = None) -> dict:
+    """Counts of the causes over the records in ``directory`` (only ``seeds`` when given), and per cause
+    the seed and picture of its first example. A missing record is an error, not a success."""
+    records = {}
+    for path in sorted(Path(directory).glob(f"{RECORD_PREFIX}*.json")):
+        record = json.loads(path.read_text())
+        records[record["seed"]] = record
+    wanted = sorted(records) if seeds is None else list(seeds)
+    missing = [s for s in wanted if s not in records]
+    if missing:
+        raise FileNotFoundError(f"{directory}: no diagnosis record for reset seeds {missing[:5]}")
+    chosen = [records[s] for s in wanted]
+    causes = Counter(r["cause"] for r in chosen if not r["success"])
+    examples = {}
+    for record in chosen:
+        cause = record["cause"]
+        if cause is not None and cause not in examples:
+            picture = Path(directory) / f"{RECORD_PREFIX}{record['seed']}.png"
+            examples[cause] = {"seed": record["seed"], "picture": str(picture) if picture.is_file() else None}
+    return {
+        "episodes": len(chosen),
+        "successes": sum(r["success"] for r in chosen),
+        "failures": sum(not r["success"] for r in chosen),
+        "causes": {cause: causes.get(cause, 0) for cause in CAUSES},
+        "examples": examples,
+    }
