@@ -151,6 +151,59 @@ def test_frozen_backbone_features_are_cached_exactly(demos):
     assert torch.allclose(cached, computed, atol=1e-5), (cached - computed).abs().max()
 
 
+@pytest.mark.parametrize(
+    ("pooling", "encoder_size", "shape", "features"),
+    [("spatial_softmax", None, (256, 4, 4), 2 * 16), ("flatten", 96, (256, 6, 6), 16 * 36)],
+)
+def test_spatial_features_overfit_two_episodes_and_round_trip(
+    demos, tmp_path, pooling, encoder_size, shape, features
+):
+    """The frozen encoder's stage-3 map (4 x 4 at its own 64 px, 6 x 6 at 96 px) pooled into keypoints or
+    flattened: the cache holds the maps, the head fits both episodes' actions, and a checkpoint gives the
+    same actions after loading."""
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    torch.manual_seed(0)
+    config = make_config(
+        demos, weighting="uniform", image_pooling=pooling, encoder_image_size=encoder_size,
+        spatial_keypoints=16, dropout=0.0,
+    )  # fmt: skip
+    policy = make_policy(config, ds_meta=meta)
+    key = "observation.images.front"
+    assert policy.backbone.out_shape == shape and policy.pool.out_dim == features
+    assert policy.feature_cache[key].shape == (meta.total_frames, int(np.prod(shape)))
+    pre, post = make_pre_post_processors(config, dataset_stats=meta.stats)
+    batch = training_batch(demos, meta, pre, frames=range(0, meta.total_frames, 2))
+    optimizer = torch.optim.Adam(policy.get_optim_params(), lr=1e-3)
+    policy.train()
+    for _ in range(300):
+        loss, _ = policy.forward(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    policy.eval()
+    with torch.no_grad():
+        fitted = policy.forward(batch)[0].item()
+        cached = policy.image_features(batch, key)
+    assert fitted < 0.1, fitted  # L1 in normalised action units, over both episodes' frames
+    policy.train()
+    difference = (policy.image_features(batch, key) - cached).abs().max().item()
+    assert difference < 1e-4, difference  # the cache is the map
+
+    policy.save_pretrained(tmp_path / "ckpt")
+    post.save_pretrained(tmp_path / "ckpt")
+    loaded = type(policy).from_pretrained(
+        tmp_path / "ckpt", config=PreTrainedConfig.from_pretrained(tmp_path / "ckpt")
+    )
+    observation = {k: v[:3] for k, v in batch.items() if k.startswith("observation.")}
+    policy.reset()
+    loaded.reset()
+    assert torch.equal(policy.select_action(observation), loaded.select_action(observation))
+    with pytest.raises(ValueError, match="image_pooling='max'"):
+        make_config(demos, image_pooling="max")
+    with pytest.raises(ValueError, match="spatial_layer=5"):
+        make_config(demos, spatial_layer=5)
+
+
 def test_postprocessor_clamps_to_fr3_limits(demos):
     meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
     config = make_config(demos, weighting="uniform")

@@ -10,6 +10,7 @@ from lerobot.optim import AdamWConfig
 from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default
 
 BACKBONES = ("encoder", "resnet18")
+POOLINGS = ("global", "spatial_softmax", "flatten")
 WEIGHTINGS = ("awr", "uniform")
 NORMALIZATIONS = ("episode", "dataset")
 ACTION_LIMITS = ("fr3", "none")
@@ -43,7 +44,17 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         freeze_backbone: keep the backbone's weights (and batch-norm statistics) fixed.
         cache_features: with a frozen backbone, compute every training frame's features once at start-up
             (memory: frames x cameras x feature size x 4 bytes) instead of at every step.
-        image_size: input size of the ``resnet18`` backbone (the ``encoder`` backbone uses its own).
+        image_size: input size of the ``resnet18`` backbone (of the ``encoder``: ``encoder_image_size``).
+        encoder_image_size: input size of the ``encoder`` backbone (default: the size it was trained at; a
+            larger one gives a larger feature map to the spatial poolings).
+        image_pooling: how a camera's backbone output becomes a vector: ``global`` (the backbone's pooled
+            vector: the encoder's embedding, or ResNet-18's 512 numbers), ``spatial_softmax`` (keypoints of
+            the feature map after stage ``spatial_layer``: a 1x1 convolution to ``spatial_keypoints``
+            channels and each channel's expected (x, y), as LeRobot's Diffusion Policy pools) or ``flatten``
+            (that map reduced to ``spatial_keypoints`` channels, every position kept).
+        spatial_layer: the ResNet stage (1-4) whose feature map the spatial poolings read (stage 3 of a
+            64 px input is 4 x 4, stage 4 is 2 x 2).
+        spatial_keypoints: keypoints of ``spatial_softmax``, channels of ``flatten``.
         image_feature_dim: each camera's features are projected to this size.
         relative_actions: predict the chunk as offsets from the current state (the action and the state
             must be the same quantities, as the FR3's joint targets and joint positions are); ``False``
@@ -92,6 +103,10 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     freeze_backbone: bool = True
     cache_features: bool = True
     image_size: int = 96
+    encoder_image_size: int | None = None
+    image_pooling: str = "global"
+    spatial_layer: int = 3
+    spatial_keypoints: int = 32
     image_feature_dim: int = 256
     relative_actions: bool = True
     hidden_dim: int = 512
@@ -128,6 +143,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
             )
         choices = {
             "vision_backbone": BACKBONES,
+            "image_pooling": POOLINGS,
             "weighting": WEIGHTINGS,
             "advantage_normalization": NORMALIZATIONS,
             "action_limits": ACTION_LIMITS,
@@ -148,8 +164,14 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
             )
         if self.advantage_horizon is not None and self.advantage_horizon < 1:
             raise ValueError(f"advantage_horizon={self.advantage_horizon}: expected at least 1 frame")
-        if not 32 <= self.image_size <= 1024:
-            raise ValueError(f"image_size={self.image_size}: expected 32 to 1024 px")
+        for name in ("image_size", "encoder_image_size"):
+            size = getattr(self, name)
+            if size is not None and not 32 <= size <= 1024:
+                raise ValueError(f"{name}={size}: expected 32 to 1024 px")
+        if not 1 <= self.spatial_layer <= 4:
+            raise ValueError(f"spatial_layer={self.spatial_layer}: expected a ResNet stage, 1 to 4")
+        if self.spatial_keypoints < 1:
+            raise ValueError(f"spatial_keypoints={self.spatial_keypoints}: expected at least 1")
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay)

@@ -27,45 +27,140 @@ from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import Ag
 logger = logging.getLogger(__name__)
 
 
-class ResNet18Backbone(nn.Module):
-    """torchvision ResNet-18 from scratch, global-pooled: (B, 3, S, S) in [0, 1] -> (B, 512)."""
+def trunk_map(trunk: nn.Module, x: Tensor, layer: int) -> Tensor:
+    """A torchvision ResNet's feature map after stage ``layer`` (1-4): (B, 3, S, S) -> (B, C, h, w) with
+    h = w = S / 2^(layer + 1) for layer >= 2 (S / 4 after stage 1)."""
+    x = trunk.maxpool(trunk.relu(trunk.bn1(trunk.conv1(x))))
+    for stage in range(1, layer + 1):
+        x = getattr(trunk, f"layer{stage}")(x)
+    return x
 
-    def __init__(self, image_size: int):
-        super().__init__()
-        trunk = torchvision.models.resnet18(weights=None)
-        trunk.fc = nn.Identity()
-        self.trunk = trunk
+
+class ResNetFeatures(nn.Module):
+    """What a ResNet trunk gives the policy, flattened: (B, 3, S, S) in [0, 1] -> (B, out_dim), either the
+    global-pooled vector (the trunk's output, or the encoder's embedding when there is a ``head``) or, with
+    ``spatial_layer``, the feature map after that stage (``out_shape`` = (C, h, w)) for a spatial pooling.
+    Subclasses provide ``trunk`` and ``head`` and call ``_setup``."""
+
+    trunk: nn.Module
+    head: nn.Module | None
+
+    def _setup(self, image_size: int, spatial_layer: int | None) -> None:
         self.image_size = image_size
-        self.out_dim = 512
+        self.spatial_layer = spatial_layer
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        modes = {module: module.training for module in self.modules()}
+        self.eval()  # the probe must not touch batch-norm statistics
+        with torch.no_grad():
+            self.out_shape = tuple(self.features(torch.zeros(1, 3, image_size, image_size)).shape[1:])
+        for module, training in modes.items():
+            module.train(training)
+        self.out_dim = int(np.prod(self.out_shape))
+
+    def features(self, images: Tensor) -> Tensor:
+        x = (images - self.mean) / self.std
+        if self.spatial_layer is not None:
+            return trunk_map(self.trunk, x, self.spatial_layer)
+        x = self.trunk(x)
+        return x if self.head is None else self.head(x)
 
     def forward(self, images: Tensor) -> Tensor:
-        return self.trunk((images - self.mean) / self.std)
+        return self.features(images).flatten(1)
 
 
-class EncoderBackbone(nn.Module):
-    """The agent-agnostic encoder: (B, 3, S, S) in [0, 1] -> (B, K) embeddings."""
+class ResNet18Backbone(ResNetFeatures):
+    """torchvision ResNet-18 from scratch at ``image_size``."""
 
-    def __init__(self, encoder: AgentAgnosticEncoder):
+    def __init__(self, image_size: int, spatial_layer: int | None = None):
         super().__init__()
-        self.encoder = encoder
-        self.image_size = encoder.config.image_size
-        self.out_dim = encoder.config.embedding_dim
-
-    def forward(self, images: Tensor) -> Tensor:
-        return self.encoder(images)
+        self.trunk = torchvision.models.resnet18(weights=None)
+        self.trunk.fc = nn.Identity()
+        self.head = None
+        self._setup(image_size, spatial_layer)
 
 
-def build_backbone(config: Ag2ManipAWRConfig) -> nn.Module:
+class EncoderBackbone(ResNetFeatures):
+    """The agent-agnostic encoder (its trunk and head: the K-dimensional embedding; or the trunk's map) at
+    its own input size or ``image_size``."""
+
+    def __init__(
+        self, encoder: AgentAgnosticEncoder, image_size: int | None = None, spatial_layer: int | None = None
+    ):
+        super().__init__()
+        config = encoder.config
+        if image_size is not None and config.pin_size and image_size != config.image_size:
+            raise ValueError(
+                f"encoder_image_size={image_size}: the encoder is pinned to {config.image_size} px"
+            )
+        self.encoder = encoder  # the checkpoint's keys stay backbone.encoder.*
+        self._setup(image_size or config.image_size, spatial_layer)
+
+    @property
+    def trunk(self) -> nn.Module:
+        return self.encoder.trunk
+
+    @property
+    def head(self) -> nn.Module:
+        return self.encoder.head
+
+
+class SpatialSoftmax(nn.Module):
+    """Keypoints of a feature map: a 1x1 convolution to ``keypoints`` channels, a softmax over each channel's
+    positions, and its expected (x, y) in [-1, 1] (Levine et al.; LeRobot's Diffusion Policy pools so).
+    (B, C*h*w) -> (B, 2 * keypoints)."""
+
+    def __init__(self, shape: tuple[int, int, int], keypoints: int):
+        super().__init__()
+        channels, height, width = shape
+        self.shape = shape
+        self.conv = nn.Conv2d(channels, keypoints, 1)
+        ys, xs = torch.meshgrid(torch.linspace(-1, 1, height), torch.linspace(-1, 1, width), indexing="ij")
+        grid = torch.stack([xs.flatten(), ys.flatten()], 1)  # (h*w, 2)
+        self.register_buffer("grid", grid, persistent=False)
+        self.out_dim = 2 * keypoints
+
+    def forward(self, features: Tensor) -> Tensor:
+        maps = self.conv(features.view(-1, *self.shape)).flatten(2)  # (B, keypoints, h*w)
+        return (maps.softmax(-1) @ self.grid).flatten(1)  # (B, keypoints * 2)
+
+
+class FlattenMap(nn.Module):
+    """A feature map reduced to ``channels`` by a 1x1 convolution and flattened, every position kept:
+    (B, C*h*w) -> (B, channels*h*w)."""
+
+    def __init__(self, shape: tuple[int, int, int], channels: int):
+        super().__init__()
+        self.shape = shape
+        self.conv = nn.Conv2d(shape[0], channels, 1)
+        self.out_dim = channels * shape[1] * shape[2]
+
+    def forward(self, features: Tensor) -> Tensor:
+        return F.relu(self.conv(features.view(-1, *self.shape))).flatten(1)
+
+
+def build_pooling(config: Ag2ManipAWRConfig, backbone: ResNetFeatures) -> nn.Module:
+    """How each camera's backbone features become a vector (``image_pooling``)."""
+    if config.image_pooling == "global":
+        pool = nn.Identity()
+        pool.out_dim = backbone.out_dim
+        return pool
+    if config.image_pooling == "spatial_softmax":
+        return SpatialSoftmax(backbone.out_shape, config.spatial_keypoints)
+    return FlattenMap(backbone.out_shape, config.spatial_keypoints)
+
+
+def build_backbone(config: Ag2ManipAWRConfig) -> ResNetFeatures:
+    layer = None if config.image_pooling == "global" else config.spatial_layer
     if config.vision_backbone == "resnet18":
-        return ResNet18Backbone(config.image_size)
+        return ResNet18Backbone(config.image_size, layer)
     if config.encoder_config is not None:  # a checkpoint: the weights come with the policy's
-        return EncoderBackbone(AgentAgnosticEncoder(EncoderConfig.from_dict(config.encoder_config)))
+        encoder = AgentAgnosticEncoder(EncoderConfig.from_dict(config.encoder_config))
+        return EncoderBackbone(encoder, config.encoder_image_size, layer)
     path = config.backbone_path or config.encoder_path
     encoder = load_saved_encoder(path, "backbone_path" if config.backbone_path else "encoder_path")
     config.encoder_config = encoder.config.to_dict()
-    return EncoderBackbone(encoder)
+    return EncoderBackbone(encoder, config.encoder_image_size, layer)
 
 
 def load_saved_encoder(path: str, flag: str) -> AgentAgnosticEncoder:
@@ -118,9 +213,10 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         self.backbone = build_backbone(config)
         if config.freeze_backbone:
             self.backbone.requires_grad_(False)
+        self.pool = build_pooling(config, self.backbone)
         # Embedding norms differ by encoder; the LayerNorm puts every backbone's features on one scale.
         self.image_proj = nn.Sequential(
-            nn.Linear(self.backbone.out_dim, config.image_feature_dim), nn.LayerNorm(config.image_feature_dim)
+            nn.Linear(self.pool.out_dim, config.image_feature_dim), nn.LayerNorm(config.image_feature_dim)
         )
         state_dim = config.robot_state_feature.shape[0]
         self.action_dim = config.action_feature.shape[0]
@@ -221,6 +317,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         dataset = LeRobotDataset(f"local/{root.name}", root=root)
+        self.backbone.eval()  # frozen: the statistics it runs with in training (see ``train``)
         return dataset_backbone_features(self.backbone, dataset, self.image_keys)
 
     def get_optim_params(self) -> list[nn.Parameter]:
@@ -239,7 +336,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
 
     def predict_normalized_chunk(self, batch: dict[str, Tensor]) -> Tensor:
         """batch: images (B, 3, H, W) in [0, 1], state (B, S) normalised -> (B, chunk_size, action_dim)."""
-        features = [self.image_proj(self.image_features(batch, key)) for key in self.image_keys]
+        features = [self.image_proj(self.pool(self.image_features(batch, key))) for key in self.image_keys]
         state = batch[OBS_STATE]
         if state.ndim == 3:
             state = state[:, -1]
