@@ -28,7 +28,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 BIN = Path(sys.executable).parent
-STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
+from lerobot_ag2manip.learn.config import STAGES  # noqa: E402
+
 TASKS = "PushDrawer,CloseCabinet,PickBag,MoveBasket"
 
 

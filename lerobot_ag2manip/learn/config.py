@@ -10,6 +10,8 @@ from lerobot_ag2manip.proxy.reward import PROXY_REWARDS
 from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
 from lerobot_ag2manip.retarget.planner import RetargetSettings
 
+STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
+
 
 @dataclass
 class ProxyStage:
@@ -129,6 +131,8 @@ class LearnConfig:
         episodes: FR3 episodes wanted in the retargeted dataset.
         max_attempts: proxy rollouts tried at most to get them (default 3 x ``episodes``).
         device: where the encoder, the policy's training and its evaluation run (``cpu``, ``cuda``).
+        stop_after: the last stage to run (one of ``STAGES``): ``mask`` gives the retargeted dataset and its
+            agent-agnostic copy without a policy, e.g. to train policies of one's own on it.
         proxy: stage 2 (``--proxy.max_minutes``, ...).
         retarget: stage 3 (``--retarget.follow_speed``, ...).
         policy: stage 5 (``--policy.steps``, ...).
@@ -146,6 +150,7 @@ class LearnConfig:
     episodes: int = 20
     max_attempts: int | None = None
     device: str = "cpu"
+    stop_after: str = "eval"
     proxy: ProxyStage = field(default_factory=ProxyStage)
     retarget: RetargetSettings = field(default_factory=RetargetSettings)
     policy: PolicyStage = field(default_factory=PolicyStage)
@@ -158,5 +163,7 @@ class LearnConfig:
             raise ValueError(f"episodes={self.episodes}: expected at least 1")
         if self.max_attempts is None:
             self.max_attempts = 3 * self.episodes
+        if self.stop_after not in STAGES:
+            raise ValueError(f"stop_after={self.stop_after!r}: expected one of {STAGES}")
         if self.max_attempts < self.episodes:
             raise ValueError(f"max_attempts={self.max_attempts}: expected at least episodes={self.episodes}")

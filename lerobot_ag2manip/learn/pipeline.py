@@ -35,7 +35,7 @@ from lerobot_ag2manip.encoder.modeling_encoder import (
     encoder_directory,
 )
 from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes
-from lerobot_ag2manip.learn.config import LearnConfig
+from lerobot_ag2manip.learn.config import STAGES, EvalStage, LearnConfig, PolicyStage
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
 from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError
 from lerobot_ag2manip.sim import register_envs
@@ -44,7 +44,6 @@ from lerobot_ag2manip.sim.tasks import TaskSpec, get_task, register_task_file
 log = logging.getLogger(__name__)
 SUMMARY = "summary.json"
 REPORT = "report.html"
-STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
 EPISODES_DIR = "episodes"  # eval/episodes/: every evaluation episode's trace, failure cause and key frames
 # Seconds per unit on 2 CPU cores (BENCHMARKS.md, "One command"), for the plan printed at the start.
 ESTIMATE_S = {
@@ -136,7 +135,7 @@ def learn(cfg: LearnConfig) -> dict:
     run = LearnRun(cfg)
     run.out.mkdir(parents=True, exist_ok=True)
     _print_plan(run)
-    steps = [_goal, _proxy, _retarget, _mask, _train, _eval]
+    steps = [_goal, _proxy, _retarget, _mask, _train, _eval][: STAGES.index(cfg.stop_after) + 1]
     failure = None
     try:
         for number, step in enumerate(steps, start=1):
@@ -149,6 +148,8 @@ def learn(cfg: LearnConfig) -> dict:
         summary = _summary(run, time.perf_counter() - started, failure)
         write_report(run, summary)
         _write_json(run.out / SUMMARY, summary)
+    if failure is None and cfg.stop_after != STAGES[-1]:
+        tqdm.write(f"stopped after stage {cfg.stop_after}, as asked (--stop_after)")
     tqdm.write(f"summary: {run.out / SUMMARY}\nreport:  {run.out / REPORT}")
     if failure:
         raise StageError(failure)
@@ -347,36 +348,22 @@ def _train(run: LearnRun, number: int) -> None:
         if first_step is None and train_dir.exists():
             shutil.rmtree(train_dir)  # an interrupted start with no checkpoint: begin again
         if first_step is None:
-            args = [
-                f"--dataset.repo_id={run.stages['retarget'].result['repo_id']}",
-                f"--dataset.root={run.dirs['dataset']}",
-                "--policy.type=ag2manip_awr",
-                f"--policy.encoder_path={run.encoder_dir}",
-                f"--policy.progress_root={run.dirs['dataset_agnostic']}",
-                f"--policy.goal_image={run.dirs['goal'] / 'policy.png'}",
-                f"--policy.weighting={policy.weighting}",
-                f"--policy.awr_temperature={policy.awr_temperature}",
-                f"--policy.optimizer_lr={policy.learning_rate}",
-                f"--policy.chunk_size={policy.chunk_size}",
-                f"--policy.n_action_steps={policy.n_action_steps}",
-                "--policy.push_to_hub=false",
-                f"--policy.device={cfg.device}",
-                f"--steps={policy.steps}",
-                f"--batch_size={policy.batch_size}",
-                f"--save_freq={policy.save_freq}",
-                f"--log_freq={log_freq}",
-                f"--num_workers={policy.num_workers}",
-                f"--seed={policy.seed}",
-                "--wandb.enable=false",
-                f"--job_name=ag2manip_learn_{run.task}",
-                f"--output_dir={train_dir}",
-                *policy.extra_args.split(),
-            ]
+            args = policy_train_args(
+                policy,
+                dataset=run.dirs["dataset"],
+                repo_id=run.stages["retarget"].result["repo_id"],
+                encoder=run.encoder_dir,
+                progress_root=run.dirs["dataset_agnostic"],
+                goal_image=run.dirs["goal"] / "policy.png",
+                device=cfg.device,
+                output_dir=train_dir,
+                job_name=f"ag2manip_learn_{run.task}",
+                log_freq=log_freq,
+            )
         else:
             args = [f"--config_path={last / 'pretrained_model' / 'train_config.json'}", "--resume=true"]
         # A frozen backbone leaves a small head to train: one torch thread beside the data-loader workers
         # trains it 1.55x faster than one per core; a trained backbone wants them all (BENCHMARKS.md).
-        trains_backbone = any(f in policy.extra_args for f in ("freeze_backbone=false", "backbone=resnet18"))
         if first_step != policy.steps:
             lerobot_train(
                 args,
@@ -384,7 +371,7 @@ def _train(run: LearnRun, number: int) -> None:
                 policy.steps,
                 log_freq,
                 first_step or 0,
-                torch_threads=None if trains_backbone else 1,
+                torch_threads=policy_torch_threads(policy.extra_args),
             )
         step = _checkpoint_step(last)
         if step != policy.steps:
@@ -415,22 +402,17 @@ def _eval(run: LearnRun, number: int) -> None:
         eval_dir = run.dirs["eval"]
         if eval_dir.exists():
             shutil.rmtree(eval_dir)  # an evaluation is never continued: its numbers come from one run
-        args = [
-            f"--policy.path={run.stages['train'].result['checkpoint']}",
-            "--env.type=ag2manip",
-            f"--env.task={run.task}",
-            *([f"--env.task_file={Path(cfg.task_file).resolve()}"] if cfg.task_file else []),
-            f"--env.camera={cfg.camera}",
-            f"--env.observation_height={cfg.image_size}",
-            f"--env.observation_width={cfg.image_size}",
-            f"--eval.n_episodes={ev.episodes}",
-            f"--eval.batch_size={min(ev.batch_size, ev.episodes)}",
-            f"--seed={ev.seed}",
-            f"--policy.device={cfg.device}",
-            f"--job_name=ag2manip_learn_{run.task}",
-            f"--output_dir={eval_dir}",
-            f"--env.diagnosis_dir={eval_dir / EPISODES_DIR}",
-        ]
+        args = policy_eval_args(
+            run.stages["train"].result["checkpoint"],
+            task=run.task,
+            task_file=cfg.task_file,
+            camera=cfg.camera,
+            image_size=cfg.image_size,
+            ev=ev,
+            device=cfg.device,
+            output_dir=eval_dir,
+            job_name=f"ag2manip_learn_{run.task}",
+        )
         lerobot_eval(
             args, run.dirs["logs"] / "lerobot_eval.log", ev.episodes, min(ev.batch_size, ev.episodes)
         )
@@ -448,6 +430,87 @@ def _eval(run: LearnRun, number: int) -> None:
         }
 
     _run_stage(run, stage, number, f"lerobot-eval ({ev.episodes} episodes)", work)
+
+
+def policy_train_args(
+    policy: PolicyStage,
+    *,
+    dataset: Path,
+    repo_id: str,
+    encoder: Path,
+    progress_root: Path,
+    goal_image: Path,
+    device: str,
+    output_dir: Path,
+    job_name: str,
+    log_freq: int,
+) -> list[str]:
+    """``lerobot-train`` flags for ``ag2manip_awr`` on a retargeted dataset: the learn command's stage 5, and
+    what a study of the policy's settings runs (``policy.extra_args`` last, so they win)."""
+    return [
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={dataset}",
+        "--policy.type=ag2manip_awr",
+        f"--policy.encoder_path={encoder}",
+        f"--policy.progress_root={progress_root}",
+        f"--policy.goal_image={goal_image}",
+        f"--policy.weighting={policy.weighting}",
+        f"--policy.awr_temperature={policy.awr_temperature}",
+        f"--policy.optimizer_lr={policy.learning_rate}",
+        f"--policy.chunk_size={policy.chunk_size}",
+        f"--policy.n_action_steps={policy.n_action_steps}",
+        "--policy.push_to_hub=false",
+        f"--policy.device={device}",
+        f"--steps={policy.steps}",
+        f"--batch_size={policy.batch_size}",
+        f"--save_freq={policy.save_freq}",
+        f"--log_freq={log_freq}",
+        f"--num_workers={policy.num_workers}",
+        f"--seed={policy.seed}",
+        "--wandb.enable=false",
+        f"--job_name={job_name}",
+        f"--output_dir={output_dir}",
+        *policy.extra_args.split(),
+    ]
+
+
+def policy_torch_threads(extra_args: str) -> int | None:
+    """A frozen backbone leaves a small head to train: one torch thread beside the data-loader workers
+    trains it 1.55x faster than one per core; a trained backbone wants them all (BENCHMARKS.md)."""
+    trains_backbone = any(f in extra_args for f in ("freeze_backbone=false", "backbone=resnet18"))
+    return None if trains_backbone else 1
+
+
+def policy_eval_args(
+    checkpoint: str | Path,
+    *,
+    task: str,
+    task_file: Path | None,
+    camera: str,
+    image_size: int,
+    ev: EvalStage,
+    device: str,
+    output_dir: Path,
+    job_name: str,
+) -> list[str]:
+    """``lerobot-eval`` flags for a checkpoint in the simulated task, every episode traced into
+    ``output_dir/episodes`` (its failure cause)."""
+    return [
+        f"--policy.path={checkpoint}",
+        "--env.type=ag2manip",
+        f"--env.task={task}",
+        *([f"--env.task_file={Path(task_file).resolve()}"] if task_file else []),
+        f"--env.camera={camera}",
+        f"--env.observation_height={image_size}",
+        f"--env.observation_width={image_size}",
+        f"--eval.n_episodes={ev.episodes}",
+        f"--eval.batch_size={min(ev.batch_size, ev.episodes)}",
+        f"--seed={ev.seed}",
+        f"--policy.device={device}",
+        f"--job_name={job_name}",
+        f"--output_dir={output_dir}",
+        f"--env.diagnosis_dir={output_dir / EPISODES_DIR}",
+    ]
 
 
 def failure_causes(directory: Path, eval_info: dict) -> dict:

@@ -1,0 +1,334 @@
+"""What the policy needs: ``ag2manip-learn``'s policy stage under levers (demonstrations, what it sees, how it
+acts, the weighting), each cell trained by ``lerobot-train`` and evaluated by ``lerobot-eval`` with every
+failed episode's cause, at one or more training seeds.
+
+Data per task: ``ag2manip-learn --task=<Task> --episodes=<max> --stop_after=mask`` (the product's own
+command: proxy skill from the rendered goal image, retargeted FR3 episodes, their agent-agnostic copy). A
+cell with N demonstrations trains on the first N episodes (a copy made once with LeRobot's
+``delete_episodes``), which are the episodes ``ag2manip-learn --episodes=N`` keeps: retargeting attempt i
+always uses the same reset seed.
+
+A lever is a name in ``LEVERS`` (``PolicyStage`` fields, ``--policy.*`` flags and the number of
+demonstrations on top of ``ag2manip-learn``'s defaults); ``a+b`` combines levers (later ones win). Every cell
+(task / lever / training seed) writes ``runs/<task>/<lever>/<seed>/cell.json`` and is skipped when that
+exists; a cell is claimed (``<cell>.claim``) before it starts, so several runs may share a work directory
+(a killed run leaves its claim: delete it to rerun the cell). ``--results`` is merged and rewritten after
+every cell, with the markdown tables and the picture of success against the number of demonstrations.
+
+    MUJOCO_GL=egl .venv/bin/python benchmarks/experiment_policy.py --work_dir=outputs/levers \\
+        --tasks=PushDrawer,PickBag --levers=default,demos50,demos100,demos200 --seeds=1000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+BIN = Path(sys.executable).parent
+
+from lerobot_ag2manip.learn.config import EvalStage, PolicyStage  # noqa: E402
+from lerobot_ag2manip.learn.lerobot_jobs import EVAL_MODULE, TRAIN_MODULE, child_env, run_module  # noqa: E402
+from lerobot_ag2manip.learn.pipeline import (  # noqa: E402
+    EPISODES_DIR,
+    failure_causes,
+    policy_eval_args,
+    policy_torch_threads,
+    policy_train_args,
+)
+from lerobot_ag2manip.sim.diagnosis import CAUSES  # noqa: E402
+
+DEFAULT_EPISODES = 20  # ag2manip-learn's --episodes
+# name -> {"episodes": N, "policy": PolicyStage fields, "flags": --policy.* flags}
+LEVERS = {
+    "default": {},
+    "demos50": {"episodes": 50},
+    "demos100": {"episodes": 100},
+    "demos200": {"episodes": 200},
+    "steps1500": {"policy": {"steps": 1500}},
+    "steps6000": {"policy": {"steps": 6000}},
+    "steps10000": {"policy": {"steps": 10000}},
+    "uniform": {"policy": {"weighting": "uniform"}},
+    "spatial_softmax": {"flags": {"image_pooling": "spatial_softmax"}},
+    "flatten": {"flags": {"image_pooling": "flatten"}},
+    "flatten96": {"flags": {"image_pooling": "flatten", "encoder_image_size": 96}},
+    "encoder96": {"flags": {"encoder_image_size": 96}},
+    "chunk20": {"policy": {"chunk_size": 20, "n_action_steps": 10}},
+    "act_steps2": {"policy": {"n_action_steps": 2}},
+    "act_steps10": {"policy": {"n_action_steps": 10}},
+}
+
+
+def lever(name: str) -> dict:
+    """The combined settings of ``a+b+...``."""
+    out: dict = {"episodes": DEFAULT_EPISODES, "policy": {}, "flags": {}}
+    for part in name.split("+"):
+        if part not in LEVERS:
+            raise SystemExit(
+                f"--levers: unknown lever {part!r}: expected one of {list(LEVERS)} (joined by +)"
+            )
+        spec = LEVERS[part]
+        out["episodes"] = spec.get("episodes", out["episodes"])
+        out["policy"] = {**out["policy"], **spec.get("policy", {})}
+        out["flags"] = {**out["flags"], **spec.get("flags", {})}
+    return out
+
+
+def run(module: str, args: list[str], log: Path, threads: int | None = None) -> float:
+    start = time.perf_counter()
+    env = child_env(None if threads is None else {"OMP_NUM_THREADS": str(threads)})
+    run_module(module, args, log, lambda line: None, env)
+    return time.perf_counter() - start
+
+
+def prepare(work: Path, task: str, episodes: int, logs: Path) -> Path:
+    """The task's retargeted dataset and agent-agnostic copy, by ``ag2manip-learn --stop_after=mask``."""
+    out = work / f"learn_{task}"
+    state = out / "state" / "mask.json"
+    if not (state.is_file() and json.loads(state.read_text())["status"] == "done"):
+        print(f"[run ] ag2manip-learn {task} --episodes={episodes} --stop_after=mask", flush=True)
+        command = [
+            str(BIN / "ag2manip-learn"), f"--task={task}", f"--episodes={episodes}",
+            f"--max_attempts={2 * episodes}", "--stop_after=mask", f"--output_dir={out}",
+        ]  # fmt: skip
+        with open(logs / f"learn_{task}.log", "w") as sink:
+            if subprocess.run(command, stdout=sink, stderr=subprocess.STDOUT, env=child_env()).returncode:
+                raise RuntimeError(f"ag2manip-learn {task} failed: see {logs / f'learn_{task}.log'}")
+    return out
+
+
+def subset(learn: Path, work: Path, task: str, episodes: int) -> tuple[Path, Path, str]:
+    """(dataset, agnostic copy, repo id) holding the first ``episodes`` episodes."""
+    from lerobot.datasets.dataset_tools import delete_episodes
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    info = json.loads((learn / "dataset" / "meta" / "info.json").read_text())
+    repo_id = json.loads((learn / "state" / "retarget.json").read_text())["result"]["repo_id"]
+    total = info["total_episodes"]
+    if episodes > total:
+        raise SystemExit(f"{task}: {episodes} demonstrations asked for, the dataset has {total}")
+    if episodes == total:
+        return learn / "dataset", learn / "dataset_agnostic", repo_id
+    out = work / "subsets" / task / str(episodes)
+    for name in ("dataset", "dataset_agnostic"):
+        final = out / name
+        if (final / "meta" / "info.json").is_file():
+            continue
+        partial = out / f".{name}.partial"
+        shutil.rmtree(partial, ignore_errors=True)
+        source = LeRobotDataset(repo_id, root=learn / name)
+        delete_episodes(source, list(range(episodes, total)), output_dir=partial, repo_id=repo_id)
+        partial.rename(final)
+    return out / "dataset", out / "dataset_agnostic", repo_id
+
+
+def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, logs: Path) -> dict:
+    settings = lever(name)
+    dataset, agnostic, repo_id = subset(learn, work, task, settings["episodes"])
+    out = work / "runs" / task / name / str(seed)
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    policy = replace(PolicyStage(), seed=seed, **settings["policy"])
+    flags = " ".join(f"--policy.{k}={v}" for k, v in settings["flags"].items())
+    policy = replace(
+        policy, extra_args=" ".join(filter(None, [policy.extra_args, flags])), save_freq=policy.steps
+    )
+    train_args = policy_train_args(
+        policy,
+        dataset=dataset,
+        repo_id=repo_id,
+        encoder=Path(json.loads((learn / "summary.json").read_text())["encoder"]["path"]),
+        progress_root=agnostic,
+        goal_image=learn / "goal" / "policy.png",
+        device="cpu",
+        output_dir=out / "train",
+        job_name=f"levers_{task}_{name}",
+        log_freq=100,
+    )
+    tag = f"{task}_{name}_{seed}"
+    print(f"[run ] train {task}/{name}/{seed}", flush=True)
+    # Progress tables are computed once per dataset and shared by the cells (seeds, levers) that use it.
+    train_args.append(f"--policy.progress_cache_dir={work / 'progress_cache'}")
+    train_s = run(
+        TRAIN_MODULE, train_args, logs / f"train_{tag}.log", policy_torch_threads(policy.extra_args)
+    )
+    ev = EvalStage(episodes=args.eval_episodes, batch_size=args.eval_batch, seed=args.eval_seed)
+    summary = json.loads((learn / "summary.json").read_text())
+    eval_args = policy_eval_args(
+        out / "train" / "checkpoints" / "last" / "pretrained_model",
+        task=task,
+        task_file=None,
+        camera=summary["camera"],
+        image_size=summary["config"]["image_size"],
+        ev=ev,
+        device="cpu",
+        output_dir=out / "eval",
+        job_name=f"levers_{task}_{name}",
+    )
+    print(f"[run ] eval {task}/{name}/{seed}", flush=True)
+    eval_s = run(EVAL_MODULE, eval_args, logs / f"eval_{tag}.log")
+    eval_info = json.loads((out / "eval" / "eval_info.json").read_text())
+    entry = {
+        "task": task,
+        "lever": name,
+        "train_seed": seed,
+        "episodes": settings["episodes"],
+        "policy": {k: v for k, v in vars(policy).items() if k != "save_freq"},
+        "success": eval_info["overall"]["pc_success"],
+        "n_episodes": eval_info["overall"]["n_episodes"],
+        "eval_seed": args.eval_seed,
+        "failures": failure_causes(out / "eval" / EPISODES_DIR, eval_info),
+        "train_s": round(train_s, 1),
+        "eval_s": round(eval_s, 1),
+    }
+    (out / "cell.json").write_text(json.dumps(entry, indent=2))
+    return entry
+
+
+def summarize(runs: dict) -> dict:
+    """task / lever -> mean, std and the seeds' successes, the failure causes summed over seeds."""
+    groups: dict[tuple, list] = {}
+    for entry in runs.values():
+        groups.setdefault((entry["task"], entry["lever"]), []).append(entry)
+    out = {}
+    for (task, name), members in sorted(groups.items()):
+        success = [m["success"] for m in members]
+        out[f"{task}/{name}"] = {
+            "task": task,
+            "lever": name,
+            "episodes": members[0]["episodes"],
+            "mean": float(np.mean(success)),
+            "std": float(np.std(success)),
+            "seeds": [m["train_seed"] for m in members],
+            "success": success,
+            "causes": {c: sum(m["failures"]["causes"][c] for m in members) for c in CAUSES},
+            "eval_episodes": sum(m["n_episodes"] for m in members),
+            "wall_s": float(np.mean([m["train_s"] + m["eval_s"] for m in members])),
+        }
+    return out
+
+
+def format_table(summary: dict) -> str:
+    lines = [
+        "| task | lever | demos | success % (mean ± std) | seeds | per seed | failed episodes by cause "
+        "(all seeds) | wall s per cell |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summary.values():
+        causes = ", ".join(f"{c.replace('_', ' ')} {n}" for c, n in s["causes"].items() if n) or "none"
+        per_seed = " / ".join(f"{v:.0f}" for v in s["success"])
+        lines.append(
+            f"| {s['task']} | {s['lever']} | {s['episodes']} | {s['mean']:.1f} ± {s['std']:.1f} | "
+            f"{len(s['seeds'])} | {per_seed} | {causes} | {s['wall_s']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def plot_demos(summary: dict, path: Path) -> None:
+    """Success against the number of demonstrations (the levers that change only that)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    tasks = sorted({s["task"] for s in summary.values()})
+    for task in tasks:
+        points = sorted(
+            (s["episodes"], s["mean"], s["std"])
+            for s in summary.values()
+            if s["task"] == task and s["lever"] in ("default", "demos50", "demos100", "demos200")
+        )
+        if points:
+            x, y, e = zip(*points, strict=True)
+            ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=task)
+    ax.set_xscale("log")
+    ax.set_xticks([20, 50, 100, 200], ["20", "50", "100", "200"])
+    ax.set_xlabel("retargeted demonstrations")
+    ax.set_ylabel("lerobot-eval success % (50 episodes)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    ax.set_title("ag2manip_awr at ag2manip-learn's defaults, more demonstrations", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def save(results: dict, path: Path) -> None:
+    """Merged with what another run wrote meanwhile, then written atomically with its tables."""
+    if path.is_file():
+        results["runs"] = {**json.loads(path.read_text()).get("runs", {}), **results["runs"]}
+    results["summary"] = summarize(results["runs"])
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(json.dumps(results, indent=2))
+    os.replace(tmp, path)
+    path.with_suffix(".md").write_text(format_table(results["summary"]) + "\n")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--work_dir", type=Path, default=Path("outputs/levers"))
+    parser.add_argument("--tasks", default="PushDrawer,PickBag")
+    parser.add_argument(
+        "--levers", default="default", help=f"comma-separated, of {list(LEVERS)} (a+b combines)"
+    )
+    parser.add_argument("--seeds", default="1000", help="lerobot-train seeds")
+    parser.add_argument("--max_episodes", type=int, default=200, help="retargeted episodes per task")
+    parser.add_argument("--eval_episodes", type=int, default=50)
+    parser.add_argument("--eval_batch", type=int, default=10)
+    parser.add_argument(
+        "--eval_seed", type=int, default=300_000, help="ag2manip-learn's: no stage uses these"
+    )
+    parser.add_argument("--results", type=Path, default=Path(__file__).with_name("results_policy.json"))
+    parser.add_argument(
+        "--figure", type=Path, default=Path(__file__).parent.parent / "docs" / "policy_demos.png"
+    )
+    args = parser.parse_args()
+    names = args.levers.split(",")
+    for name in names:
+        lever(name)  # unknown names fail before any work
+    logs = args.work_dir / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    results = json.loads(args.results.read_text()) if args.results.is_file() else {"runs": {}}
+    for finished in sorted((args.work_dir / "runs").glob("**/cell.json")):
+        entry = json.loads(finished.read_text())
+        results["runs"][f"{entry['task']}/{entry['lever']}/{entry['train_seed']}"] = entry
+    results["settings"] = {k: str(v) for k, v in vars(args).items()}
+    for task in args.tasks.split(","):
+        learn = prepare(args.work_dir, task, args.max_episodes, logs)
+        for seed in (int(s) for s in args.seeds.split(",")):  # seed-major: a partial run has every lever
+            for name in names:
+                key = f"{task}/{name}/{seed}"
+                claim = args.work_dir / "runs" / task / name / f"{seed}.claim"
+                if key in results["runs"]:
+                    print(f"[skip] {key}")
+                    continue
+                try:
+                    claim.parent.mkdir(parents=True, exist_ok=True)
+                    claim.mkdir()
+                except FileExistsError:
+                    print(f"[skip] {key}: claimed by another run")
+                    continue
+                entry = run_cell(args.work_dir, learn, task, name, seed, args, logs)
+                results["runs"][key] = entry
+                causes = {c: n for c, n in entry["failures"]["causes"].items() if n}
+                seconds = f"{entry['train_s']:.0f} + {entry['eval_s']:.0f} s"
+                print(f"       {key}: {entry['success']:.0f} % {causes} ({seconds})", flush=True)
+                save(results, args.results)
+    save(results, args.results)
+    plot_demos(results["summary"], args.figure)
+    print(format_table(results["summary"]))
+
+
+if __name__ == "__main__":
+    main()
