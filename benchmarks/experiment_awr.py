@@ -168,16 +168,9 @@ def prepare(layout: Layout, data: str, task: str, args, logs: Path) -> None:
 def prepare_act(layout: Layout, data: str, task: str, logs: Path) -> None:
     """ACT takes ``observation.environment_state`` as an input when a dataset has it, and the real arm has
     no such sensor: its copy of the demonstrations drops it (LeRobot's ``remove_feature``)."""
-    out = layout.no_env_state(data, task)
-    if not (out / "meta" / "info.json").is_file():
-        from lerobot.datasets.dataset_tools import remove_feature
-        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot_ag2manip.datasets.edit import without_environment_state
 
-        demos = layout.demos(data, task)
-        work = out.parent / f".{out.name}.partial"
-        shutil.rmtree(work, ignore_errors=True)
-        remove_feature(LeRobotDataset(f"local/{task}", root=demos), "observation.environment_state", work)
-        work.rename(out)
+    without_environment_state(layout.demos(data, task), layout.no_env_state(data, task), f"local/{task}")
     if not layout.rabc(data, task).is_file():
         run(
             [

@@ -36,6 +36,7 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 BIN = Path(sys.executable).parent
 
+from lerobot_ag2manip.datasets.edit import without_environment_state  # noqa: E402
 from lerobot_ag2manip.learn.config import EvalStage, PolicyStage  # noqa: E402
 from lerobot_ag2manip.learn.lerobot_jobs import EVAL_MODULE, TRAIN_MODULE, child_env, run_module  # noqa: E402
 from lerobot_ag2manip.learn.pipeline import (  # noqa: E402
@@ -65,12 +66,15 @@ LEVERS = {
     "chunk20": {"policy": {"chunk_size": 20, "n_action_steps": 10}},
     "act_steps2": {"policy": {"n_action_steps": 2}},
     "act_steps10": {"policy": {"n_action_steps": 10}},
+    # LeRobot's own policies on the same demonstrations (batch 8: they train their ResNet-18)
+    "peer_act": {"peer": "act", "policy": {"batch_size": 8}},
+    "peer_diffusion": {"peer": "diffusion", "policy": {"batch_size": 8}},
 }
 
 
 def lever(name: str) -> dict:
     """The combined settings of ``a+b+...``."""
-    out: dict = {"episodes": DEFAULT_EPISODES, "policy": {}, "flags": {}}
+    out: dict = {"episodes": DEFAULT_EPISODES, "policy": {}, "flags": {}, "peer": None}
     for part in name.split("+"):
         if part not in LEVERS:
             raise SystemExit(
@@ -80,6 +84,7 @@ def lever(name: str) -> dict:
         out["episodes"] = spec.get("episodes", out["episodes"])
         out["policy"] = {**out["policy"], **spec.get("policy", {})}
         out["flags"] = {**out["flags"], **spec.get("flags", {})}
+        out["peer"] = spec.get("peer", out["peer"])
     return out
 
 
@@ -108,27 +113,61 @@ def prepare(work: Path, task: str, episodes: int, logs: Path) -> Path:
 
 def subset(learn: Path, work: Path, task: str, episodes: int) -> tuple[Path, Path, str]:
     """(dataset, agnostic copy, repo id) holding the first ``episodes`` episodes."""
-    from lerobot.datasets.dataset_tools import delete_episodes
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot_ag2manip.datasets.edit import first_episodes
 
-    info = json.loads((learn / "dataset" / "meta" / "info.json").read_text())
+    total = json.loads((learn / "dataset" / "meta" / "info.json").read_text())["total_episodes"]
     repo_id = json.loads((learn / "state" / "retarget.json").read_text())["result"]["repo_id"]
-    total = info["total_episodes"]
     if episodes > total:
         raise SystemExit(f"{task}: {episodes} demonstrations asked for, the dataset has {total}")
     if episodes == total:
         return learn / "dataset", learn / "dataset_agnostic", repo_id
     out = work / "subsets" / task / str(episodes)
     for name in ("dataset", "dataset_agnostic"):
-        final = out / name
-        if (final / "meta" / "info.json").is_file():
-            continue
-        partial = out / f".{name}.partial"
-        shutil.rmtree(partial, ignore_errors=True)
-        source = LeRobotDataset(repo_id, root=learn / name)
-        delete_episodes(source, list(range(episodes, total)), output_dir=partial, repo_id=repo_id)
-        partial.rename(final)
+        first_episodes(learn / name, out / name, episodes, repo_id)
     return out / "dataset", out / "dataset_agnostic", repo_id
+
+
+def peer_train_args(peer: str, dataset: Path, repo_id: str, policy: PolicyStage, out: Path) -> list[str]:
+    """``lerobot-train`` of LeRobot's own ACT or Diffusion Policy on the same demonstrations (a copy without
+    the simulator's object state), from scratch (no network for ImageNet weights), sized for 2 CPU cores."""
+    shapes = {
+        "act": [
+            "--policy.type=act", "--policy.dim_model=128", "--policy.n_heads=4",
+            "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2", "--policy.n_decoder_layers=1",
+            "--policy.optimizer_lr=1e-4", "--policy.optimizer_lr_backbone=1e-4",
+            f"--policy.chunk_size={policy.chunk_size}", f"--policy.n_action_steps={policy.n_action_steps}",
+        ],
+        "diffusion": [
+            "--policy.type=diffusion", "--policy.down_dims=[64,128,256]", "--policy.horizon=16",
+            "--policy.n_action_steps=8", "--policy.n_obs_steps=2", "--policy.noise_scheduler_type=DDIM",
+            "--policy.num_inference_steps=10", "--policy.use_group_norm=true", "--policy.crop_shape=[84,84]",
+        ],
+    }  # fmt: skip
+    return [
+        f"--dataset.repo_id={repo_id}", f"--dataset.root={dataset}", *shapes[peer],
+        "--policy.pretrained_backbone_weights=null", "--policy.push_to_hub=false", "--policy.device=cpu",
+        f"--steps={policy.steps}", f"--batch_size={policy.batch_size}", f"--save_freq={policy.steps}",
+        "--log_freq=100", f"--num_workers={policy.num_workers}", f"--seed={policy.seed}",
+        "--wandb.enable=false", f"--output_dir={out}",
+    ]  # fmt: skip
+
+
+def _awr_train_args(policy, dataset, agnostic, repo_id, encoder, learn, work, out, name):
+    args = policy_train_args(
+        policy,
+        dataset=dataset,
+        repo_id=repo_id,
+        encoder=encoder,
+        progress_root=agnostic,
+        goal_image=learn / "goal" / "policy.png",
+        device="cpu",
+        output_dir=out / "train",
+        job_name=f"levers_{name}",
+        log_freq=100,
+    )
+    # Progress tables are computed once per dataset and shared by the cells (seeds, levers) that use it.
+    args.append(f"--policy.progress_cache_dir={work / 'progress_cache'}")
+    return args, policy_torch_threads(policy.extra_args)
 
 
 def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, logs: Path) -> dict:
@@ -142,25 +181,17 @@ def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, log
     policy = replace(
         policy, extra_args=" ".join(filter(None, [policy.extra_args, flags])), save_freq=policy.steps
     )
-    train_args = policy_train_args(
-        policy,
-        dataset=dataset,
-        repo_id=repo_id,
-        encoder=Path(json.loads((learn / "summary.json").read_text())["encoder"]["path"]),
-        progress_root=agnostic,
-        goal_image=learn / "goal" / "policy.png",
-        device="cpu",
-        output_dir=out / "train",
-        job_name=f"levers_{task}_{name}",
-        log_freq=100,
-    )
+    encoder = Path(json.loads((learn / "summary.json").read_text())["encoder"]["path"])
+    if settings["peer"]:
+        plain = without_environment_state(dataset, dataset.parent / f"{dataset.name}_no_env_state", repo_id)
+        train_args, threads = peer_train_args(settings["peer"], plain, repo_id, policy, out / "train"), None
+    else:
+        train_args, threads = _awr_train_args(
+            policy, dataset, agnostic, repo_id, encoder, learn, work, out, name
+        )
     tag = f"{task}_{name}_{seed}"
     print(f"[run ] train {task}/{name}/{seed}", flush=True)
-    # Progress tables are computed once per dataset and shared by the cells (seeds, levers) that use it.
-    train_args.append(f"--policy.progress_cache_dir={work / 'progress_cache'}")
-    train_s = run(
-        TRAIN_MODULE, train_args, logs / f"train_{tag}.log", policy_torch_threads(policy.extra_args)
-    )
+    train_s = run(TRAIN_MODULE, train_args, logs / f"train_{tag}.log", threads)
     ev = EvalStage(episodes=args.eval_episodes, batch_size=args.eval_batch, seed=args.eval_seed)
     summary = json.loads((learn / "summary.json").read_text())
     eval_args = policy_eval_args(
