@@ -442,3 +442,20 @@ def test_rabc_on_our_progress_trains_ag2manip_act(demos, tmp_path):
     rabc_flags = [*act, "--sample_weighting.type=rabc", "--log_freq=1"]
     checkpoint, proc = train_tiny(demos / "data", "local/data", tmp_path / "rabc", tmp_path, rabc_flags)
     assert "sample_weight" in proc.stdout + proc.stderr
+
+
+def test_dataset_copies_that_keep_less(demos, tmp_path):
+    from lerobot_ag2manip.datasets.edit import first_episodes, without_environment_state
+
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    first = first_episodes(demos / "data", tmp_path / "first", 1, "local/data")
+    kept = LeRobotDatasetMetadata("local/data", root=first)
+    assert kept.total_episodes == 1 and kept.total_frames == meta.episodes["length"][0]
+    assert not list(tmp_path.glob(".*partial"))
+    with pytest.raises(ValueError, match="episodes=2: expected 1 to 1 of the 2"):
+        first_episodes(demos / "data", tmp_path / "all", 2, "local/data")
+    plain = without_environment_state(first, tmp_path / "plain", "local/data")
+    features = LeRobotDatasetMetadata("local/data", root=plain).features
+    assert "observation.environment_state" not in features and "observation.images.front" in features
+    with pytest.raises(ValueError, match="has no observation.environment_state"):
+        without_environment_state(plain, tmp_path / "again", "local/data")
