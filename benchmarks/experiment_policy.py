@@ -95,7 +95,7 @@ def run(module: str, args: list[str], log: Path, threads: int | None = None) -> 
     return time.perf_counter() - start
 
 
-def prepare(work: Path, task: str, episodes: int, logs: Path) -> Path:
+def prepare(work: Path, task: str, episodes: int, logs: Path, flags: list[str]) -> Path:
     """The task's retargeted dataset and agent-agnostic copy, by ``ag2manip-learn --stop_after=mask``."""
     out = work / f"learn_{task}"
     state = out / "state" / "mask.json"
@@ -103,7 +103,7 @@ def prepare(work: Path, task: str, episodes: int, logs: Path) -> Path:
         print(f"[run ] ag2manip-learn {task} --episodes={episodes} --stop_after=mask", flush=True)
         command = [
             str(BIN / "ag2manip-learn"), f"--task={task}", f"--episodes={episodes}",
-            f"--max_attempts={2 * episodes}", "--stop_after=mask", f"--output_dir={out}",
+            f"--max_attempts={2 * episodes}", "--stop_after=mask", f"--output_dir={out}", *flags,
         ]  # fmt: skip
         with open(logs / f"learn_{task}.log", "w") as sink:
             if subprocess.run(command, stdout=sink, stderr=subprocess.STDOUT, env=child_env()).returncode:
@@ -217,7 +217,7 @@ def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, log
         "success": eval_info["overall"]["pc_success"],
         "n_episodes": eval_info["overall"]["n_episodes"],
         "eval_seed": args.eval_seed,
-        "failures": failure_causes(out / "eval" / EPISODES_DIR, eval_info),
+        "failures": failure_causes(out / "eval" / EPISODES_DIR, eval_info, args.eval_seed),
         "train_s": round(train_s, 1),
         "eval_s": round(eval_s, 1),
     }
@@ -315,6 +315,7 @@ def main() -> None:
     )
     parser.add_argument("--seeds", default="1000", help="lerobot-train seeds")
     parser.add_argument("--max_episodes", type=int, default=200, help="retargeted episodes per task")
+    parser.add_argument("--learn_flags", default="", help="more ag2manip-learn flags for the data")
     parser.add_argument("--eval_episodes", type=int, default=50)
     parser.add_argument("--eval_batch", type=int, default=10)
     parser.add_argument(
@@ -336,7 +337,7 @@ def main() -> None:
         results["runs"][f"{entry['task']}/{entry['lever']}/{entry['train_seed']}"] = entry
     results["settings"] = {k: str(v) for k, v in vars(args).items()}
     for task in args.tasks.split(","):
-        learn = prepare(args.work_dir, task, args.max_episodes, logs)
+        learn = prepare(args.work_dir, task, args.max_episodes, logs, args.learn_flags.split())
         for seed in (int(s) for s in args.seeds.split(",")):  # seed-major: a partial run has every lever
             for name in names:
                 key = f"{task}/{name}/{seed}"

@@ -26,6 +26,7 @@ from lerobot_ag2manip.learn.stages import StageBook, StageError
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
 from lerobot_ag2manip.sim import tasks
+from lerobot_ag2manip.sim.diagnosis import CAUSES
 from lerobot_ag2manip.sim.lerobot_env import Ag2ManipEnvConfig
 from lerobot_ag2manip.sim.scene import ASSETS_DIR
 
@@ -255,6 +256,10 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     assert stages["train"]["runs"] == 2 and stages["proxy"]["runs"] == 1
     info = json.loads((out / "eval" / "eval_info.json").read_text())["overall"]
     assert summary["policy_pc_success"] == info["pc_success"] and stages["eval"]["n_episodes"] == 1
+    failures = stages["eval"]["failures"]  # the one evaluation episode, traced in its worker
+    assert list(summary["failure_causes"]) == list(CAUSES) and failures["agrees_with_lerobot"]
+    assert sum(summary["failure_causes"].values()) == failures["failures"] == 1 - info["pc_success"] / 100
+    assert (out / "eval" / "episodes" / "episode_seed300000.json").is_file()
     assert summary["success"]["policy"] == info["pc_success"] / 100
     assert summary["success"]["proxy"] > 0 and stages["retarget"]["episodes"] == 2
     assert set(summary["wall_s"]) >= {"this_run", "goal", "proxy", "retarget", "mask", "train", "eval"}
@@ -274,6 +279,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     assert list((out / "eval" / "videos").rglob("*.mp4"))
     page = (out / "report.html").read_text()
     assert "lerobot-rollout" in page and "--robot.type=franka_fr3" in page and summary["checkpoint"] in page
+    assert "Why policy episodes failed" in page
     for picture in ("stages.png", "proxy_frames.png", "retarget_frames.png", "policy_frames.png"):
         assert (out / "report" / picture).is_file() and f"report/{picture}" in page
     assert json.loads(proc.stdout.strip().splitlines()[-1])["policy_pc_success"] == info["pc_success"]

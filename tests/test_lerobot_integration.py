@@ -8,6 +8,7 @@ import pytest
 from cli import run_cli, train_tiny
 
 from lerobot_ag2manip.datasets.recorder import record
+from lerobot_ag2manip.learn.pipeline import failure_causes
 
 
 def test_lerobot_discovers_the_env_plugin_by_distribution_name(tmp_path):
@@ -59,15 +60,24 @@ def test_lerobot_train_then_lerobot_eval(tmp_path):
             "--env.observation_height=64",
             "--env.observation_width=64",
             "--env.episode_length=40",
-            "--eval.n_episodes=1",
-            "--eval.batch_size=1",
+            "--eval.n_episodes=3",
+            "--eval.batch_size=2",
+            "--seed=7",
             "--policy.device=cpu",
             f"--output_dir={eval_dir}",
+            f"--env.diagnosis_dir={eval_dir / 'episodes'}",
         ],
         tmp_path,
     )
     info = json.loads((eval_dir / "eval_info.json").read_text())
-    assert info["overall"]["n_episodes"] == 1
+    assert info["overall"]["n_episodes"] == 3
+    # Every episode traced in its AsyncVectorEnv worker, by reset seed (the last batch runs a 4th).
+    failures = failure_causes(eval_dir / "episodes", info, start_seed=7)
+    assert failures["episodes"] == 3 and failures["agrees_with_lerobot"]
+    assert sum(failures["causes"].values()) == failures["failures"]
+    assert {p.name for p in (eval_dir / "episodes").glob("*.json")} >= {
+        f"episode_seed{s}.json" for s in (7, 8, 9)
+    }
     videos = list((eval_dir / "videos").rglob("*.mp4"))
     assert videos and videos[0].stat().st_size > 1000
     shutil.rmtree(tmp_path)

@@ -419,7 +419,7 @@ def _eval(run: LearnRun, number: int) -> None:
         eval_info = json.loads((eval_dir / "eval_info.json").read_text())
         info = eval_info["overall"]
         return {
-            "failures": failure_causes(eval_dir / EPISODES_DIR, eval_info),
+            "failures": failure_causes(eval_dir / EPISODES_DIR, eval_info, ev.seed),
             "pc_success": info["pc_success"],
             "success_rate": info["pc_success"] / 100,
             "n_episodes": info["n_episodes"],
@@ -513,20 +513,19 @@ def policy_eval_args(
     ]
 
 
-def failure_causes(directory: Path, eval_info: dict) -> dict:
-    """``summarize_failures`` over the episodes ``lerobot-eval`` counted (its ``per_episode`` seeds), with
-    whether every record's success agrees with LeRobot's."""
+def failure_causes(directory: Path, eval_info: dict, start_seed: int) -> dict:
+    """``summarize_failures`` over the episodes ``lerobot-eval`` counted (episode i was reset with seed
+    ``start_seed + i``), with whether every record's success agrees with LeRobot's."""
     from lerobot_ag2manip.sim.diagnosis import summarize_failures
 
-    episodes = eval_info["per_episode"]
-    failures = summarize_failures(directory, [e["seed"] for e in episodes])
-    lerobot_successes = sum(bool(e["success"]) for e in episodes)
-    failures["agrees_with_lerobot"] = failures["successes"] == lerobot_successes
+    successes = [s for task in eval_info["per_task"] for s in task["metrics"]["successes"]]
+    failures = summarize_failures(directory, [start_seed + i for i in range(len(successes))])
+    failures["agrees_with_lerobot"] = failures["successes"] == sum(map(bool, successes))
     if not failures["agrees_with_lerobot"]:
         log.warning(
             "eval: the episode records count %d successes, lerobot-eval %d (its number is the one reported)",
             failures["successes"],
-            lerobot_successes,
+            sum(map(bool, successes)),
         )
     return failures
 
