@@ -99,7 +99,8 @@ def prepare(work: Path, task: str, episodes: int, logs: Path, flags: list[str]) 
     """The task's retargeted dataset and agent-agnostic copy, by ``ag2manip-learn --stop_after=mask``."""
     out = work / f"learn_{task}"
     state = out / "state" / "mask.json"
-    if not (state.is_file() and json.loads(state.read_text())["status"] == "done"):
+    done = state.is_file() and json.loads(state.read_text())["status"] == "done"
+    if not (done and (out / "summary.json").is_file()):  # a rerun of finished stages only writes the summary
         print(f"[run ] ag2manip-learn {task} --episodes={episodes} --stop_after=mask", flush=True)
         command = [
             str(BIN / "ag2manip-learn"), f"--task={task}", f"--episodes={episodes}",
