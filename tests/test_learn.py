@@ -108,6 +108,16 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
     assert (tmp_path / "out" / "dataset").is_dir()
     with pytest.raises(ValueError, match="max_attempts=1: expected at least episodes=2"):
         LearnConfig(episodes=2, max_attempts=1)
+    with pytest.raises(ValueError, match="stop_after='deploy': expected one of"):
+        LearnConfig(stop_after="deploy")
+
+
+def test_stop_after_runs_the_stages_up_to_it(tmp_path, capsys):
+    summary = learn(LearnConfig(task="PushDrawer", output_dir=tmp_path / "run", stop_after="goal"))
+    assert list(summary["stages"]) == ["goal"] and summary["failure"] is None and not summary["completed"]
+    assert (tmp_path / "run" / "goal" / "policy.png").is_file() and not (tmp_path / "run" / "proxy").exists()
+    assert "stopped after stage goal, as asked (--stop_after)" in capsys.readouterr().out
+    assert "(no evaluation yet)" in (tmp_path / "run" / "report.html").read_text()
 
 
 def test_cli_names_a_bad_input_in_one_line(tmp_path):
