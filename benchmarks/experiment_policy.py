@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("SVT_LOG", "1")  # the video encoder's banner, at every subset's re-encoding
 BIN = Path(sys.executable).parent
 
 from lerobot_ag2manip.datasets.edit import without_environment_state  # noqa: E402
@@ -123,8 +124,14 @@ def subset(learn: Path, work: Path, task: str, episodes: int) -> tuple[Path, Pat
     if episodes == total:
         return learn / "dataset", learn / "dataset_agnostic", repo_id
     out = work / "subsets" / task / str(episodes)
-    for name in ("dataset", "dataset_agnostic"):
-        first_episodes(learn / name, out / name, episodes, repo_id)
+    os.environ["TQDM_DISABLE"] = (
+        "1"  # LeRobot's dataset tools draw a bar per file: this log has one line per cell
+    )
+    try:
+        for name in ("dataset", "dataset_agnostic"):
+            first_episodes(learn / name, out / name, episodes, repo_id)
+    finally:
+        del os.environ["TQDM_DISABLE"]
     return out / "dataset", out / "dataset_agnostic", repo_id
 
 
