@@ -124,9 +124,8 @@ def subset(learn: Path, work: Path, task: str, episodes: int) -> tuple[Path, Pat
     if episodes == total:
         return learn / "dataset", learn / "dataset_agnostic", repo_id
     out = work / "subsets" / task / str(episodes)
-    os.environ["TQDM_DISABLE"] = (
-        "1"  # LeRobot's dataset tools draw a bar per file: this log has one line per cell
-    )
+    # LeRobot's dataset tools draw a bar per file; this log has a line per cell.
+    os.environ["TQDM_DISABLE"] = "1"
     try:
         for name in ("dataset", "dataset_agnostic"):
             first_episodes(learn / name, out / name, episodes, repo_id)
