@@ -104,6 +104,10 @@ class TrainProxyConfig:
         ppo: PPO hyper-parameters (``--ppo.n_envs``, ...).
         video_size: side of the rollout video (px).
         device: where the encoder runs (PPO's small MLP stays on the CPU).
+        torch_threads: torch's intra-op threads while training (None: torch's default, one per core). One by
+            default: the envs render on the other core, and torch's threads spin-wait when the cores are
+            busy, which slowed PPO beside another job by an order of magnitude (BENCHMARKS.md, "Threads").
+            The thread count changes the float sums, so it is part of a run's exact course.
     """
 
     task: str = "PushDrawer"
@@ -125,8 +129,11 @@ class TrainProxyConfig:
     ppo: PPOArgs = field(default_factory=PPOArgs)
     video_size: int = 256
     device: str = "cpu"
+    torch_threads: int | None = 1
 
     def __post_init__(self):
+        if self.torch_threads is not None and self.torch_threads < 1:
+            raise ValueError(f"torch_threads={self.torch_threads}: expected at least 1, or None")
         if self.reward not in PROXY_REWARDS:
             raise ValueError(f"reward={self.reward!r}: expected one of {PROXY_REWARDS}")
         if self.reward_precision not in PRECISIONS:
@@ -269,6 +276,16 @@ def make_envs(cfg: TrainProxyConfig, image_size: int, grasps) -> DummyVecEnv:
 
 def train_proxy(cfg: TrainProxyConfig) -> dict:
     """Train, evaluate and write every output; returns the summary."""
+    previous = torch.get_num_threads()
+    if cfg.torch_threads is not None:
+        torch.set_num_threads(cfg.torch_threads)
+    try:
+        return _train_proxy(cfg)
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _train_proxy(cfg: TrainProxyConfig) -> dict:
     out = Path(cfg.output_dir)
     identity = cfg.run_identity()  # hashes the goal image once per run
     if cfg.resume and (out / CHECKPOINT / "policy.zip").is_file():
@@ -342,6 +359,7 @@ def train_proxy(cfg: TrainProxyConfig) -> dict:
         "reward": cfg.reward,
         "encoder": cfg.encoder.path,
         "reward_precision": reward_env.precision,
+        "torch_threads": torch.get_num_threads(),
         "stopped_by": callback.stop_reason(model.num_timesteps),
         "eval_success_rate": evaluation["success_rate"],
         "eval_successes": evaluation["successes"],
