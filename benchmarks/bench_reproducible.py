@@ -1,7 +1,8 @@
 """Is a seeded run reproducible, and what changes its course? The proxy's PPO (the stage whose result
-differed between machines) trained from the same seed: twice at the defaults (one torch thread, the encoder in
-fp32 where the CPU has no native bf16), once with two torch threads, once with the encoder in bf16 autocast; each run's per-iteration mean returns and its evaluation returns compared with
-the first run's, digit for digit. A run whose ``summary.json`` exists in ``--work_dir`` is read, not rerun.
+differed between machines) trained from the same seed: twice at the defaults (one torch thread; the encoder
+in fp32 where the CPU has no native bf16), once with two torch threads, once with the encoder in bf16
+autocast. Each run's per-iteration mean returns and evaluation returns are compared with the first run's,
+digit for digit. A run whose ``summary.json`` exists in ``--work_dir`` is read, not rerun.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/bench_reproducible.py --work_dir=outputs/repro
 """
