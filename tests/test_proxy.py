@@ -17,7 +17,7 @@ from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
-from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs, resolve_precision
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
 from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs, TrainProxyConfig, train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
@@ -306,6 +306,10 @@ def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, mo
     with pytest.raises(ValueError, match="beta"):
         check_goal_differs(z, z[:1], "l2")
     assert TrainProxyConfig(reward="shaped").encoder.path == "default"  # the shipped encoder, logged
+    with pytest.raises(ValueError, match="reward_precision='fp16': expected one of"):
+        TrainProxyConfig(reward_precision="fp16")
+    with pytest.raises(ValueError, match="torch_threads=0: expected at least 1"):
+        TrainProxyConfig(torch_threads=0)
     with pytest.raises(ValueError, match="does not load"):
         train_proxy(
             TrainProxyConfig(encoder=EncoderArgs(str(tmp_path / "nowhere")), output_dir=tmp_path / "o")
@@ -356,6 +360,8 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
     )
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 7200 and summary["reward"] == "shaped" and summary["frames_encoded"] > 16
+    assert summary["stopped_by"] == "steps" and summary["torch_threads"] == 1
+    assert summary["reward_precision"] == resolve_precision("auto")  # fp32 where the CPU has no native bf16
     assert json.loads(proc.stdout.strip().splitlines()[-1])["task"] == "PushDrawer"
     history = json.loads((out / "history.json").read_text())
     assert [row["iteration"] for row in history] == list(range(1, 7))  # resumed, not restarted
