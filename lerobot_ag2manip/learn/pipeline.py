@@ -233,6 +233,9 @@ def _proxy(run: LearnRun, number: int) -> None:
             "eval_episodes",
             "steps",
             "steps_per_s",
+            "stopped_by",
+            "reward_precision",
+            "torch_threads",
             "first_training_success",
             "grasps",
         )
