@@ -44,6 +44,7 @@ from lerobot_ag2manip.sim.tasks import (
     make_success,
     object_root_pose,
     place_object,
+    solved_task_space,
 )
 
 PROXY_BODY = "proxy"
@@ -492,12 +493,7 @@ class ProxyEnv(gym.Env):
         self.phase, self.grasp_index = INTERACTION, index
 
     def _solved_object_state(self) -> np.ndarray:
-        saved = copy.copy(self.data)
-        try:
-            apply_solved_state(self.model, self.data, self.task_spec)
-            return self.object_state()
-        finally:
-            self.data = saved
+        return solved_task_space(self.model, self.data, self.task_spec, self.objects)
 
     def _observation(self) -> np.ndarray:
         d = self.data

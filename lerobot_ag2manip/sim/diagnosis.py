@@ -1,10 +1,11 @@
 """Why an episode failed: a per-step trace of the object's progress and the agent's contacts, and one cause
 per failed episode.
 
-The trace, per control step: the object's progress toward the task's solved state (0 at the start, 1 at the
-goal; the object joint's value, or a free body's centre of mass), whether the agent touches the object (the
-body its joint moves, and that body's subtree), the strongest contact between the agent and anything else
-(the table, a cabinet's carcass), and a free object's height above its start.
+The trace, per control step: the objects' progress toward the task's solved state (0 at the start, 1 at the
+goal; in task space: joint values and free bodies' centres of mass, as the oracle reward measures it),
+whether the agent touches the object (the body the task's object joint moves, and that body's subtree), the
+strongest contact between the agent and anything else (the table, a cabinet's carcass), and a free object's
+height above its start.
 
 ``classify`` gives a failed episode the first cause that fits, in the order of ``CAUSES``:
 
@@ -33,7 +34,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.sim.tasks import TaskSpec, apply_solved_state
+from lerobot_ag2manip.sim.objects import ObjectState
+from lerobot_ag2manip.sim.tasks import TaskSpec, solved_task_space
 
 CAUSES = ("dropped", "timed_out_near_goal", "collided", "never_reached", "stopped_short", "wrong_contact")
 RECORD_PREFIX = "episode_seed"
@@ -93,18 +95,16 @@ class EpisodeTracer:
     """Builds the trace of one episode, a control step at a time (``reset``, then ``step`` after each
     action), for a scene's object joint and agent geoms."""
 
-    def __init__(self, model: mujoco.MjModel, spec: TaskSpec, agent_geoms: np.ndarray):
-        self.spec = spec
+    def __init__(self, model: mujoco.MjModel, spec: TaskSpec, objects: ObjectState, agent_geoms: np.ndarray):
+        self.spec, self.objects = spec, objects
         joint = model.joint(spec.object_joint)
         self.free = int(model.jnt_type[joint.id]) == int(mujoco.mjtJoint.mjJNT_FREE)
-        self.qpos_adr = int(model.jnt_qposadr[joint.id])
         self.body = int(model.jnt_bodyid[joint.id])
         moving = [b for b in range(model.nbody) if _in_subtree(model, b, self.body)]
         self.is_object = np.isin(model.geom_bodyid, moving)
         self.is_agent = np.zeros(model.ngeom, dtype=bool)
         self.is_agent[agent_geoms] = True
         self._force = np.zeros(6)
-        self._scratch = mujoco.MjData(model)
         self.seed: int | None = None
         self._clear()
 
@@ -116,25 +116,18 @@ class EpisodeTracer:
         self.frames: list[np.ndarray] = []
         self.last_frame: np.ndarray | None = None
 
-    def _position(self, data: mujoco.MjData) -> np.ndarray:
-        if self.free:
-            return data.xipos[self.body].copy()
-        return data.qpos[self.qpos_adr : self.qpos_adr + 1].copy()
-
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, seed: int | None) -> None:
         """Start a new episode from the env's reset state: the goal is the task's solved state of this
         scene (the object placed as it is now)."""
         self._clear()
         self.seed = seed
-        scratch = self._scratch
-        scratch.qpos[:], scratch.qvel[:] = data.qpos, data.qvel
-        apply_solved_state(model, scratch, self.spec)
-        self.start, self.goal = self._position(data), self._position(scratch)
+        self.start = self.objects.task_space(data)
+        self.goal = solved_task_space(model, data, self.spec, self.objects)
         self.start_height = float(data.xipos[self.body, 2])
         self.span = max(float(np.linalg.norm(self.goal - self.start)), 1e-9)
 
     def step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        distance = float(np.linalg.norm(self._position(data) - self.goal))
+        distance = float(np.linalg.norm(self.objects.task_space(data) - self.goal))
         self.progress.append(1.0 - distance / self.span)
         touch, strongest = False, 0.0
         n = data.ncon

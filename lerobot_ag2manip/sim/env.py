@@ -141,7 +141,7 @@ class Ag2ManipEnv(gym.Env):
         self.diagnosis_dir = None if diagnosis_dir is None else Path(diagnosis_dir)
         self.tracer = None
         if diagnosis_dir is not None:
-            self.tracer = EpisodeTracer(self.model, self.spec_task, agent_geoms)
+            self.tracer = EpisodeTracer(self.model, self.spec_task, self.objects, agent_geoms)
 
     # -- gymnasium API -----------------------------------------------------------------------------------
 

@@ -16,6 +16,8 @@ import mujoco
 import numpy as np
 import yaml
 
+from lerobot_ag2manip.sim.objects import ObjectState
+
 TASKS_DIR = Path(__file__).parent / "tasks"
 CAMERAS = ("front", "left", "right")
 
@@ -238,3 +240,14 @@ def apply_solved_state(model: mujoco.MjModel, data: mujoco.MjData, spec: TaskSpe
             # Move the body's centre of mass (what the predicates measure) onto the site, keep its height.
             data.qpos[adr : adr + 2] += site[:2] - data.xipos[body, :2]
     mujoco.mj_forward(model, data)
+
+
+def solved_task_space(
+    model: mujoco.MjModel, data: mujoco.MjData, spec: TaskSpec, objects: ObjectState
+) -> np.ndarray:
+    """The objects' task-space state (``ObjectState.task_space``) in the spec's solved state of the scene as
+    ``data`` has it placed; ``data`` itself is left as it is."""
+    scratch = mujoco.MjData(model)
+    scratch.qpos[:], scratch.qvel[:] = data.qpos, data.qvel
+    apply_solved_state(model, scratch, spec)
+    return objects.task_space(scratch)
