@@ -41,6 +41,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=6000)
     parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_reproducible.json"))
     args = parser.parse_args()
+    args.work_dir.mkdir(parents=True, exist_ok=True)
     runs = {}
     for name, (flags, env) in VARIANTS.items():
         out = args.work_dir / name

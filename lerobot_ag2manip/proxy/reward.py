@@ -25,7 +25,7 @@ PRECISIONS = ("auto", "bf16", "fp32")
 
 def resolve_precision(precision: str) -> str:
     """``auto``: bf16 autocast where the CPU computes bf16 natively (AVX-512 BF16 or AMX: 1.35-2.15x the
-    fp32 rate there), fp32 elsewhere (an AVX2 CPU emulates bf16 at about 1/17 of its fp32 rate)."""
+    fp32 rate there), fp32 elsewhere (an AVX2 CPU emulates bf16 at about 1/6.6 of its fp32 rate)."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision={precision!r}: expected one of {PRECISIONS}")
     if precision == "auto":

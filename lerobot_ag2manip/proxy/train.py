@@ -89,7 +89,7 @@ class TrainProxyConfig:
             public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
         alpha: Eq. 4's bonus factor.
         reward_precision: the encoder's: ``auto`` (bf16 autocast where the CPU computes bf16 natively, fp32
-            elsewhere: emulated bf16 is about 17x slower), ``bf16`` or ``fp32``. The two give slightly
+            elsewhere: emulated bf16 is about 6.6x slower), ``bf16`` or ``fp32``. The two give slightly
             different rewards, so PPO takes another course on a CPU that resolves ``auto`` otherwise.
         goal_image: the goal image (RGB, square; another size is resized to the encoder's input). Default: the
             reward camera's agent-free render of the task's solved state from the ``seed`` scene.
