@@ -19,7 +19,7 @@ from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder import modeling_encoder
 from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, load_encoder
 from lerobot_ag2manip.fileio import quiet_dataset_writes
-from lerobot_ag2manip.learn.config import LearnConfig, ProxyStage
+from lerobot_ag2manip.learn.config import STAGES, LearnConfig, ProxyStage
 from lerobot_ag2manip.learn.lerobot_jobs import child_env
 from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun, learn
 from lerobot_ag2manip.learn.stages import StageBook, StageError
@@ -130,6 +130,15 @@ def test_cli_names_a_bad_input_in_one_line(tmp_path):
     assert proc.returncode != 0
     assert proc.stderr.strip().splitlines() == [
         f"ag2manip-learn: unknown task 'OpenFridge': expected one of {tasks.task_names()}"
+    ]
+    proc = subprocess.run(
+        [str(BIN / "ag2manip-learn"), "--stop_after=deploy", f"--output_dir={tmp_path / 'x'}"],
+        capture_output=True,
+        text=True,
+        env=child_env(),
+    )  # a value the config refuses: one line too, not draccus' traceback
+    assert proc.returncode != 0 and proc.stderr.strip().splitlines() == [
+        f"ag2manip-learn: stop_after='deploy': expected one of {STAGES}"
     ]
 
 

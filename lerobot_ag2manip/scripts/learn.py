@@ -16,17 +16,16 @@ import json
 import logging
 import sys
 
-import draccus
-
 from lerobot_ag2manip.learn.config import LearnConfig
 from lerobot_ag2manip.learn.pipeline import LearnInputError, learn
 from lerobot_ag2manip.learn.stages import StageError
+from lerobot_ag2manip.scripts import parse_flags
 
 
 def main() -> None:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        summary = learn(draccus.parse(LearnConfig))
+        summary = learn(parse_flags(LearnConfig, "ag2manip-learn"))
     except LearnInputError as err:
         sys.exit(f"ag2manip-learn: {err}")
     except StageError as err:

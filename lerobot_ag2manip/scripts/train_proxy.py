@@ -13,14 +13,13 @@ from __future__ import annotations
 import json
 import logging
 
-import draccus
-
 from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy
+from lerobot_ag2manip.scripts import parse_flags
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    summary = train_proxy(draccus.parse(TrainProxyConfig))
+    summary = train_proxy(parse_flags(TrainProxyConfig, "ag2manip-train-proxy"))
     keys = ("task", "camera", "seed", "reward", "eval_success_rate", "steps", "wall_s", "steps_per_s")
     print(json.dumps({k: summary[k] for k in keys}))
 
