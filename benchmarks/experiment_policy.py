@@ -188,7 +188,8 @@ def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, log
     policy = replace(
         policy, extra_args=" ".join(filter(None, [policy.extra_args, flags])), save_freq=policy.steps
     )
-    encoder = Path(json.loads((learn / "summary.json").read_text())["encoder"]["path"])
+    summary = json.loads((learn / "summary.json").read_text())  # the data run's encoder, camera and size
+    encoder = Path(summary["encoder"]["path"])
     if settings["peer"]:
         plain = without_environment_state(dataset, dataset.parent / f"{dataset.name}_no_env_state", repo_id)
         train_args, threads = peer_train_args(settings["peer"], plain, repo_id, policy, out / "train"), None
@@ -200,7 +201,6 @@ def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, log
     print(f"[run ] train {task}/{name}/{seed}", flush=True)
     train_s = run(TRAIN_MODULE, train_args, logs / f"train_{tag}.log", threads)
     ev = EvalStage(episodes=args.eval_episodes, batch_size=args.eval_batch, seed=args.eval_seed)
-    summary = json.loads((learn / "summary.json").read_text())
     eval_args = policy_eval_args(
         out / "train" / "checkpoints" / "last" / "pretrained_model",
         task=task,
