@@ -63,7 +63,10 @@ LEVERS = {
     "spatial_softmax": {"flags": {"image_pooling": "spatial_softmax"}},
     "flatten": {"flags": {"image_pooling": "flatten"}},
     "flatten96": {"flags": {"image_pooling": "flatten", "encoder_image_size": 96}},
+    "finetune": {"flags": {"freeze_backbone": "false"}},
     "encoder96": {"flags": {"encoder_image_size": 96}},
+    # The ceiling: the objects' true state beside the images (perfect perception on the same data)
+    "object_state": {"flags": {"use_object_state": "true"}},
     "chunk20": {"policy": {"chunk_size": 20, "n_action_steps": 10}},
     "act_steps2": {"policy": {"n_action_steps": 2}},
     "act_steps10": {"policy": {"n_action_steps": 10}},

@@ -459,3 +459,26 @@ def test_dataset_copies_that_keep_less(demos, tmp_path):
     assert "observation.environment_state" not in features and "observation.images.front" in features
     with pytest.raises(ValueError, match="has no observation.environment_state"):
         without_environment_state(plain, tmp_path / "again", "local/data")
+    plain_meta = LeRobotDatasetMetadata("local/data", root=plain)
+    with pytest.raises(ValueError, match="use_object_state=true needs observation.environment_state"):
+        make_policy(make_config(demos, weighting="uniform", use_object_state=True), ds_meta=plain_meta)
+
+
+def test_object_state_is_read_only_when_asked(demos):
+    """The oracle input: the objects' true state beside the images changes the actions; by default the
+    recorded state is dropped, as a real arm has no such sensor."""
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    object_dim = meta.features["observation.environment_state"]["shape"][0]
+    torch.manual_seed(0)
+    default = make_policy(make_config(demos, weighting="uniform"), ds_meta=meta)
+    assert "observation.environment_state" not in default.config.input_features
+    config = make_config(demos, weighting="uniform", use_object_state=True)
+    policy = make_policy(config, ds_meta=meta)
+    assert policy.head[0].in_features == default.head[0].in_features + object_dim
+    pre, _ = make_pre_post_processors(config, dataset_stats=meta.stats)
+    batch = training_batch(demos, meta, pre)
+    assert batch["observation.environment_state"].shape == (4, object_dim)
+    moved = {**batch, "observation.environment_state": batch["observation.environment_state"] + 1.0}
+    chunk = policy.predict_action_chunk(batch)  # (B, chunk_size, action_dim)
+    assert chunk.shape == (4, CHUNK, 8)
+    assert not torch.allclose(chunk, policy.predict_action_chunk(moved))

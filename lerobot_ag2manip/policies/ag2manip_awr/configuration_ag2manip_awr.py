@@ -29,7 +29,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
 
     Inputs: every image feature of the dataset (a shared backbone per camera) and ``observation.state``;
     ``observation.environment_state`` (the simulator's object state, recorded as ground truth) is dropped
-    from the inputs, since the real arm has no such sensor.
+    from the inputs, since the real arm has no such sensor, unless ``use_object_state`` asks for it.
     Output: a chunk of ``chunk_size`` actions, of which ``n_action_steps`` are executed from a queue.
 
     Attributes:
@@ -59,6 +59,9 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         relative_actions: predict the chunk as offsets from the current state (the action and the state
             must be the same quantities, as the FR3's joint targets and joint positions are); ``False``
             predicts absolute actions.
+        use_object_state: also read ``observation.environment_state`` (the objects' true joints and poses)
+            next to the images: the ceiling that perfect perception would give on the same demonstrations.
+            Simulation only (``lerobot-eval`` of the ag2manip env passes that state), never a real arm.
         hidden_dim, n_layers: the MLP from [image features, state] to the action chunk.
         dropout: in the MLP.
         weighting: ``awr`` (progress-weighted) or ``uniform`` (plain behaviour cloning, the baseline).
@@ -94,6 +97,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         default_factory=lambda: {
             "VISUAL": NormalizationMode.IDENTITY,
             "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
             "ACTION": NormalizationMode.MEAN_STD,
         }
     )
@@ -109,6 +113,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     spatial_keypoints: int = 32
     image_feature_dim: int = 256
     relative_actions: bool = True
+    use_object_state: bool = False
     hidden_dim: int = 512
     n_layers: int = 3
     dropout: float = 0.1
@@ -180,7 +185,15 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         return None
 
     def validate_features(self) -> None:
-        self.input_features = {k: f for k, f in self.input_features.items() if f.type is not FeatureType.ENV}
+        if not self.use_object_state:
+            self.input_features = {
+                k: f for k, f in self.input_features.items() if f.type is not FeatureType.ENV
+            }
+        elif self.env_state_feature is None:
+            raise ValueError(
+                "use_object_state=true needs observation.environment_state among the input features: record "
+                "the dataset with the object state (ag2manip-record / ag2manip-retarget do by default)"
+            )
         if not self.image_features:
             raise ValueError("ag2manip_awr needs at least one image feature (observation.images.<camera>)")
         if self.robot_state_feature is None:

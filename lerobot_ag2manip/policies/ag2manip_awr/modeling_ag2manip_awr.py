@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 import torchvision
 from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
@@ -230,7 +230,8 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
             for prefix, key in (("state", OBS_STATE), ("action", ACTION)):
                 getattr(self, f"{prefix}_mean").copy_(torch.as_tensor(dataset_stats[key]["mean"]).float())
                 getattr(self, f"{prefix}_std").copy_(torch.as_tensor(dataset_stats[key]["std"]).float())
-        layers, width = [], len(self.image_keys) * config.image_feature_dim + state_dim
+        object_dim = config.env_state_feature.shape[0] if config.use_object_state else 0
+        layers, width = [], len(self.image_keys) * config.image_feature_dim + state_dim + object_dim
         for _ in range(config.n_layers):
             layers += [nn.Linear(width, config.hidden_dim), nn.GELU(), nn.Dropout(config.dropout)]
             width = config.hidden_dim
@@ -261,7 +262,8 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
                     f"{key} is {shape[1]}x{shape[0]} px but the encoder is pinned to "
                     f"{pinned.image_size}x{pinned.image_size}: record at that size or use an unpinned encoder"
                 )
-        require_finite_columns(Path(dataset_meta.root), [OBS_STATE, ACTION])
+        columns = [OBS_STATE, ACTION, *([OBS_ENV_STATE] if self.config.use_object_state else [])]
+        require_finite_columns(Path(dataset_meta.root), columns)
         lengths = np.asarray(dataset_meta.episodes["length"])
         short = np.flatnonzero(lengths < self.config.horizon)
         if self.config.weighting == "awr" and len(short):
@@ -335,11 +337,12 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
     # -- network ----------------------------------------------------------------------------------------
 
     def predict_normalized_chunk(self, batch: dict[str, Tensor]) -> Tensor:
-        """batch: images (B, 3, H, W) in [0, 1], state (B, S) normalised -> (B, chunk_size, action_dim)."""
+        """batch: images (B, 3, H, W) in [0, 1], state (B, S) [and object state (B, E)] normalised
+        -> (B, chunk_size, action_dim)."""
         features = [self.image_proj(self.pool(self.image_features(batch, key))) for key in self.image_keys]
-        state = batch[OBS_STATE]
-        if state.ndim == 3:
-            state = state[:, -1]
+        state = last_step(batch[OBS_STATE])
+        if self.config.use_object_state:
+            features.append(last_step(batch[OBS_ENV_STATE]))
         out = self.head(torch.cat([*features, state], dim=-1))  # (B, chunk_size * action_dim)
         out = out.view(-1, self.config.chunk_size, self.action_dim)
         if self.config.relative_actions:  # the current state, in normalised action units, plus the offsets
@@ -403,6 +406,11 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
             return torch.ones_like(per_sample)
         index = batch["index"].long().cpu()
         return self.sample_weights[index].to(per_sample.device, per_sample.dtype)
+
+
+def last_step(x: Tensor) -> Tensor:
+    """(B, n_obs_steps, D) or (B, D) -> (B, D)."""
+    return x[:, -1] if x.ndim == 3 else x
 
 
 def frame_features(backbone: nn.Module, images: Tensor) -> Tensor:
