@@ -64,6 +64,7 @@ LEVERS = {
     "flatten": {"flags": {"image_pooling": "flatten"}},
     "flatten96": {"flags": {"image_pooling": "flatten", "encoder_image_size": 96}},
     "finetune": {"flags": {"freeze_backbone": "false"}},
+    "scratch": {"flags": {"vision_backbone": "resnet18", "freeze_backbone": "false"}},
     "encoder96": {"flags": {"encoder_image_size": 96}},
     # The ceiling: the objects' true state beside the images (perfect perception on the same data)
     "object_state": {"flags": {"use_object_state": "true"}},
