@@ -3,12 +3,14 @@ encoder, and (slow) the whole command on a task of one's own, killed during trai
 
 import json
 import os
+import pickle
 import shutil
 import signal
 import subprocess
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
@@ -200,8 +202,18 @@ def test_env_config_registers_a_task_file(tmp_path, monkeypatch):
     tasks.task_names()
     monkeypatch.setattr(tasks, "_REGISTRY", dict(tasks._REGISTRY))
     spec = _own_task(tmp_path)
-    config = Ag2ManipEnvConfig(task_file=str(spec))
+    config = Ag2ManipEnvConfig(task_file=str(spec), observation_height=64, observation_width=64)
     assert config.task == "MyDrawer" and config.gym_id == "Ag2Manip/MyDrawer-v0"
+    # lerobot-eval's AsyncVectorEnv workers (forkserver) get the config by pickle into a process where only
+    # the built-in tasks exist (an end-to-end run: test_learn_on_an_own_task_...).
+    blob = pickle.dumps(config)
+    tasks._REGISTRY.pop("MyDrawer")
+    gym.registry.pop(config.gym_id)
+    env = gym.make(pickle.loads(blob).gym_id, **config.gym_kwargs)
+    try:
+        assert env.unwrapped.task_description == "close my drawer"
+    finally:
+        env.close()
 
 
 def _own_task(folder: Path) -> Path:
@@ -244,7 +256,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
         f"--output_dir={out}", "--image_size=64", "--episodes=2", "--proxy.reward=oracle",
         "--proxy.total_steps=14400", "--proxy.eval_episodes=2", "--policy.steps=50", "--policy.save_freq=10",
         "--policy.batch_size=8", "--policy.num_workers=0", "--policy.extra_args=--policy.hidden_dim=64",
-        "--eval.episodes=1", "--eval.batch_size=1",
+        "--eval.episodes=2", "--eval.batch_size=2",
     ]  # fmt: skip
     first = subprocess.Popen(
         [str(BIN / command[0]), *command[1:]], cwd=tmp_path, env=child_env(), stdout=subprocess.PIPE,
@@ -274,11 +286,13 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     assert stages["train"]["resumed_from"] >= 10 and stages["train"]["steps"] == 50
     assert stages["train"]["runs"] == 2 and stages["proxy"]["runs"] == 1
     info = json.loads((out / "eval" / "eval_info.json").read_text())["overall"]
-    assert summary["policy_pc_success"] == info["pc_success"] and stages["eval"]["n_episodes"] == 1
-    failures = stages["eval"]["failures"]  # the one evaluation episode, traced in its worker
+    assert summary["policy_pc_success"] == info["pc_success"] and stages["eval"]["n_episodes"] == 2
+    failures = stages["eval"]["failures"]  # both evaluation episodes, traced in their AsyncVectorEnv workers
     assert list(summary["failure_causes"]) == list(CAUSES) and failures["agrees_with_lerobot"]
-    assert sum(summary["failure_causes"].values()) == failures["failures"] == 1 - info["pc_success"] / 100
-    assert (out / "eval" / "episodes" / "episode_seed300000.json").is_file()
+    failed = round(2 - info["pc_success"] / 50)
+    assert sum(summary["failure_causes"].values()) == failures["failures"] == failed
+    for seed in (300000, 300001):
+        assert (out / "eval" / "episodes" / f"episode_seed{seed}.json").is_file()
     assert summary["success"]["policy"] == info["pc_success"] / 100
     assert summary["success"]["proxy"] > 0 and stages["retarget"]["episodes"] == 2
     assert set(summary["wall_s"]) >= {"this_run", "goal", "proxy", "retarget", "mask", "train", "eval"}

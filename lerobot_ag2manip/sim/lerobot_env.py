@@ -79,6 +79,14 @@ class Ag2ManipEnvConfig(EnvConfig):
             )
             self.features_map[key] = f"{OBS_IMAGES}.{cam}"
 
+    def __setstate__(self, state: dict) -> None:
+        # lerobot-eval's AsyncVectorEnv workers (forkserver) get this config by pickle, which skips
+        # __post_init__: a file task must be registered there too before gym.make looks it up.
+        self.__dict__.update(state)
+        if self.task_file is not None:
+            register_task_file(self.task_file)
+            register_envs()
+
     @property
     def package_name(self) -> str:
         return "lerobot_ag2manip.sim"
