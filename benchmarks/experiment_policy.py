@@ -63,6 +63,7 @@ LEVERS = {
     "spatial_softmax": {"flags": {"image_pooling": "spatial_softmax"}},
     "flatten": {"flags": {"image_pooling": "flatten"}},
     "flatten96": {"flags": {"image_pooling": "flatten", "encoder_image_size": 96}},
+    "shift4": {"flags": {"random_shift": 4}},
     "finetune": {"flags": {"freeze_backbone": "false"}},
     "scratch": {"flags": {"vision_backbone": "resnet18", "freeze_backbone": "false"}},
     "encoder96": {"flags": {"encoder_image_size": 96}},

@@ -31,6 +31,7 @@ from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import (
     advantage_table,
     awr_weights,
     effective_sample_size,
+    random_shift,
 )
 from lerobot_ag2manip.policies.ag2manip_awr.processor_ag2manip_awr import fr3_action_limits
 
@@ -482,3 +483,28 @@ def test_object_state_is_read_only_when_asked(demos):
     chunk = policy.predict_action_chunk(batch)  # (B, chunk_size, action_dim)
     assert chunk.shape == (4, CHUNK, 8)
     assert not torch.allclose(chunk, policy.predict_action_chunk(moved))
+
+
+def test_random_shift_moves_training_images_only(demos):
+    images = torch.rand(3, 3, 16, 16)
+    shifted = random_shift(images, 4)
+    assert shifted.shape == images.shape
+    for original, moved in zip(images, shifted, strict=True):  # each a translate of its own image
+        assert any(
+            torch.equal(moved[:, 4:12, 4:12], original[:, 4 + dy : 12 + dy, 4 + dx : 12 + dx])
+            for dy in range(-4, 5)
+            for dx in range(-4, 5)
+        )
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    config = make_config(demos, weighting="uniform", random_shift=4)
+    policy = make_policy(config, ds_meta=meta)
+    assert policy.feature_cache == {}  # the backbone runs on each augmented batch
+    pre, _ = make_pre_post_processors(config, dataset_stats=meta.stats)
+    batch = training_batch(demos, meta, pre)
+    key = "observation.images.front"
+    policy.train()
+    assert not torch.equal(policy.image_features(batch, key), policy.image_features(batch, key))
+    policy.eval()
+    assert torch.equal(policy.image_features(batch, key), policy.backbone_features(batch[key]))
+    with pytest.raises(ValueError, match="random_shift=17"):
+        make_config(demos, random_shift=17)

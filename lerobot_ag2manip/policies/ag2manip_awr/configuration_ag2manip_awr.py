@@ -55,6 +55,9 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         spatial_layer: the ResNet stage (1-4) whose feature map the spatial poolings read (stage 3 of a
             64 px input is 4 x 4, stage 4 is 2 x 2).
         spatial_keypoints: keypoints of ``spatial_softmax``, channels of ``flatten``.
+        random_shift: shift each training image by up to this many pixels (edge-padded, then a random crop
+            back to its size, per sample: DrQ's augmentation); 0 is off. With a frozen backbone the features
+            are then computed at every step rather than cached.
         image_feature_dim: each camera's features are projected to this size.
         relative_actions: predict the chunk as offsets from the current state (the action and the state
             must be the same quantities, as the FR3's joint targets and joint positions are); ``False``
@@ -111,6 +114,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     image_pooling: str = "global"
     spatial_layer: int = 3
     spatial_keypoints: int = 32
+    random_shift: int = 0
     image_feature_dim: int = 256
     relative_actions: bool = True
     use_object_state: bool = False
@@ -175,6 +179,8 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
                 raise ValueError(f"{name}={size}: expected 32 to 1024 px")
         if not 1 <= self.spatial_layer <= 4:
             raise ValueError(f"spatial_layer={self.spatial_layer}: expected a ResNet stage, 1 to 4")
+        if not 0 <= self.random_shift <= 16:
+            raise ValueError(f"random_shift={self.random_shift}: expected 0 (off) to 16 px")
         if self.spatial_keypoints < 1:
             raise ValueError(f"spatial_keypoints={self.spatial_keypoints}: expected at least 1")
 

@@ -246,7 +246,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
             self.check_dataset(dataset_meta)
             if config.weighting == "awr":
                 self.sample_weights = self.build_sample_weights(dataset_meta)
-            if config.freeze_backbone and config.cache_features:
+            if config.freeze_backbone and config.cache_features and not config.random_shift:
                 self.feature_cache = self.build_feature_cache(Path(dataset_meta.root))
         self.reset()
 
@@ -358,6 +358,8 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         images = batch[key]
         if images.ndim == 5:  # (B, n_obs_steps = 1, 3, H, W)
             images = images[:, -1]
+        if self.training and self.config.random_shift:
+            images = random_shift(images, self.config.random_shift)
         return self.backbone_features(images)
 
     def backbone_features(self, images: Tensor) -> Tensor:
@@ -411,6 +413,19 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
 def last_step(x: Tensor) -> Tensor:
     """(B, n_obs_steps, D) or (B, D) -> (B, D)."""
     return x[:, -1] if x.ndim == 3 else x
+
+
+def random_shift(images: Tensor, pad: int) -> Tensor:
+    """images (B, C, H, W) -> the same size, each moved by its own random (dx, dy) in [-pad, pad] with the
+    edge pixels repeated into the gap."""
+    b, c, h, w = images.shape
+    padded = F.pad(images, (pad, pad, pad, pad), mode="replicate")
+    dy, dx = torch.randint(0, 2 * pad + 1, (2, b, 1), device=images.device)
+    rows = (torch.arange(h, device=images.device) + dy)[:, None, :, None]  # (B, 1, H, 1)
+    cols = (torch.arange(w, device=images.device) + dx)[:, None, None, :]  # (B, 1, 1, W)
+    batch = torch.arange(b, device=images.device)[:, None, None, None]
+    channel = torch.arange(c, device=images.device)[None, :, None, None]
+    return padded[batch, channel, rows, cols]
 
 
 def frame_features(backbone: nn.Module, images: Tensor) -> Tensor:
