@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +30,21 @@ def write_dir(target: Path, write: Callable[[Path], object]) -> None:
     tmp.mkdir(parents=True)
     write(tmp)
     swap_into_place(tmp, target)
+
+
+def write_file(target: Path, write: Callable[[Path], object]) -> None:
+    """Call ``write(tmp)`` on a sibling file of this process's own, then rename it to ``target``: readers,
+    and other processes writing the same file at the same time, never see half of one."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.partial")
+    write(tmp)
+    os.replace(tmp, target)
+
+
+def cache_dir(kind: str) -> Path:
+    """Where results computed once per input are kept: ``$AG2MANIP_CACHE/<kind>`` (default
+    ``~/.cache/lerobot_ag2manip/<kind>``)."""
+    return Path(os.environ.get("AG2MANIP_CACHE", Path.home() / ".cache" / "lerobot_ag2manip")) / kind
 
 
 def file_sha256(path: str | Path) -> str:

@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from lerobot_ag2manip.sim import scene
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.render import RenderSettings
+from lerobot_ag2manip.sim.scene import fr3_asset_paths
 from lerobot_ag2manip.sim.tasks import get_task, register_task_file, task_names
 
 TASKS = ["PushDrawer", "CloseCabinet", "PickBag", "MoveBasket"]
@@ -153,3 +155,23 @@ def test_a_new_yaml_spec_is_a_new_task_without_code(tmp_path):
         assert env.task_description == "push the wide-open drawer closed"
     finally:
         env.close()
+
+
+def test_simplified_meshes_are_kept_on_disk_by_content(tmp_path, monkeypatch):
+    """Every process that builds a scene (each lerobot-eval env worker) reads the FR3's simplified meshes
+    back instead of parsing and simplifying them again; an unreadable file is computed again."""
+    monkeypatch.setenv("AG2MANIP_CACHE", str(tmp_path))
+    mesh = fr3_asset_paths()[1] / "link1_vis.obj"
+    expected = scene._simplify_obj(mesh, 0.15)
+    try:
+        for corrupt in (False, False, True):
+            scene._decimated_obj.cache_clear()
+            files = list((tmp_path / "meshes").glob("link1_vis-*.npz"))
+            if corrupt:
+                files[0].write_bytes(b"half a file")
+            got = scene._decimated_obj(mesh, 0.15)
+            for a, b in zip(got, expected, strict=True):
+                assert a.dtype == b.dtype and np.array_equal(a, b)
+            assert len(list((tmp_path / "meshes").iterdir())) == 1  # one file, no partial left
+    finally:
+        scene._decimated_obj.cache_clear()

@@ -29,6 +29,7 @@ import pandas as pd
 import torch
 from PIL import Image
 
+from lerobot_ag2manip import fileio
 from lerobot_ag2manip.encoder.data import camera_keys, load_clips, resize_frames
 from lerobot_ag2manip.encoder.modeling_encoder import WEIGHTS_NAME, AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction, similarity
@@ -178,10 +179,6 @@ def dataset_fingerprint(root: Path) -> str:
     return digest.hexdigest()
 
 
-def default_cache_dir() -> Path:
-    return Path(os.environ.get("AG2MANIP_CACHE", Path.home() / ".cache" / "lerobot_ag2manip")) / "progress"
-
-
 def cached_progress(
     root: str | Path,
     encoder_path: str | Path,
@@ -208,7 +205,7 @@ def cached_progress(
         "goal": None if goal_image is None else file_sha256(goal_image),
     }
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:24]
-    path = Path(cache_dir or default_cache_dir()) / f"{root.name}-{digest}.parquet"
+    path = Path(cache_dir or fileio.cache_dir("progress")) / f"{root.name}-{digest}.parquet"
     if path.is_file():
         return pd.read_parquet(path), path
     encoder = AgentAgnosticEncoder.from_pretrained(encoder_dir, device=device)

@@ -23,10 +23,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from lerobot_ag2manip import fileio
 from lerobot_ag2manip.proxy.grasps import (
     Grasp,
     GraspSettings,
-    default_cache_dir,
     detect_grasps,
     grasp_cache_key,
     load_grasps,
@@ -245,7 +245,7 @@ class ProxyEnv(gym.Env):
         self.workspace_low = np.asarray(s.workspace_low, dtype=float)
         self.workspace_high = np.asarray(s.workspace_high, dtype=float)
         self.grasp_settings = grasp_settings or GraspSettings()
-        self.cache_dir = Path(cache_dir) if cache_dir else default_cache_dir()
+        self.cache_dir = Path(cache_dir) if cache_dir else fileio.cache_dir("grasps")
         self.grasps = grasps if grasps is not None else self.find_grasps(grasp_seed)
         if not self.grasps:
             raise ValueError(f"task {self.task}: the grasp list is empty (no interactable region)")

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
+from lerobot_ag2manip.sim.render import geom_ids
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH
 
 GRASP_CACHE_VERSION = 3
@@ -208,8 +208,7 @@ def fused_point_cloud(
             renderer.enable_segmentation_rendering()
             seg = renderer.render()
             renderer.disable_segmentation_rendering()
-            geoms = seg[..., 0].astype(np.int64)
-            geoms[seg[..., 1] != mujoco.mjtObj.mjOBJ_GEOM] = -1
+            geoms = geom_ids(seg)
             world = _backproject(depth, glcam, glcam_pos, fovy)
             centre_pts, normals, valid = _normals(world, geoms, glcam_pos)
             g = geoms[1:-1, 1:-1][valid]
@@ -397,10 +396,6 @@ def detect_grasps(
             )
         )
     return grasps
-
-
-def default_cache_dir() -> Path:
-    return Path(os.environ.get("AG2MANIP_CACHE", Path.home() / ".cache" / "lerobot_ag2manip")) / "grasps"
 
 
 def grasp_cache_key(scene_files: Sequence[Path], task_text: str, seed: int, settings: GraspSettings) -> str:

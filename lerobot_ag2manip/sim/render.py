@@ -93,9 +93,7 @@ class CameraRenderer:
             seg = self._renderer.render()
         finally:
             self._renderer.disable_segmentation_rendering()
-        ids = seg[..., 0].astype(np.int32)
-        ids[seg[..., 1] != mujoco.mjtObj.mjOBJ_GEOM] = -1
-        return ids
+        return geom_ids(seg)
 
     def agent_mask(self, data: mujoco.MjData, camera: str) -> np.ndarray:
         """(H, W) bool: True on every pixel of the agent."""
@@ -103,3 +101,13 @@ class CameraRenderer:
 
     def close(self) -> None:
         self._renderer.close()
+
+
+_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: numpy compares a pybind enum pixel by pixel in Python
+
+
+def geom_ids(segmentation: np.ndarray) -> np.ndarray:
+    """(H, W, 2) segmentation render (object id, object type) -> (H, W) int32 geom id, -1 where no geom."""
+    ids = segmentation[..., 0].astype(np.int32)
+    ids[segmentation[..., 1] != _GEOM] = -1
+    return ids

@@ -6,13 +6,18 @@ The FR3 comes from the installed ``franky-sim`` wheel (MuJoCo Menagerie's FR3 pl
 
 from __future__ import annotations
 
+import hashlib
 import warnings
+import zipfile
 from dataclasses import dataclass
 from functools import cache
+from importlib.metadata import version
 from pathlib import Path
 
 import mujoco
 import numpy as np
+
+from lerobot_ag2manip.fileio import cache_dir, write_file
 
 ASSETS_DIR = Path(__file__).parent / "assets"
 
@@ -48,7 +53,29 @@ def fr3_asset_paths() -> tuple[Path, Path]:
 
 @cache
 def _decimated_obj(path: Path, keep: float) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (V*3,), triangles (F*3,)) of an OBJ file, simplified to about ``keep`` of its triangles."""
+    """(vertices (V*3,), triangles (F*3,)) of an OBJ file, simplified to about ``keep`` of its triangles;
+    kept on disk by the file's content, since parsing and simplifying the FR3's meshes takes seconds in every
+    process that builds a scene (each of lerobot-eval's env workers)."""
+    digest = hashlib.sha256(path.read_bytes())
+    digest.update(f"{keep}:{version('fast-simplification')}".encode())
+    cached = cache_dir("meshes") / f"{path.stem}-{digest.hexdigest()[:24]}.npz"
+    if cached.is_file():
+        try:
+            with np.load(cached) as saved:
+                return saved["vertices"], saved["triangles"]
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+            pass  # unreadable: compute it again and replace it
+    vertices, triangles = _simplify_obj(path, keep)
+
+    def save(tmp: Path) -> None:
+        with open(tmp, "wb") as f:  # a file object: np.savez would append ".npz" to a name
+            np.savez(f, vertices=vertices, triangles=triangles)
+
+    write_file(cached, save)
+    return vertices, triangles
+
+
+def _simplify_obj(path: Path, keep: float) -> tuple[np.ndarray, np.ndarray]:
     verts, faces = [], []
     with open(path) as f:
         for line in f:
