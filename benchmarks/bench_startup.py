@@ -1,0 +1,136 @@
+"""What a process pays before its first step, and what an agent mask costs per recorded frame.
+
+Measures, in one run on this machine:
+  1. building an FR3 scene (``Ag2ManipEnv``) in a fresh process, with an empty mesh cache (the FR3's OBJ
+     meshes parsed and simplified, as every process did before the cache) and with the cache filled (read
+     back from ``$AG2MANIP_CACHE/meshes``); each of lerobot-eval's env workers is such a process;
+  2. an agent mask of one camera: the shipped ``geom_ids`` (object type compared with a plain int) next to
+     the same expression with MuJoCo's pybind enum (numpy then compares pixel by pixel in Python, as the code
+     did before), on the same segmentation render; the RGB render of that camera beside them.
+Interleaved repeats, medians (these machines are noisy).
+
+    MUJOCO_GL=egl .venv/bin/python benchmarks/bench_startup.py --output benchmarks/results_startup.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
+from lerobot_ag2manip.sim.render import geom_ids  # noqa: E402
+
+BUILD = (
+    "import time\n"
+    "from lerobot_ag2manip.sim.env import Ag2ManipEnv\n"
+    "start = time.perf_counter()\n"
+    "env = Ag2ManipEnv({task!r}, 'left', 96, 96)\n"
+    "print(time.perf_counter() - start)\n"
+)
+
+
+def build_seconds(task: str, cache: Path) -> float:
+    """Seconds to build the scene in a fresh process (imports excluded) with ``cache`` as AG2MANIP_CACHE."""
+    env = {**os.environ, "AG2MANIP_CACHE": str(cache), "OMP_NUM_THREADS": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", BUILD.format(task=task)], env=env, capture_output=True, text=True, check=True
+    )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def bench_build(task: str, repeats: int) -> dict:
+    cold, warm = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        build_seconds(task, Path(tmp) / "warm")  # fills it
+        for i in range(repeats):
+            cold.append(build_seconds(task, Path(tmp) / f"cold{i}"))  # a new, empty cache each time
+            warm.append(build_seconds(task, Path(tmp) / "warm"))
+    return {
+        "task": task,
+        "cold_s": statistics.median(cold),
+        "warm_s": statistics.median(warm),
+        "cold_over_warm": statistics.median(cold) / statistics.median(warm),
+        "cold_runs": cold,
+        "warm_runs": warm,
+    }
+
+
+def _ms(fn, n: int) -> float:
+    fn()
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return 1e3 * (time.perf_counter() - start) / n
+
+
+def bench_mask(task: str, repeats: int, n: int = 40) -> dict:
+    env = Ag2ManipEnv(task, "left", 96, 96)
+    env.reset(seed=0)
+    bare = mujoco.Renderer(env.model, 96, 96)  # MuJoCo's own renderer: the raw (H, W, 2) id render
+    bare.enable_segmentation_rendering()
+    bare.update_scene(env.data, camera="left")
+    seg = bare.render()
+    bare.close()
+
+    def enum_compare() -> np.ndarray:  # the code before: a pybind enum on the right of the comparison
+        ids = seg[..., 0].astype(np.int32)
+        ids[seg[..., 1] != mujoco.mjtObj.mjOBJ_GEOM] = -1
+        return ids
+
+    assert np.array_equal(enum_compare(), geom_ids(seg))
+    rows = {"geom_ids_ms": [], "enum_compare_ms": [], "agent_mask_ms": [], "rgb_ms": []}
+    for _ in range(repeats):
+        rows["geom_ids_ms"].append(_ms(lambda: geom_ids(seg), n))
+        rows["enum_compare_ms"].append(_ms(enum_compare, n))
+        rows["agent_mask_ms"].append(_ms(lambda: env.agent_masks(), n))
+        rows["rgb_ms"].append(_ms(lambda: env.images(), n))
+    env.close()
+    medians = {k: statistics.median(v) for k, v in rows.items()}
+    return {
+        "task": task,
+        "camera": "left",
+        "size_px": 96,
+        **medians,
+        "enum_over_geom_ids": medians["enum_compare_ms"] / medians["geom_ids_ms"],
+        "runs": rows,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--tasks", default="PushDrawer,PickBag")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--output", type=Path, default=Path("benchmarks/results_startup.json"))
+    args = parser.parse_args()
+    tasks = args.tasks.split(",")
+    results = {
+        "machine": {"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count()},
+        "command": " ".join(sys.argv),
+        "build": [bench_build(task, args.repeats) for task in tasks],
+        "mask": [bench_mask(task, args.repeats) for task in tasks],
+    }
+    args.output.write_text(json.dumps(results, indent=2))
+    for row in results["build"]:
+        print(f"{row['task']}: scene build {row['cold_s']:.2f} s cold, {row['warm_s']:.2f} s warm")
+    for row in results["mask"]:
+        print(
+            f"{row['task']}: mask {row['agent_mask_ms']:.1f} ms (geom ids {row['geom_ids_ms']:.2f} ms vs "
+            f"enum {row['enum_compare_ms']:.2f} ms), rgb {row['rgb_ms']:.1f} ms"
+        )
+
+
+if __name__ == "__main__":
+    main()
