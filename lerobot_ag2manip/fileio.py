@@ -37,8 +37,11 @@ def write_file(target: Path, write: Callable[[Path], object]) -> None:
     and other processes writing the same file at the same time, never see half of one."""
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.partial")
-    write(tmp)
-    os.replace(tmp, target)
+    try:
+        write(tmp)
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)  # a write that failed leaves nothing behind
 
 
 def cache_dir(kind: str) -> Path:

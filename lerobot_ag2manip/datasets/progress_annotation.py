@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +32,6 @@ from lerobot_ag2manip import fileio
 from lerobot_ag2manip.encoder.data import camera_keys, load_clips, resize_frames
 from lerobot_ag2manip.encoder.modeling_encoder import WEIGHTS_NAME, AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction, similarity
-from lerobot_ag2manip.fileio import file_sha256
 
 log = logging.getLogger(__name__)
 
@@ -161,10 +159,7 @@ def progress_advantage(table: pd.DataFrame, horizon: int) -> pd.DataFrame:
 def write_parquet(table: pd.DataFrame, path: str | Path) -> Path:
     """Atomic: a reader never sees a half-written file."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
-    table.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    fileio.write_file(path, lambda tmp: table.to_parquet(tmp, index=False))
     return path
 
 
@@ -175,7 +170,7 @@ def dataset_fingerprint(root: Path) -> str:
     digest = hashlib.sha256()
     for pattern in ("meta/info.json", "meta/episodes/**/*.parquet", "data/**/*.parquet", "videos/**/*.mp4"):
         for file in sorted(root.glob(pattern)):
-            digest.update(f"{file.relative_to(root)}:{file_sha256(file)}".encode())
+            digest.update(f"{file.relative_to(root)}:{fileio.file_sha256(file)}".encode())
     return digest.hexdigest()
 
 
@@ -199,10 +194,10 @@ def cached_progress(
         raise FileNotFoundError(f"dataset {root} is not a LeRobotDataset (no meta/info.json)")
     key = {
         "dataset": dataset_fingerprint(root),
-        "encoder": file_sha256(encoder_dir / WEIGHTS_NAME),
+        "encoder": fileio.file_sha256(encoder_dir / WEIGHTS_NAME),
         "encoder_config": (encoder_dir / "config.json").read_text(),
         "camera": camera,
-        "goal": None if goal_image is None else file_sha256(goal_image),
+        "goal": None if goal_image is None else fileio.file_sha256(goal_image),
     }
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:24]
     path = Path(cache_dir or fileio.cache_dir("progress")) / f"{root.name}-{digest}.parquet"

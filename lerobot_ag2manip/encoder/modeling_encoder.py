@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +14,7 @@ import torchvision
 from torch import nn
 
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+from lerobot_ag2manip.fileio import write_file
 
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
@@ -114,8 +113,8 @@ class AgentAgnosticEncoder(nn.Module):
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         state = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
-        _atomic_write(directory / WEIGHTS_NAME, lambda p: save_file(state, str(p)))
-        _atomic_write(
+        write_file(directory / WEIGHTS_NAME, lambda p: save_file(state, str(p)))
+        write_file(
             directory / CONFIG_NAME, lambda p: Path(p).write_text(json.dumps(self.config.to_dict(), indent=2))
         )
         return directory
@@ -260,14 +259,3 @@ def _download(repo_id: str) -> Path:
         raise FileNotFoundError(
             f"encoder {repo_id}: not a local directory, and the Hub cannot provide it: {reason}"
         ) from err
-
-
-def _atomic_write(target: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)

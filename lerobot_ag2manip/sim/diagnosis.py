@@ -26,7 +26,6 @@ without a seed is not recorded (its record would have no name).
 from __future__ import annotations
 
 import json
-import os
 from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from lerobot_ag2manip.fileio import write_file
 from lerobot_ag2manip.sim.objects import ObjectState
 from lerobot_ag2manip.sim.tasks import TaskSpec, solved_task_space
 
@@ -186,12 +186,9 @@ class EpisodeTracer:
         stem = directory / f"{RECORD_PREFIX}{self.seed}"
         if self.frames:
             strip = np.concatenate([*self.frames[:STRIP_FRAMES], self.last_frame], axis=1)
-            tmp = stem.with_name(f".{stem.name}.{os.getpid()}.png")
-            Image.fromarray(strip).save(tmp)
-            os.replace(tmp, stem.with_suffix(".png"))
-        tmp = stem.with_name(f".{stem.name}.{os.getpid()}.json")
-        tmp.write_text(json.dumps(self.record(success)))
-        os.replace(tmp, stem.with_suffix(".json"))
+            write_file(stem.with_suffix(".png"), lambda tmp: Image.fromarray(strip).save(tmp, format="PNG"))
+        record = json.dumps(self.record(success))
+        write_file(stem.with_suffix(".json"), lambda tmp: tmp.write_text(record))
         return stem.with_suffix(".json")
 
 
