@@ -175,8 +175,9 @@ class FrankaFR3(Robot):
         errors = []
         if robot is not None:
             try:
-                # The last target is at most one tick away: let it finish, stop only if it does not.
-                if not robot.join_motion(timeout=1.0):
+                # The last target is at most max_lead away (0.2 s at full speed): let it finish, with room
+                # for a busy machine to run the arm's clock slow, and stop only if it does not.
+                if not robot.join_motion(timeout=3.0):
                     robot.stop()
             except Exception as err:  # noqa: BLE001 - a dead link must not keep the process from cleaning up
                 errors.append(f"stopping the arm: {err}")
