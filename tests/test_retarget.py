@@ -16,7 +16,7 @@ from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.ik import Pose
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
-from lerobot_ag2manip.retarget.planner import Retargeter, RetargetSettings
+from lerobot_ag2manip.retarget.planner import Candidate, Retargeter, RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.expert import MAX_JOINT_SPEED
 from lerobot_ag2manip.sim.scene import fr3_arm_limits
@@ -95,11 +95,42 @@ def test_grasp_choice_follows_the_whole_path(trajectories):
     trajectory = trajectories["PickBag"]
     plan, _ = plan_for(trajectory)
     assert plan.candidates and all(c.reachable for c in plan.candidates)
-    chosen = next(
-        c for c in plan.candidates if (c.grasp, c.flipped, c.mode) == (plan.grasp, plan.flipped, plan.mode)
-    )
-    assert chosen.cost == min(c.cost for c in plan.candidates)
+    settings = RetargetSettings()
+    chosen = next(c for c in plan.candidates if c.hold == (plan.grasp, plan.flipped, plan.mode))
+    assert chosen.cost(settings) == min(c.cost(settings) for c in plan.candidates)
     assert trajectory.grasps[plan.grasp].body == plan.held_body == trajectory.grasps[plan.proxy_grasp].body
+
+
+def test_candidates_near_home_and_held_as_before_are_preferred():
+    near = Candidate(0, False, "grasp", 0.003, 0.0, 1.0, 0.0, 0.0, 4.0, True)
+    far = replace(near, grasp=1, max_position_error=0.001, home_distance_rad=6.0)  # 2 mm better, 2 rad away
+    settings = RetargetSettings()
+    assert near.cost(settings) < far.cost(settings)
+    by_error_only = replace(settings, home_posture_cost=0.0)
+    assert near.cost(by_error_only) > far.cost(by_error_only)
+    flipped = replace(near, flipped=True, max_position_error=0.002)  # a symmetric near-tie
+    assert flipped.cost(settings) < near.cost(settings)
+    assert flipped.cost(settings, preferred_hold=near.hold) > near.cost(settings, preferred_hold=near.hold)
+    with pytest.raises(ValueError, match="same_hold_cost"):
+        RetargetSettings(same_hold_cost=-1.0)
+
+
+def test_episodes_of_a_symmetric_object_are_held_one_way(trajectories, cache):
+    """PickBag's bag can be grasped either way round at near-equal IK error (the wrist 2.8 rad apart): one
+    dataset holds it one way, as ``retarget`` plans it (the preferred hold is the usual one so far)."""
+    proxy = ProxyEnv("PickBag", cache_dir=cache, render_reward=False)
+    env = _fr3_env("PickBag")
+    retargeter, holds, wrists = Retargeter(env), [], []
+    for trajectory in [trajectories["PickBag"], *(scripted_trajectory(proxy, seed) for seed in (0, 1))]:
+        env.reset(seed=trajectory.seed)
+        plan = retargeter.plan(trajectory)
+        holds.append((plan.grasp, plan.flipped, plan.mode))
+        wrists.append(plan.actions[-1, 6])
+        retargeter.preferred_hold = holds[0]
+    proxy.close()
+    env.close()
+    assert len(set(holds)) == 1, holds
+    assert np.ptp(wrists) < 0.5, wrists
 
 
 def test_unreachable_waypoints_are_reported_not_raised(trajectories):

@@ -196,6 +196,7 @@ def retarget(cfg: RetargetConfig) -> dict:
         episodes = sum(a.episode is not None for a in attempts)
         since_checkpoint = 0
         for i in tqdm(range(len(attempts), source.attempts), desc=f"retarget {task}", unit="attempt"):
+            retargeter.preferred_hold = _usual_hold(attempts)
             attempt, plan = _attempt(i, source, retargeter, checker, work)
             if plan is not None and (attempt.success or cfg.keep_failures):
                 t0 = time.perf_counter()
@@ -262,6 +263,12 @@ def _finish(work, out, dataset, record_env, identity, repo_id, attempts, previou
     (work / SUMMARY).write_text(json.dumps(summary, indent=2))
     swap_into_place(work, out)
     return summary
+
+
+def _usual_hold(attempts: list[Attempt]) -> tuple[int, bool, str] | None:
+    """The (grasp, flipped, mode) most successful attempts so far held the body with (the first of a tie)."""
+    holds = Counter((a.plan["grasp"], a.plan["flipped"], a.plan["mode"]) for a in attempts if a.success)
+    return holds.most_common(1)[0][0] if holds else None
 
 
 def _attempt(i: int, source: _Source, retargeter: Retargeter, checker: ExecutionCheck, work: Path):

@@ -28,7 +28,7 @@ from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.ik import ArmIK, Pose, interpolate_pose, pose_error
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.expert import MAX_JOINT_SPEED
-from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH
+from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, HOME_ARM_QPOS
 
 # Tasks judged with the object at rest and let go of: the FR3 must set it down and open.
 RELEASE_PREDICATES = ("rests_in_zone",)
@@ -65,6 +65,14 @@ class RetargetSettings:
         rotation_tolerance: the same for the orientation (rad).
         candidates: grasps planned in full, best screened first, until one is followed without an
             unreachable waypoint.
+        home_posture_cost: mm of IK error that one radian of distance from the home posture weighs when
+            ranking candidates (the arm's joints, summed, averaged over the screened waypoints). Without it
+            near-ties of a few mm decide the way round episode by episode, and the demonstrations of one
+            task end up to 3 rad apart at the base and the wrist (``benchmarks/demo_modes.py``): a policy
+            then has to learn several modes.
+        same_hold_cost: mm of IK error added to a candidate that holds the body otherwise than most of the
+            dataset's episodes so far (``Retargeter.preferred_hold``), so that symmetric near-ties (a bag
+            grasped either way round) go one way throughout.
         holds: how doors and drawers may be held, in order of preference: ``grasp`` (close the gripper on a
             detected grasp) and ``push`` (closed fingers against the surface in front of it). Free objects
             are always grasped.
@@ -88,6 +96,8 @@ class RetargetSettings:
     reach_tolerance: float = 0.015
     rotation_tolerance: float = 0.15
     candidates: int = 4
+    home_posture_cost: float = 10.0
+    same_hold_cost: float = 5.0
     screen_points: int = 6
     holds: tuple[str, ...] = ("grasp", "push")
 
@@ -112,6 +122,8 @@ class RetargetSettings:
             "hold_s",
             "release_s",
             "retreat_distance",
+            "home_posture_cost",
+            "same_hold_cost",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"retarget {name}={getattr(self, name)}: expected >= 0")
@@ -137,16 +149,23 @@ class Candidate:
     joint_limit_margin: float
     penetration_m: float
     lever_m: float  # horizontal distance of a free body's centre of mass from the grasp (0 otherwise)
+    home_distance_rad: float  # summed |joint - home|, averaged over the screened waypoints
     reachable: bool
 
     @property
-    def cost(self) -> float:
-        # mm of IK error, a penalty for ending within 0.25 rad of a joint limit, and mm of lever: a parallel
-        # gripper holds a free body against the torque of its weight by pad friction only.
+    def hold(self) -> tuple[int, bool, str]:
+        return self.grasp, self.flipped, self.mode
+
+    def cost(self, settings: RetargetSettings, preferred_hold: tuple[int, bool, str] | None = None) -> float:
+        """mm of IK error, a penalty for ending within 0.25 rad of a joint limit, mm of lever (a parallel
+        gripper holds a free body against the torque of its weight by pad friction only), the distance
+        from the home posture and a hold other than ``preferred_hold``, weighed by ``settings``."""
         return (
             1000 * self.max_position_error
             + 40 * max(0.0, 0.25 - self.joint_limit_margin)
             + 1000 * self.lever_m
+            + settings.home_posture_cost * self.home_distance_rad
+            + settings.same_hold_cost * (preferred_hold is not None and self.hold != preferred_hold)
         )
 
 
@@ -213,6 +232,8 @@ class Retargeter:
         self.ik = ArmIK(env.model, self.robot, self.settings.max_joint_speed, self.settings.collision_margin)
         self.dt = env.control_dt
         self.release = env.spec_task.success.get("type") in RELEASE_PREDICATES
+        # (grasp, flipped, mode) most of a dataset's episodes hold the body with; set by whoever plans them
+        self.preferred_hold: tuple[int, bool, str] | None = None
 
     # -- the public entry ----------------------------------------------------------------------------
 
@@ -258,9 +279,11 @@ class Retargeter:
                 ik.reset(self.env.data.qpos)
                 pos = rot = depth = 0.0
                 margin = np.inf
+                home = []
                 for row, target, allowed in waypoints:
                     ik.set_scene_qpos(path.scene_qpos(row))
                     error = ik.solve(target)
+                    home.append(float(np.abs(ik.arm_q - HOME_ARM_QPOS).sum()))
                     pos, rot = max(pos, error[0]), max(rot, error[1])
                     depth = max(depth, ik.penetration(allowed))
                     margin = min(margin, ik.limit_margin())
@@ -270,8 +293,12 @@ class Retargeter:
                     if not reachable:
                         break  # one missed waypoint rules the candidate out
                 lever = path.lever(grasp_pose.pos) if path.free else 0.0
-                out.append(Candidate(index, flipped, mode, pos, rot, margin, depth, lever, reachable))
-        reachable = sorted((c for c in out if c.reachable), key=lambda c: c.cost)
+                out.append(
+                    Candidate(
+                        index, flipped, mode, pos, rot, margin, depth, lever, float(np.mean(home)), reachable
+                    )
+                )
+        reachable = sorted((c for c in out if c.reachable), key=lambda c: c.cost(s, self.preferred_hold))
         if not reachable and must_reach:
             nearest = min(out, key=lambda c: c.max_position_error)
             raise ValueError(
