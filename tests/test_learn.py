@@ -13,7 +13,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import yaml
 from cli import BIN, run_cli
 from PIL import Image
 
@@ -30,7 +29,6 @@ from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
 from lerobot_ag2manip.sim import tasks
 from lerobot_ag2manip.sim.diagnosis import CAUSES
 from lerobot_ag2manip.sim.lerobot_env import Ag2ManipEnvConfig
-from lerobot_ag2manip.sim.scene import ASSETS_DIR
 
 
 def test_stage_records_skip_continue_and_redo_downstream(tmp_path):
@@ -198,10 +196,10 @@ def test_dataset_progress_bars_stay_off_after_lerobots_parquet_reads():
     assert not is_progress_bar_enabled()
 
 
-def test_env_config_registers_a_task_file(tmp_path, monkeypatch):
+def test_env_config_registers_a_task_file(own_task, monkeypatch):
     tasks.task_names()
     monkeypatch.setattr(tasks, "_REGISTRY", dict(tasks._REGISTRY))
-    spec = _own_task(tmp_path)
+    spec = own_task
     config = Ag2ManipEnvConfig(task_file=str(spec), observation_height=64, observation_width=64)
     assert config.task == "MyDrawer" and config.gym_id == "Ag2Manip/MyDrawer-v0"
     # lerobot-eval's AsyncVectorEnv workers (forkserver) get the config by pickle into a process where only
@@ -216,41 +214,20 @@ def test_env_config_registers_a_task_file(tmp_path, monkeypatch):
         env.close()
 
 
-def _own_task(folder: Path) -> Path:
-    """A task of one's own: its own YAML and MJCF (the PushDrawer cabinet, no expert plan, no hand)."""
-    scene = (ASSETS_DIR / "push_drawer.xml").read_text()
-    scene = scene.replace(
-        '<include file="workspace.xml"/>', f'<include file="{ASSETS_DIR / "workspace.xml"}"/>'
-    )
-    (folder / "my_drawer.xml").write_text(scene)
-    spec = tasks.get_task("PushDrawer")
-    fields = (
-        "episode_steps",
-        "object_body",
-        "object_joint",
-        "randomize",
-        "start_joints",
-        "success",
-        "solved",
-    )
-    own = {"name": "MyDrawer", "description": "close my drawer", "scene": "my_drawer.xml"}
-    own |= {name: json.loads(json.dumps(getattr(spec, name))) for name in fields}
-    (folder / "my_drawer.yaml").write_text(yaml.safe_dump(own))
-    return folder / "my_drawer.yaml"
-
-
 @pytest.mark.slow
-def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_policy(tmp_path, monkeypatch):
+def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_policy(
+    own_task, own_task_cache, tmp_path, monkeypatch
+):
     """The whole command as a user runs it: a task of one's own, a goal image of another aspect, the oracle
     proxy reward (the visual one is tested with ag2manip-train-proxy) and few steps everywhere; killed once
     lerobot-train has checkpointed, then rerun."""
-    task_file = _own_task(tmp_path)
+    task_file = own_task
     env = ProxyEnv("PushDrawer", "left", 128, render_reward=False, cache_dir=tmp_path / "grasps")
     goal = env.goal_image(0)
     env.close()
     Image.fromarray(np.pad(goal, ((0, 0), (32, 32), (0, 0)))).save(tmp_path / "goal.png")  # 192x128
     out = tmp_path / "run"
-    monkeypatch.setenv("AG2MANIP_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("AG2MANIP_CACHE", str(own_task_cache))
     command = [
         "ag2manip-learn", f"--task_file={task_file}", f"--goal_image={tmp_path / 'goal.png'}",
         f"--output_dir={out}", "--image_size=64", "--episodes=2", "--proxy.reward=oracle",

@@ -39,6 +39,7 @@ from lerobot_ag2manip.learn.config import STAGES, EvalStage, LearnConfig, Policy
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
 from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError
 from lerobot_ag2manip.sim import register_envs
+from lerobot_ag2manip.sim.task_check import check_task_file
 from lerobot_ag2manip.sim.tasks import TaskSpec, get_task, register_task_file
 
 log = logging.getLogger(__name__)
@@ -104,6 +105,14 @@ class LearnRun:
         path = Path(self.cfg.task_file)
         if not path.is_file():
             raise FileNotFoundError(f"task_file={path} does not exist: expected a task YAML")
+        # Checked before any work; a rerun of a started run (state/ exists) has its stages to compare.
+        fresh = not (self.out / "state").is_dir()
+        failure = next((check for check in check_task_file(path) if not check.ok), None) if fresh else None
+        if failure is not None:
+            raise ValueError(
+                f"task_file={path} fails the check '{failure.name}': {failure.detail} "
+                f"(every check: ag2manip-check-task --task_file={path})"
+            )
         spec = register_task_file(path)
         register_envs()
         return spec

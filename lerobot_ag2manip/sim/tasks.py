@@ -74,7 +74,7 @@ class TaskSpec:
         if not scene.is_absolute():
             # A user's spec names its scene relative to its own folder; ours relative to sim/assets/.
             local = path.parent / scene
-            raw["scene"] = str(local) if local.is_file() else raw["scene"]
+            raw["scene"] = str(local.resolve()) if local.is_file() else raw["scene"]
         return cls(**raw)
 
 

@@ -1,0 +1,84 @@
+"""``ag2manip-check-task``: a task file of one's own checked before any training, on a valid task and on
+tasks broken in each way the checks name."""
+
+import os
+import re
+import subprocess
+
+import pytest
+from cli import BIN
+from own_task import write_own_task
+
+from lerobot_ag2manip.learn.config import LearnConfig
+from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun
+from lerobot_ag2manip.sim.task_check import check_task_file
+
+NAMES = ["parses", "compiles", "renders", "start unsolved", "solved state", "goal differs", "grasps"]
+# Looks straight up into the sky with a 4 degree view.
+BLIND_CAMERA = '<camera name="blind" pos="0.5 0 2" xyaxes="1 0 0 0 -1 0" fovy="4"/>'
+
+
+def test_a_valid_task_passes_every_check(own_task, own_task_cache):
+    """(The grasps it finds are cached where the end-to-end run of the same task, tests/test_learn.py, reads
+    them.)"""
+    checks = check_task_file(own_task, cache_dir=own_task_cache / "grasps")
+    assert [c.name for c in checks] == NAMES
+    assert all(c.ok for c in checks), [c.line() for c in checks]
+    assert "drawer" in checks[-1].detail  # the grasps lie on the drawer
+
+
+def _drawer_as_a_block(scene: str) -> str:
+    """The drawer as one solid block, 26 x 33 x 15 cm: wider than the gripper opens in every direction."""
+    start, end = scene.index('<geom name="drawer_front"'), scene.index("<!-- Pushing pose")
+    block = (
+        '<geom name="drawer_block" type="box" size="0.13 0.165 0.075" pos="-0.01 0 0" material="cab_drawer"/>'
+    )
+    return scene[:start] + block + scene[end:]
+
+
+BROKEN = {
+    "parses": (dict(success=None), "no success given"),
+    "compiles": (dict(scene_edit=lambda s: s.replace("</worldbody>", "")), "with the FR3"),
+    "renders": (
+        dict(
+            cameras=["front", "blind"],
+            scene_edit=lambda s: s.replace("<worldbody>", "<worldbody>" + BLIND_CAMERA),
+        ),
+        r"\['blind'\] show a uniform picture",
+    ),
+    "start unsolved": (
+        dict(success={"type": "joint_within", "joint": "drawer_slide", "target": 0.0, "tolerance": 0.5}),
+        "seed 0 already satisfies",
+    ),
+    "solved state": (dict(solved={"joints": {"drawer_slide": 0.2}}), "does not satisfy"),
+    "goal differs": (
+        dict(
+            start_joints={"drawer_slide": [0.0006, 0.0006]},
+            success={"type": "joint_within", "joint": "drawer_slide", "target": 0.0, "tolerance": 0.0005},
+        ),
+        "looks like the start",
+    ),
+    "grasps": (dict(scene_edit=_drawer_as_a_block), "no interactable region found"),
+}
+
+
+@pytest.mark.parametrize("broken", list(BROKEN))
+def test_a_broken_task_fails_its_check_in_one_line(broken, tmp_path):
+    changes, message = BROKEN[broken]
+    checks = check_task_file(write_own_task(tmp_path, **changes), cache_dir=tmp_path / "grasps")
+    assert [c.name for c in checks] == NAMES[: NAMES.index(broken) + 1]
+    assert all(c.ok for c in checks[:-1]) and not checks[-1].ok
+    line = checks[-1].line()
+    assert "\n" not in line and re.search(message, line), line
+
+
+def test_the_command_and_ag2manip_learn_refuse_a_broken_task(tmp_path):
+    broken = write_own_task(tmp_path, solved={"joints": {"drawer_slide": 0.2}})
+    command = [str(BIN / "ag2manip-check-task"), f"--task_file={broken}", "--seeds=2"]
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    proc = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    lines = proc.stdout.strip().splitlines()
+    assert lines[0].startswith("[ok] parses") and lines[-1].startswith("[FAIL] solved state")
+    with pytest.raises(LearnInputError, match="fails the check 'solved state'.*ag2manip-check-task"):
+        LearnRun(LearnConfig(task_file=broken, output_dir=tmp_path / "run"))
