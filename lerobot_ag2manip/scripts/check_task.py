@@ -1,5 +1,5 @@
-"""``ag2manip-check-task``: is a task file of one's own ready for ``ag2manip-learn``? Checks it in under a minute,
-before any training, and says what is wrong in one line per check.
+"""``ag2manip-check-task``: is a task file of one's own ready for ``ag2manip-learn``? Checks it in under a
+minute, before any training, and says what is wrong in one line per check.
 
 ag2manip-check-task --task_file=my_task.yaml [--seeds=5]
 
