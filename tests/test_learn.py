@@ -4,12 +4,15 @@ encoder, and (slow) the whole command on a task of one's own, killed during trai
 import json
 import os
 import pickle
+import re
+import shlex
 import shutil
 import signal
 import subprocess
 import time
 from pathlib import Path
 
+import draccus
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -20,9 +23,9 @@ from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder import modeling_encoder
 from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, load_encoder
 from lerobot_ag2manip.fileio import quiet_dataset_writes
-from lerobot_ag2manip.learn.config import STAGES, LearnConfig, ProxyStage
+from lerobot_ag2manip.learn.config import STAGES, LearnConfig, PolicyStage, ProxyStage, learn_command
 from lerobot_ag2manip.learn.lerobot_jobs import child_env
-from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun, learn
+from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun, check_enough_episodes, learn
 from lerobot_ag2manip.learn.stages import StageBook, StageError
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
@@ -110,6 +113,52 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
         LearnConfig(episodes=2, max_attempts=1)
     with pytest.raises(ValueError, match="stop_after='deploy': expected one of"):
         LearnConfig(stop_after="deploy")
+    for wrong in (0, 21):
+        with pytest.raises(ValueError, match=f"min_episodes={wrong}: expected 1 to episodes=20"):
+            LearnConfig(min_episodes=wrong)
+
+
+def _parsed(command: str) -> LearnConfig:
+    words = shlex.split(command)
+    assert words[0] == "ag2manip-learn"
+    return draccus.parse(LearnConfig, args=words[1:])
+
+
+def test_too_few_retargeted_episodes_stop_before_the_policy_with_the_commands_that_continue(tmp_path):
+    cfg = LearnConfig(task="PickBag", output_dir=tmp_path / "my run", seed=3)
+    assert cfg.min_episodes == 10  # half of --episodes=20
+    retargeted = {"episodes": 1, "attempts_total": 60}
+    retargeted |= {"proxy_success_rate": 0.1, "retargeted_success_rate": 0.02}
+    with pytest.raises(StageError) as caught:
+        check_enough_episodes(cfg, retargeted)
+    message = str(caught.value)
+    assert "\n" not in message and message.startswith(
+        "retarget: 1 of the 20 FR3 episodes asked for after 60 proxy rollouts (proxy success 10%, FR3 2%), "
+        "fewer than --min_episodes=10"
+    )
+    more, better, these = (_parsed(c) for c in re.findall(r"ag2manip-learn [^;]+", message))
+    for parsed in (more, better, these):  # the same run otherwise: its folder, task and seed
+        assert (parsed.output_dir, parsed.task, parsed.seed) == (cfg.output_dir, "PickBag", 3)
+    assert (more.max_attempts, more.proxy.max_minutes, more.min_episodes) == (120, 5, 10)
+    assert (better.max_attempts, better.proxy.max_minutes) == (60, 10)
+    assert (these.max_attempts, these.min_episodes) == (60, 1)
+    check_enough_episodes(these, retargeted)  # the third command goes on with the one episode
+    check_enough_episodes(cfg, {**retargeted, "episodes": 10})
+
+
+def test_the_command_of_a_config_parses_back_to_it(tmp_path):
+    proxy = ProxyStage(reward="oracle", max_minutes=7.5, ppo=PPOArgs(n_envs=4))
+    cfg = LearnConfig(
+        task_file=tmp_path / "my task.yaml",
+        episodes=50,
+        max_attempts=80,
+        proxy=proxy,
+        policy=PolicyStage(steps=100, extra_args="--policy.hidden_dim=64"),
+    )
+    command = learn_command(cfg)
+    assert "--task=" not in command and "--episodes=50" in command and "--seed=" not in command
+    assert vars(_parsed(command)) == vars(cfg)
+    assert "--max_attempts" not in learn_command(LearnConfig(episodes=50))  # 3 x episodes by default
 
 
 def test_stop_after_runs_the_stages_up_to_it(tmp_path, capsys):

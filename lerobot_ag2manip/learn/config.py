@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import json
+import shlex
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from lerobot_ag2manip.proxy.env import ProxySettings
@@ -130,6 +132,9 @@ class LearnConfig:
         seed: seed of the proxy's PPO and of the retargeting rollouts.
         episodes: FR3 episodes wanted in the retargeted dataset.
         max_attempts: proxy rollouts tried at most to get them (default 3 x ``episodes``).
+        min_episodes: the gate before the policy: fewer retargeted episodes than this stop the loop with the
+            command that continues it (default: half of ``episodes``, rounded up; 1 trains on whatever
+            was retargeted).
         device: where the encoder, the policy's training and its evaluation run (``cpu``, ``cuda``).
         stop_after: the last stage to run (one of ``STAGES``): ``mask`` gives the retargeted dataset and its
             agent-agnostic copy without a policy, e.g. to train policies of one's own on it.
@@ -149,6 +154,7 @@ class LearnConfig:
     seed: int = 0
     episodes: int = 20
     max_attempts: int | None = None
+    min_episodes: int | None = None
     device: str = "cpu"
     stop_after: str = "eval"
     proxy: ProxyStage = field(default_factory=ProxyStage)
@@ -167,3 +173,41 @@ class LearnConfig:
             raise ValueError(f"stop_after={self.stop_after!r}: expected one of {STAGES}")
         if self.max_attempts < self.episodes:
             raise ValueError(f"max_attempts={self.max_attempts}: expected at least episodes={self.episodes}")
+        if self.min_episodes is None:
+            self.min_episodes = -(-self.episodes // 2)
+        if not 1 <= self.min_episodes <= self.episodes:
+            raise ValueError(f"min_episodes={self.min_episodes}: expected 1 to episodes={self.episodes}")
+
+
+def learn_command(cfg: LearnConfig, **overrides) -> str:
+    """The ``ag2manip-learn`` command line of ``cfg`` (its flags that differ from the defaults) with
+    ``overrides`` on top, named as their flags with ``__`` for the dots (``proxy__max_minutes=10``): what a
+    stopped run prints to continue it."""
+    flags = _flags(asdict(cfg))
+    defaults = _flags(asdict(LearnConfig()))
+    # The budgets that follow --episodes by default stay unsaid when they still do.
+    derived = LearnConfig(episodes=cfg.episodes)
+    defaults |= {"max_attempts": derived.max_attempts, "min_episodes": derived.min_episodes}
+    if cfg.task_file is not None:
+        flags.pop("task")
+    flags |= {name.replace("__", "."): value for name, value in overrides.items()}
+    words = [f"--{name}={_flag_value(value)}" for name, value in flags.items() if value != defaults.get(name)]
+    return shlex.join(["ag2manip-learn", *words])
+
+
+def _flags(config: dict, prefix: str = "") -> dict:
+    flat = {}
+    for name, value in config.items():
+        if isinstance(value, dict):
+            flat |= _flags(value, f"{prefix}{name}.")
+        else:
+            flat[prefix + name] = value
+    return flat
+
+
+def _flag_value(value) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, list | tuple):
+        return json.dumps(list(value))
+    return "null" if value is None else str(value)

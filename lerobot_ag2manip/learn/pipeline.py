@@ -34,8 +34,8 @@ from lerobot_ag2manip.encoder.modeling_encoder import (
     AgentAgnosticEncoder,
     encoder_directory,
 )
-from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes
-from lerobot_ag2manip.learn.config import STAGES, EvalStage, LearnConfig, PolicyStage
+from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes, write_file
+from lerobot_ag2manip.learn.config import STAGES, EvalStage, LearnConfig, PolicyStage, learn_command
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
 from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError
 from lerobot_ag2manip.sim import register_envs
@@ -254,8 +254,9 @@ def _proxy(run: LearnRun, number: int) -> None:
     if result["eval_success_rate"] == 0:
         raise StageError(
             f"proxy: none of {result['eval_episodes']} evaluation episodes succeeded after {result['steps']} "
-            f"PPO steps: the skill was not learned from this goal image (try --proxy.max_minutes, another "
-            "--camera or --seed)"
+            f"PPO steps: the skill was not learned from this goal image; to train it longer: "
+            f"{learn_command(cfg, proxy__max_minutes=2 * cfg.proxy.max_minutes)} (or another --camera or "
+            "--seed)"
         )
 
 
@@ -285,7 +286,25 @@ def _retarget(run: LearnRun, number: int) -> None:
             )
         return result
 
-    _run_stage(run, stage, number, f"retarget to the FR3 ({cfg.episodes} episodes)", work)
+    result = _run_stage(run, stage, number, f"retarget to the FR3 ({cfg.episodes} episodes)", work)
+    check_enough_episodes(cfg, result)
+
+
+def check_enough_episodes(cfg: LearnConfig, retargeted: dict) -> None:
+    """The gate before the policy: fewer FR3 episodes than ``--min_episodes`` raise ``StageError`` with the
+    three commands that continue the run (more rollouts, a better proxy, or these episodes)."""
+    done = retargeted["episodes"]
+    if done >= cfg.min_episodes:
+        return
+    more_rollouts = learn_command(cfg, max_attempts=2 * cfg.max_attempts)
+    better_proxy = learn_command(cfg, proxy__max_minutes=2 * cfg.proxy.max_minutes)
+    raise StageError(
+        f"retarget: {done} of the {cfg.episodes} FR3 episodes asked for after {retargeted['attempts_total']} "
+        f"proxy rollouts (proxy success {retargeted['proxy_success_rate']:.0%}, FR3 "
+        f"{retargeted['retargeted_success_rate']:.0%}), fewer than --min_episodes={cfg.min_episodes} to "
+        f"train a policy on; more rollouts: {more_rollouts}; a better proxy: {better_proxy}; or go on with "
+        f"these: {learn_command(cfg, min_episodes=done)}"
+    )
 
 
 def _retarget_until_enough(run: LearnRun) -> dict:
@@ -639,6 +658,4 @@ def _summary(run: LearnRun, wall_s: float, failure: str | None) -> dict:
 
 
 def _write_json(path: Path, payload: dict) -> None:
-    tmp = path.parent / f".{path.name}.partial"
-    tmp.write_text(json.dumps(payload, indent=2, default=str))
-    tmp.replace(path)
+    write_file(path, lambda tmp: tmp.write_text(json.dumps(payload, indent=2, default=str)))

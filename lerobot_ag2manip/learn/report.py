@@ -19,6 +19,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
+from lerobot_ag2manip.fileio import write_file
+
 log = logging.getLogger(__name__)
 STRIP_FRAMES = 5
 STAGE_LABELS = {
@@ -97,9 +99,7 @@ def write_report(run, summary: dict) -> Path:
         " Machine-readable: <code>summary.json</code>.</p>" + "".join(sections) + "</body></html>"
     )
     path = out / "report.html"
-    tmp = out / ".report.html.partial"
-    tmp.write_text(page)
-    tmp.replace(path)
+    write_file(path, lambda tmp: tmp.write_text(page))
     return path
 
 

@@ -15,6 +15,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lerobot_ag2manip.fileio import write_file
+
 
 class StageError(RuntimeError):
     """A stage ran but its result cannot feed the next one (e.g. a proxy that never succeeded)."""
@@ -70,7 +72,6 @@ class StageBook:
         return Stage(name, settings, key)
 
     def save(self, stage: Stage) -> None:
-        self.dir.mkdir(parents=True, exist_ok=True)
         record = {
             "name": stage.name,
             "key": stage.key,
@@ -80,9 +81,8 @@ class StageBook:
             "wall_s": round(stage.wall_s, 2),
             "runs": stage.runs,
         }
-        tmp = self.dir / f".{stage.name}.json.partial"
-        tmp.write_text(json.dumps(record, indent=2, default=str))
-        tmp.replace(self.dir / f"{stage.name}.json")
+        text = json.dumps(record, indent=2, default=str)
+        write_file(self.dir / f"{stage.name}.json", lambda tmp: tmp.write_text(text))
 
     def run(self, stage: Stage, work) -> dict:
         """``work(resume: bool) -> result``, recorded: ``running`` before, ``done`` after; the wall time of

@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
+from lerobot_ag2manip.fileio import write_file
 from lerobot_ag2manip.sim.render import geom_ids
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH
 
@@ -408,10 +409,7 @@ def grasp_cache_key(scene_files: Sequence[Path], task_text: str, seed: int, sett
 
 
 def save_grasps(grasps: Sequence[Grasp], path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".partial")
-    tmp.write_text(json.dumps([asdict(g) for g in grasps], indent=1))
-    tmp.replace(path)
+    write_file(path, lambda tmp: tmp.write_text(json.dumps([asdict(g) for g in grasps], indent=1)))
     return path
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_ag2manip.fileio import write_file
 from lerobot_ag2manip.proxy.grasps import Grasp
 
 TRAJECTORY_VERSION = 1
@@ -100,9 +101,10 @@ class ProxyTrajectory:
             "joint_qpos_width": self.joint_qpos_width,
             "extra": self.extra,
         }
-        tmp = path.with_name(f".{path.name}.partial.npz")
-        np.savez_compressed(tmp, header=np.array(json.dumps(header)), **{k: getattr(self, k) for k in ARRAYS})
-        tmp.replace(path)
+        arrays = {k: getattr(self, k) for k in ARRAYS}
+        with_header = {"header": np.array(json.dumps(header)), **arrays}
+        # A file object, not a name: numpy would add ".npz" to the temporary name.
+        write_file(path, lambda tmp: _savez(tmp, with_header))
         return path
 
     @classmethod
@@ -193,3 +195,8 @@ def record_rollout(env, act: Callable[[np.ndarray], np.ndarray], seed: int, extr
         if truncated:
             break
     return recorder.finish(env, seed, np.full(len(recorder.rows["actions"]), np.nan), extra)
+
+
+def _savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    with open(path, "wb") as file:
+        np.savez_compressed(file, **arrays)
