@@ -2,6 +2,7 @@
 reward, the trajectory file, PPO and the ``ag2manip-train-proxy`` CLI."""
 
 import json
+import time
 
 import mujoco
 import numpy as np
@@ -19,7 +20,14 @@ from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, Proxy
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
 from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs, resolve_precision
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
-from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs, TrainProxyConfig, train_proxy
+from lerobot_ag2manip.proxy.train import (
+    CONFIRM_GAP,
+    EncoderArgs,
+    PPOArgs,
+    TrainingProgress,
+    TrainProxyConfig,
+    train_proxy,
+)
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
 from lerobot_ag2manip.sim.scene import ASSETS_DIR, GRIPPER_MAX_WIDTH
 from lerobot_ag2manip.sim.tasks import register_task_file, task_names
@@ -341,8 +349,13 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
         task="PushDrawer", camera="left", seed=1, encoder=EncoderArgs("default"), output_dir=out,
         eval_episodes=4, stop_success_rate=1.01, checkpoint_every=1,
     )  # fmt: skip
-    train_proxy(TrainProxyConfig(total_steps=4800, **common))
-    assert [row["iteration"] for row in json.loads((out / "history.json").read_text())] == [1, 2, 3, 4]
+    # Every iteration calls for the deterministic evaluation here, and only 100 % would confirm a stop: the
+    # untrained policy's first iteration is checked (and fails); the next check would be 3 iterations later.
+    checked = {**common, "stop_success_rate": 0.0, "confirm_success_rate": 1.0}
+    first = train_proxy(TrainProxyConfig(total_steps=3600, **checked))
+    history = json.loads((out / "history.json").read_text())
+    assert [row.get("eval_success_rate") for row in history] == [0.0, None, None]
+    assert first["stopped_by"] == "steps" and first["steps"] == 3600
     proc = run_cli(
         [
             "ag2manip-train-proxy",
@@ -365,6 +378,7 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
     assert json.loads(proc.stdout.strip().splitlines()[-1])["task"] == "PushDrawer"
     history = json.loads((out / "history.json").read_text())
     assert [row["iteration"] for row in history] == list(range(1, 7))  # resumed, not restarted
+    assert [row.get("eval_success_rate") for row in history][1:] == [None] * 5
     assert history[0]["success_rate"] == 0.0 and summary["eval_successes"] >= 2, (history, summary)
     for name in (
         "policy.zip",
@@ -387,3 +401,34 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
     assert (out / "goal.png").read_bytes() == goal  # refused before anything was overwritten
     with pytest.raises(ValueError, match="checkpoint_every=0: expected >= 1"):
         TrainProxyConfig(**{**common, "checkpoint_every": 0})
+    with pytest.raises(ValueError, match=r"confirm_success_rate=0: expected in \(0, 1\]"):
+        TrainProxyConfig(**{**common, "confirm_success_rate": 0})
+
+
+def test_one_lucky_iteration_does_not_stop_training(tmp_path):
+    """The stop rule on a constructed history: a spike of the training success is checked by the
+    deterministic evaluation, and training stops only when that confirms it."""
+    cfg = TrainProxyConfig(reward="oracle", output_dir=tmp_path)  # 95 % triggers a check, 80 % confirms
+    history = []
+    progress = TrainingProgress(cfg, tmp_path, time.perf_counter(), history, identity={})
+
+    def iteration(success_rate):
+        row = {"iteration": len(history) + 1, "steps": 1200 * (len(history) + 1), "wall_s": 1.0}
+        history.append(row | {"episodes": 16, "mean_return": 0.0, "success_rate": success_rate})
+
+    iteration(0.5)
+    assert not progress.wants_check() and progress.stop_reason() is None
+    iteration(1.0)  # the spike
+    assert progress.wants_check() and progress.stop_reason() is None
+    progress.record_check(0.1)  # the deterministic policy does not have the skill
+    assert progress.stop_reason() is None
+    for _ in range(CONFIRM_GAP - 1):
+        iteration(1.0)
+        assert not progress.wants_check()  # too soon after the failed check
+    iteration(0.9)
+    assert not progress.wants_check()
+    iteration(1.0)
+    assert progress.wants_check()
+    progress.record_check(0.8)
+    assert progress.stop_reason() == "success"
+    progress.bar.close()

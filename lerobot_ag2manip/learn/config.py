@@ -23,9 +23,11 @@ class ProxyStage:
         reward: ``shaped`` (the paper's Eq. 4), ``similarity``, ``authors`` or ``oracle`` (a state-based
             diagnostic: the skill is then not learned from the goal image).
         max_minutes: wall-clock budget of PPO; training also stops once ``stop_success_rate`` of an
-            iteration's episodes succeed.
+            iteration's episodes succeed and the deterministic evaluation confirms it
+            (``confirm_success_rate``).
         total_steps: env steps of PPO at most.
         stop_success_rate: see ``max_minutes``.
+        confirm_success_rate: see ``max_minutes``; below it PPO goes on.
         eval_episodes: deterministic evaluation episodes; none succeeding stops the run here.
         agent: the proxy agent and its episode (``--proxy.agent.episode_steps``, ...).
         ppo: PPO hyper-parameters (``--proxy.ppo.n_envs``, ...).
@@ -35,6 +37,7 @@ class ProxyStage:
     max_minutes: float = 5.0
     total_steps: int = 150_000
     stop_success_rate: float = 0.95
+    confirm_success_rate: float = 0.8
     eval_episodes: int = 10
     agent: ProxySettings = field(default_factory=ProxySettings)
     ppo: PPOArgs = field(default_factory=PPOArgs)

@@ -213,9 +213,8 @@ def _proxy(run: LearnRun, number: int) -> None:
     cfg = run.cfg
     settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **asdict(cfg.proxy)}
     # More minutes or steps continue PPO from its checkpoint instead of starting over.
-    stage = run.open(
-        "proxy", settings, ["proxy"], budgets=("max_minutes", "total_steps", "stop_success_rate")
-    )
+    budgets = ("max_minutes", "total_steps", "stop_success_rate", "confirm_success_rate")
+    stage = run.open("proxy", settings, ["proxy"], budgets=budgets)
 
     def work(resume: bool) -> dict:
         summary = train_proxy(
@@ -230,6 +229,7 @@ def _proxy(run: LearnRun, number: int) -> None:
                 total_steps=cfg.proxy.total_steps,
                 max_minutes=cfg.proxy.max_minutes,
                 stop_success_rate=cfg.proxy.stop_success_rate,
+                confirm_success_rate=cfg.proxy.confirm_success_rate,
                 eval_episodes=cfg.proxy.eval_episodes,
                 resume=True,
                 proxy=cfg.proxy.agent,

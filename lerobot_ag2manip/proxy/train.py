@@ -27,7 +27,7 @@ from tqdm import tqdm
 from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, encoder_or_default, load_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
-from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes, swap_into_place
+from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes, swap_into_place, write_file
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import (
@@ -42,6 +42,8 @@ from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
 log = logging.getLogger(__name__)
 CHECKPOINT = "checkpoint"
+# PPO iterations after a deterministic evaluation that did not confirm the training success, before the next
+CONFIRM_GAP = 3
 RUN_IDENTITY = "run.json"
 EVAL_SEED_OFFSET = 100_000  # evaluation episodes start from seeds no training env uses
 
@@ -96,7 +98,13 @@ class TrainProxyConfig:
         output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
         total_steps: env steps of training at most.
         max_minutes: wall-clock budget of training (the run stops after the iteration that exceeds it).
-        stop_success_rate: stop once this share of the last iteration's episodes succeeds (1.01 = never).
+        stop_success_rate: an iteration whose episodes succeed at this share or more triggers the
+            deterministic evaluation (1.01 = never); training stops when it confirms (see
+            ``confirm_success_rate``).
+        confirm_success_rate: the deterministic evaluation's success that confirms a stop: one lucky
+            iteration of a stochastic policy is not a learned skill (on an unseen door, one iteration at 100 %
+            evaluated at 10 %). Below it PPO goes on, and the next check comes at least ``CONFIRM_GAP``
+            iterations later. The confirming evaluation is the run's final one.
         eval_episodes: deterministic evaluation episodes after training.
         checkpoint_every: iterations between checkpoints (``output_dir/checkpoint``); a rerun resumes there.
         resume: continue from ``output_dir/checkpoint`` when it exists.
@@ -122,6 +130,7 @@ class TrainProxyConfig:
     total_steps: int = 150_000
     max_minutes: float = 10.0
     stop_success_rate: float = 0.95
+    confirm_success_rate: float = 0.8
     eval_episodes: int = 10
     checkpoint_every: int = 10
     resume: bool = True
@@ -148,6 +157,8 @@ class TrainProxyConfig:
             raise ValueError(f"checkpoint_every={self.checkpoint_every}: expected >= 1 PPO iterations")
         if not self.max_minutes > 0:
             raise ValueError(f"max_minutes={self.max_minutes}: expected a positive budget")
+        if not 0 < self.confirm_success_rate <= 1:
+            raise ValueError(f"confirm_success_rate={self.confirm_success_rate}: expected in (0, 1]")
 
     def run_identity(self) -> dict:
         """What a resumed run must share with the checkpoint it continues (budgets, evaluation and outputs
@@ -173,7 +184,7 @@ def _load(cfg: TrainProxyConfig) -> AgentAgnosticEncoder | None:
     return encoder.eval()
 
 
-class _Progress(BaseCallback):
+class TrainingProgress(BaseCallback):
     """Per-iteration metrics, the progress bar, checkpoints and the stopping rules."""
 
     def __init__(self, cfg: TrainProxyConfig, out: Path, started: float, history: list[dict], identity: dict):
@@ -211,14 +222,23 @@ class _Progress(BaseCallback):
         if row["iteration"] % self.cfg.checkpoint_every == 0:
             save_checkpoint(self.model, self.out, self.history, self.identity)
 
-    def should_stop(self) -> bool:
-        return self.stop_reason() is not None
+    def wants_check(self) -> bool:
+        """Whether the last iteration's training success calls for the deterministic evaluation: at least
+        ``stop_success_rate``, and ``CONFIRM_GAP`` iterations after the last check that did not confirm."""
+        if not self.history or self.history[-1]["success_rate"] < self.cfg.stop_success_rate:
+            return False
+        checked = [row["iteration"] for row in self.history if "eval_success_rate" in row]
+        return not checked or self.history[-1]["iteration"] - checked[-1] >= CONFIRM_GAP
+
+    def record_check(self, eval_success_rate: float) -> None:
+        self.history[-1]["eval_success_rate"] = eval_success_rate
 
     def stop_reason(self, steps: int | None = None) -> str | None:
-        """Why training stops after the last iteration: ``success`` (``stop_success_rate``), ``time``
-        (``max_minutes``: a machine-dependent number of steps), ``steps`` (``total_steps``), or None."""
+        """Why training stops after the last iteration: ``success`` (the deterministic evaluation after it
+        confirmed its training success), ``time`` (``max_minutes``: a machine-dependent number of steps),
+        ``steps`` (``total_steps``), or None."""
         row = self.history[-1] if self.history else None
-        if row is not None and row["success_rate"] >= self.cfg.stop_success_rate:
+        if row is not None and row.get("eval_success_rate", -1.0) >= self.cfg.confirm_success_rate:
             return "success"
         if row is not None and row["wall_s"] >= 60 * self.cfg.max_minutes:
             return "time"
@@ -339,10 +359,15 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
             device="cpu",
             verbose=0,
         )
-    callback = _Progress(cfg, out, time.perf_counter(), history, identity)
+    callback = TrainingProgress(cfg, out, time.perf_counter(), history, identity)
     reward_env = venv.venv.venv  # VecNormalize -> VecMonitor -> VisualRewardVecEnv
-    while model.num_timesteps < cfg.total_steps and not callback.should_stop():
+    evaluation = None
+    while callback.stop_reason(model.num_timesteps) is None:
         model.learn(rollout, callback=callback, reset_num_timesteps=False, progress_bar=False)
+        evaluation = None  # an evaluation of the model before this iteration
+        if callback.wants_check():
+            evaluation = evaluate(model, venv, cfg, image_size, grasps, encoder, goal, out)
+            callback.record_check(evaluation["success_rate"])
     callback.bar.close()
     save_checkpoint(model, out, history, identity)
     train_wall = history[-1]["wall_s"] if history else 0.0
@@ -350,7 +375,8 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
     venv.save(str(out / "vecnormalize.pkl"))
 
     venv.close()  # the envs' renderers hold GL contexts
-    evaluation = evaluate(model, venv, cfg, image_size, grasps, encoder, goal, out)
+    if evaluation is None:
+        evaluation = evaluate(model, venv, cfg, image_size, grasps, encoder, goal, out)
     first = next((row for row in history if row["success_rate"] > 0), None)
     summary = {
         "task": cfg.task,
@@ -381,9 +407,7 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
         history, out / "reward_curve.png", f"{cfg.task} / {cfg.camera} / seed {cfg.seed} ({cfg.reward})"
     )
     (out / "history.json").write_text(json.dumps(history, indent=1))
-    tmp = out / ".summary.json.partial"
-    tmp.write_text(json.dumps(summary, indent=1))
-    tmp.replace(out / "summary.json")
+    write_file(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=1)))
     return summary
 
 
@@ -423,7 +447,10 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
         viewer.close()
         env.close()
     written = None
-    if best is not None:
+    if best is None:  # nothing of an earlier evaluation's model stays
+        for name in ("proxy_trajectory.npz", "rollout.mp4"):
+            (out / name).unlink(missing_ok=True)
+    else:
         best[1].save(out / "proxy_trajectory.npz")
         write_video(best[2], out / "rollout.mp4", fps=cfg.proxy.control_hz)
         written = {
