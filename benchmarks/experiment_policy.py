@@ -50,6 +50,7 @@ from lerobot_ag2manip.learn.pipeline import (  # noqa: E402
 from lerobot_ag2manip.sim.diagnosis import CAUSES  # noqa: E402
 
 DEFAULT_EPISODES = 20  # ag2manip-learn's --episodes
+DEMO_LEVERS = ("default", "demos50", "demos100", "demos200")  # the levers of the demonstrations picture
 # name -> {"episodes": N, "policy": PolicyStage fields, "flags": --policy.* flags}
 LEVERS = {
     "default": {},
@@ -289,7 +290,7 @@ def plot_demos(summary: dict, path: Path) -> None:
         points = sorted(
             (s["episodes"], s["mean"], s["std"])
             for s in summary.values()
-            if s["task"] == task and s["lever"] in ("default", "demos50", "demos100", "demos200")
+            if s["task"] == task and s["lever"] in DEMO_LEVERS
         )
         if points:
             x, y, e = zip(*points, strict=True)
@@ -372,7 +373,9 @@ def main() -> None:
                 print(f"       {key}: {entry['success']:.0f} % {causes} ({seconds})", flush=True)
                 save(results, args.results)
     save(results, args.results)
-    plot_demos(results["summary"], args.figure)
+    demo_counts = {s["episodes"] for s in results["summary"].values() if s["lever"] in DEMO_LEVERS}
+    if len(demo_counts) > 1:  # a curve needs two numbers of demonstrations
+        plot_demos(results["summary"], args.figure)
     print(format_table(results["summary"]))
 
 

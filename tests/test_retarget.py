@@ -4,6 +4,7 @@ lerobot-replay on franky-sim."""
 
 import json
 import os
+from collections import Counter
 from dataclasses import replace
 
 import numpy as np
@@ -115,22 +116,26 @@ def test_candidates_near_home_and_held_as_before_are_preferred():
         RetargetSettings(same_hold_cost=-1.0)
 
 
-def test_episodes_of_a_symmetric_object_are_held_one_way(trajectories, cache):
-    """PickBag's bag can be grasped either way round at near-equal IK error (the wrist 2.8 rad apart): one
-    dataset holds it one way, as ``retarget`` plans it (the preferred hold is the usual one so far)."""
+def test_episodes_of_a_symmetric_object_are_held_mostly_one_way(trajectories, cache):
+    """PickBag's bag can be grasped either way round at near-equal IK error (the wrist 2.8 rad apart). Planned
+    as ``retarget`` plans a dataset (the preferred hold is the most common so far), 4 of these 5 episodes
+    hold it one way, where IK error alone splits them 3 / 2 (BENCHMARKS: 29 of 31 against 17 / 14)."""
     proxy = ProxyEnv("PickBag", cache_dir=cache, render_reward=False)
     env = _fr3_env("PickBag")
-    retargeter, holds, wrists = Retargeter(env), [], []
-    for trajectory in [trajectories["PickBag"], *(scripted_trajectory(proxy, seed) for seed in (0, 1))]:
+    episodes = [trajectories["PickBag"], *(scripted_trajectory(proxy, seed) for seed in range(4))]
+    retargeter, holds, wrists = Retargeter(env), [], {}
+    for trajectory in episodes:
         env.reset(seed=trajectory.seed)
         plan = retargeter.plan(trajectory)
-        holds.append((plan.grasp, plan.flipped, plan.mode))
-        wrists.append(plan.actions[-1, 6])
-        retargeter.preferred_hold = holds[0]
+        hold = (plan.grasp, plan.flipped, plan.mode)
+        holds.append(hold)
+        wrists.setdefault(hold, []).append(plan.actions[-1, 6])
+        retargeter.preferred_hold = Counter(holds).most_common(1)[0][0]
     proxy.close()
     env.close()
-    assert len(set(holds)) == 1, holds
-    assert np.ptp(wrists) < 0.5, wrists
+    usual, count = Counter(holds).most_common(1)[0]
+    assert count >= 4, holds
+    assert np.ptp(wrists[usual]) < 0.5, wrists  # one way of holding: one wrist angle at the end
 
 
 def test_unreachable_waypoints_are_reported_not_raised(trajectories):
