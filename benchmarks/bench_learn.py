@@ -34,11 +34,13 @@ TASKS = "PushDrawer,CloseCabinet,PickBag,MoveBasket"
 
 
 def run_task(task: str, out: Path, flags: list[str], log: Path) -> dict:
+    """One ``ag2manip-learn`` process; ``task`` is a built-in name or a task file's path (``.yaml``)."""
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}
+    chosen = f"--task_file={task}" if task.endswith((".yaml", ".yml")) else f"--task={task}"
     start = time.perf_counter()
     with open(log, "w") as sink:
         proc = subprocess.run(
-            [str(BIN / "ag2manip-learn"), f"--task={task}", f"--output_dir={out}", *flags],
+            [str(BIN / "ag2manip-learn"), chosen, f"--output_dir={out}", *flags],
             stdout=sink,
             stderr=subprocess.STDOUT,
             env=env,

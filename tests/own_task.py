@@ -14,10 +14,7 @@ FIELDS = ("episode_steps", "object_body", "object_joint", "randomize", "start_jo
 def write_own_task(folder: Path, name: str = "MyDrawer", scene_edit=None, **changes) -> Path:
     """``folder/<name>.yaml`` and its MJCF; ``changes`` replace YAML fields (None removes one) and
     ``scene_edit`` rewrites the MJCF text."""
-    scene = (ASSETS_DIR / "push_drawer.xml").read_text()
-    scene = scene.replace(
-        '<include file="workspace.xml"/>', f'<include file="{ASSETS_DIR / "workspace.xml"}"/>'
-    )
+    scene = (ASSETS_DIR / "push_drawer.xml").read_text()  # its <include file="workspace.xml"/> as it is
     if scene_edit is not None:
         scene = scene_edit(scene)
     (folder / f"{name}.xml").write_text(scene)

@@ -4,6 +4,7 @@ tasks broken in each way the checks name."""
 import os
 import re
 import subprocess
+from pathlib import Path
 
 import pytest
 from cli import BIN
@@ -25,6 +26,17 @@ def test_a_valid_task_passes_every_check(own_task, own_task_cache):
     assert [c.name for c in checks] == NAMES
     assert all(c.ok for c in checks), [c.line() for c in checks]
     assert "drawer" in checks[-1].detail  # the grasps lie on the drawer
+
+
+EXAMPLES = sorted((Path(__file__).parent.parent / "examples" / "tasks").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("task_file", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_the_example_tasks_pass_every_check(task_file, tmp_path):
+    """The README's examples of a task of one's own (each in the folder of its scene, which includes the
+    shared table as plain ``workspace.xml``) stay valid."""
+    checks = check_task_file(task_file, seeds=2, cache_dir=tmp_path)
+    assert all(c.ok for c in checks) and len(checks) == len(NAMES), [c.line() for c in checks]
 
 
 def _drawer_as_a_block(scene: str) -> str:

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
-from lerobot_ag2manip.sim.scene import ASSETS_DIR, attach_fr3, robot_index
+from lerobot_ag2manip.sim.scene import attach_fr3, load_scene_spec, robot_index
 
 
 @dataclass(frozen=True)
@@ -40,11 +40,10 @@ class CameraPose:
     @classmethod
     def from_scene(cls, scene_file: str | Path, camera: str) -> CameraPose:
         """A named camera of one of this package's scenes (the simulated world's calibration)."""
-        path = Path(scene_file) if Path(scene_file).is_absolute() else ASSETS_DIR / scene_file
-        model = mujoco.MjSpec.from_file(str(path)).compile()
+        model = load_scene_spec(scene_file).compile()
         cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if cam < 0:
-            raise ValueError(f"scene {path.name} has no camera {camera!r}")
+            raise ValueError(f"scene {Path(scene_file).name} has no camera {camera!r}")
         rot = np.zeros(9)
         mujoco.mju_quat2Mat(rot, model.cam_quat[cam])
         rot = rot.reshape(3, 3)

@@ -20,6 +20,7 @@ import numpy as np
 from lerobot_ag2manip.fileio import cache_dir, write_file
 
 ASSETS_DIR = Path(__file__).parent / "assets"
+WORKSPACE = "workspace.xml"  # the table, light, cameras and robot mount every scene includes
 
 ARM_JOINTS = tuple(f"fr3_joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("finger_joint1", "finger_joint2")
@@ -137,13 +138,16 @@ def fr3_spec(mesh_detail: float = DEFAULT_MESH_DETAIL) -> mujoco.MjSpec:
 
 
 def load_scene_spec(scene_file: str | Path) -> mujoco.MjSpec:
-    """A scene MJCF (relative to ``sim/assets/`` or absolute) as an MjSpec, with no agent in it yet."""
+    """A scene MJCF (relative to ``sim/assets/`` or absolute) as an MjSpec, with no agent in it yet. Its
+    ``<include file="workspace.xml"/>`` finds the shipped one wherever the scene lives."""
     path = Path(scene_file)
     if not path.is_absolute():
         path = ASSETS_DIR / path
     if not path.is_file():
         raise FileNotFoundError(f"scene file {path} does not exist")
-    return mujoco.MjSpec.from_file(str(path))
+    # A scene of one's own, in a folder of its own, includes the shared table as plain "workspace.xml".
+    shared = {} if (path.parent / WORKSPACE).is_file() else {WORKSPACE: (ASSETS_DIR / WORKSPACE).read_bytes()}
+    return mujoco.MjSpec.from_file(str(path), include=shared)
 
 
 def compile_scene(
