@@ -157,6 +157,17 @@ def test_a_new_yaml_spec_is_a_new_task_without_code(tmp_path):
         env.close()
 
 
+def test_a_scene_of_ones_own_includes_the_shipped_table_unless_its_folder_has_one(tmp_path):
+    scene_text = (scene.ASSETS_DIR / "push_drawer.xml").read_text()
+    assert '<include file="workspace.xml"/>' in scene_text
+    (tmp_path / "mine.xml").write_text(scene_text)
+    assert scene.load_scene_spec(tmp_path / "mine.xml").compile().ncam == 3  # the shipped front/left/right
+    workspace = (scene.ASSETS_DIR / "workspace.xml").read_text()
+    extra = '<camera name="top" pos="0.5 0 2" xyaxes="1 0 0 0 1 0"/>'
+    (tmp_path / "workspace.xml").write_text(workspace.replace("</worldbody>", extra + "</worldbody>"))
+    assert scene.load_scene_spec(tmp_path / "mine.xml").compile().camera("top").id >= 0
+
+
 def test_simplified_meshes_are_kept_on_disk_by_content(tmp_path, monkeypatch):
     """Every process that builds a scene (each lerobot-eval env worker) reads the FR3's simplified meshes
     back instead of parsing and simplifying them again; an unreadable file is computed again."""
