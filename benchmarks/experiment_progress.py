@@ -42,7 +42,7 @@ from lerobot_ag2manip.datasets.recorder import (  # noqa: E402
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig  # noqa: E402
 from lerobot_ag2manip.encoder.progress import GROUND_TRUTH_METRICS, plot_curves  # noqa: E402
 from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain  # noqa: E402
-from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place  # noqa: E402
+from lerobot_ag2manip.fileio import quiet_dataset_writes, save_episode, swap_into_place  # noqa: E402
 from lerobot_ag2manip.scripts.progress import ProgressConfig  # noqa: E402
 from lerobot_ag2manip.scripts.progress import run as run_progress  # noqa: E402
 from lerobot_ag2manip.sim.tasks import get_task, task_names  # noqa: E402
@@ -114,7 +114,7 @@ def record_proxy_rollouts(
                 _, _, _, truncated, _ = env.step(action)
                 if truncated:
                     break
-            dataset.save_episode()
+            save_episode(dataset)
         finalize_recording(dataset, work)
         env.close()
         out.mkdir(parents=True, exist_ok=True)

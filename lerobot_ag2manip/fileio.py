@@ -58,6 +58,27 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
+def normal_scheduling() -> None:
+    """Put this thread back on the normal scheduler. Run as root, SVT-AV1 (LeRobot's default video encoder)
+    leaves the thread that encoded a video in SCHED_FIFO at priority 99; a process it starts afterwards
+    (lerobot-train, lerobot-eval and their workers) inherits that and takes the cores from everything else."""
+    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+def save_episode(dataset) -> None:
+    """``dataset.save_episode()`` of a LeRobotDataset (which encodes the episode's videos), then
+    ``normal_scheduling()``."""
+    dataset.save_episode()
+    normal_scheduling()
+
+
+def finalize(dataset) -> None:
+    """``dataset.finalize()`` (which encodes what is left to encode), then ``normal_scheduling()``."""
+    dataset.finalize()
+    normal_scheduling()
+
+
 def quiet_dataset_writes() -> None:
     """One progress bar per job, not one per dataset write: LeRobot's parquet reader turns ``datasets``'
     "Map:" bars back on after every read (``SuppressProgressBars.__exit__``), so pin them off for this

@@ -5,11 +5,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+from lerobot_ag2manip.fileio import normal_scheduling
+
 BIN = Path(sys.executable).parent
 
 
 def run_cli(cmd: list[str], cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess:
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "WANDB_MODE": "disabled"}
+    normal_scheduling()  # a video encoded in this process must not make the child real-time
     proc = subprocess.run(
         [str(BIN / cmd[0]), *cmd[1:]], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
     )

@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -22,6 +23,33 @@ def recording(tmp_path_factory):
         "PickBag", 2, root, cameras="front,left", image_height=64, image_width=64, progress=False
     )
     return root, summary
+
+
+def _encode_av1(path) -> None:
+    import av
+
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("libsvtav1", rate=20)
+        stream.width = stream.height = 64
+        stream.pix_fmt = "yuv420p"
+        for level in range(5):
+            frame = av.VideoFrame.from_ndarray(np.full((64, 64, 3), 40 * level, np.uint8), format="rgb24")
+            container.mux(stream.encode(frame))
+        container.mux(stream.encode())
+
+
+def test_recording_leaves_this_thread_on_the_normal_scheduler(recording, tmp_path):
+    """Run as root, SVT-AV1 (LeRobot's video encoder) leaves the thread that encoded in SCHED_FIFO at
+    priority 99, and every process started afterwards (lerobot-train, lerobot-eval) inherits it: the bare
+    encode, in a thread of its own, shows it; the recording (in this thread) put the thread back."""
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    if os.geteuid() == 0:  # without the privilege the encoder cannot raise its thread's priority
+        policies = []
+        thread = threading.Thread(target=lambda: (_encode_av1(tmp_path / "a.mp4"), policies.append(
+            os.sched_getscheduler(0))))  # fmt: skip
+        thread.start()
+        thread.join()
+        assert policies == [os.SCHED_FIFO]
 
 
 def test_recording_round_trips_through_lerobot_dataset(recording):

@@ -28,7 +28,7 @@ from lerobot_ag2manip.datasets.inpaint import CLASSICAL_INPAINTERS, dilate_masks
 from lerobot_ag2manip.datasets.recorder import load_agent_masks
 from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
 from lerobot_ag2manip.encoder.data import decode_episode
-from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes
+from lerobot_ag2manip.fileio import file_sha256, finalize, quiet_dataset_writes, save_episode
 
 METADATA = "ag2manip_mask.json"
 PREVIEWS_DIR = "previews"
@@ -204,8 +204,8 @@ def make_agent_agnostic(
                 frame.update({k: filled[k][t] for k in keys})
                 frame["task"] = item["task"]
                 dataset.add_frame(frame)
-            dataset.save_episode()
-        dataset.finalize()
+            save_episode(dataset)
+        finalize(dataset)
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         done.remove(only_if_empty=True)  # finished episodes stay for --resume

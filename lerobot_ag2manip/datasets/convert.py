@@ -24,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from lerobot_ag2manip.datasets.recorder import MASKS_DIR, save_agent_masks
+from lerobot_ag2manip.fileio import finalize, save_episode
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".webm", ".mov", ".mkv")
 FRAME_SUFFIXES = (".jpg", ".jpeg", ".png")
@@ -231,7 +232,7 @@ def write_dataset(
             idx = resample_indices(clip.times_s, fps)
             for i in idx:
                 dataset.add_frame({key: fit(clip.frames[i], image_height, image_width), "task": clip.task})
-            dataset.save_episode()
+            save_episode(dataset)
             if clip.masks is not None:
                 masks = np.stack(
                     [
@@ -246,7 +247,7 @@ def write_dataset(
             )
         if not written:
             raise ClipReadError("no clip could be read: nothing to write")
-        dataset.finalize()
+        finalize(dataset)
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         raise

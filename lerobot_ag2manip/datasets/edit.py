@@ -8,7 +8,7 @@ from pathlib import Path
 
 from lerobot.utils.constants import OBS_ENV_STATE
 
-from lerobot_ag2manip.fileio import swap_into_place
+from lerobot_ag2manip.fileio import normal_scheduling, swap_into_place
 
 
 def _build(out: Path, make) -> Path:
@@ -18,6 +18,7 @@ def _build(out: Path, make) -> Path:
     shutil.rmtree(partial, ignore_errors=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     make(partial)
+    normal_scheduling()  # LeRobot's dataset tools re-encode videos
     swap_into_place(partial, out)
     return out
 

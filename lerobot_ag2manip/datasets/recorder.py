@@ -37,7 +37,7 @@ from tqdm import tqdm
 
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video otherwise
 
-from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place
+from lerobot_ag2manip.fileio import finalize, quiet_dataset_writes, save_episode, swap_into_place
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES, Ag2ManipEnv, parse_cameras
 from lerobot_ag2manip.sim.expert import (
     FAILING_MODES,
@@ -295,7 +295,7 @@ def open_recording(
 
 def finalize_recording(dataset, work: Path) -> None:
     """``dataset.finalize()`` and the removal of LeRobot's frame staging folder once it is empty."""
-    dataset.finalize()
+    finalize(dataset)
     images = work / "images"
     if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
         shutil.rmtree(images)
@@ -340,7 +340,7 @@ def record_episode(
             break
         if gives_up and expert.done:
             break
-    dataset.save_episode()
+    save_episode(dataset)
     if masks_on:
         (root / MASKS_DIR).mkdir(exist_ok=True)
         save_agent_masks(_episode_file(root, MASKS_DIR, episode), {c: np.stack(m) for c, m in masks.items()})

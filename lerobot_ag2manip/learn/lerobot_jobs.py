@@ -12,6 +12,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from lerobot_ag2manip.fileio import normal_scheduling
+
 TRAIN_MODULE = "lerobot.scripts.lerobot_train"  # what the lerobot-train console script runs
 EVAL_MODULE = "lerobot.scripts.lerobot_eval"  # what the lerobot-eval console script runs
 _TRAIN_LOG_LINE = re.compile(r"step:\S+ smpl:\S+ .*?loss:(\S+)")
@@ -40,6 +42,7 @@ def run_module(
     command = [sys.executable, "-m", module, *args]
     with open(log, "wb") as sink:
         sink.write(("$ " + " ".join(command) + "\n").encode())
+        normal_scheduling()  # the child inherits this thread's policy: never a video encoder's real-time one
         process = subprocess.Popen(
             command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env or child_env()
         )
