@@ -6,6 +6,7 @@ Each (task, seed) is one ``ag2manip-learn --task_file=<yaml> --seed=<seed>`` pro
 a cell whose output already has a finished summary is read, not rerun, so the script resumes cell by cell.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/experiment_novel.py --work_dir=outputs/novel --seeds=0,1,2
+    MUJOCO_GL=egl .venv/bin/python benchmarks/experiment_novel.py --pictures_only   # docs/novel_tasks.png
 """
 
 from __future__ import annotations
@@ -133,10 +134,15 @@ def main() -> None:
     parser.add_argument("--flags", default="", help="more ag2manip-learn flags, space-separated")
     parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_novel.json"))
     parser.add_argument("--figure", type=Path, default=ROOT / "docs" / "novel_tasks.png")
+    parser.add_argument(
+        "--pictures_only", action="store_true", help="draw the scenes and goals, learn nothing"
+    )
     args = parser.parse_args()
     task_files = [Path(p) for p in args.task_files.split(",")]
     args.work_dir.mkdir(parents=True, exist_ok=True)
     scene_pictures(task_files, args.figure)
+    if args.pictures_only:
+        return
     results = json.loads(args.output.read_text()) if args.output.is_file() else {"runs": {}}
     for seed in (int(s) for s in args.seeds.split(",")):  # seed-major: a partial run has every task
         for task_file in task_files:
