@@ -116,6 +116,8 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
     for wrong in (0, 21):
         with pytest.raises(ValueError, match=f"min_episodes={wrong}: expected 1 to episodes=20"):
             LearnConfig(min_episodes=wrong)
+    with pytest.raises(ValueError, match="proxy.check_every=-1: expected >= 0"):
+        ProxyStage(check_every=-1)
 
 
 def _parsed(command: str) -> LearnConfig:

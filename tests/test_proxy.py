@@ -432,3 +432,32 @@ def test_one_lucky_iteration_does_not_stop_training(tmp_path):
     progress.record_check(0.8)
     assert progress.stop_reason() == "success"
     progress.bar.close()
+
+
+def test_the_deterministic_policy_is_checked_every_few_iterations_once_anything_succeeded(tmp_path):
+    """MoveBasket's deterministic policy evaluated 100 % while its training iterations (a stochastic policy)
+    succeeded 19 %: checks come every ``check_every`` iterations after the first training success too."""
+    cfg = TrainProxyConfig(reward="oracle", output_dir=tmp_path, check_every=4)
+    history = []
+    progress = TrainingProgress(cfg, tmp_path, time.perf_counter(), history, identity={})
+
+    def iteration(success_rate):
+        row = {"iteration": len(history) + 1, "steps": 1200 * (len(history) + 1), "wall_s": 1.0}
+        history.append(row | {"episodes": 16, "mean_return": 0.0, "success_rate": success_rate})
+        return progress.wants_check()
+
+    assert not any(iteration(0.0) for _ in range(6))  # nothing succeeded yet: no evaluation to waste
+    assert [iteration(r) for r in (0.0625, 0.0, 0.125, 0.0, 0.1875)] == [False] * 4 + [True]  # 4 after 7
+    progress.record_check(0.5)
+    assert progress.stop_reason() is None
+    assert [iteration(0.25) for _ in range(4)] == [False, False, False, True]
+    progress.record_check(1.0)
+    assert progress.stop_reason() == "success"
+    progress.bar.close()
+    never = TrainingProgress(
+        TrainProxyConfig(reward="oracle", output_dir=tmp_path, check_every=0), tmp_path, 0.0, history, {}
+    )
+    assert not never.wants_check()  # 0: only a training success at stop_success_rate calls a check
+    never.bar.close()
+    with pytest.raises(ValueError, match="check_every=-1: expected >= 0"):
+        TrainProxyConfig(reward="oracle", check_every=-1)

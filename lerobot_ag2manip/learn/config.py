@@ -28,6 +28,8 @@ class ProxyStage:
         total_steps: env steps of PPO at most.
         stop_success_rate: see ``max_minutes``.
         confirm_success_rate: see ``max_minutes``; below it PPO goes on.
+        check_every: PPO iterations between deterministic evaluations once a training episode succeeded,
+            whatever the training success (0 = only at ``stop_success_rate``).
         eval_episodes: deterministic evaluation episodes; none succeeding stops the run here.
         agent: the proxy agent and its episode (``--proxy.agent.episode_steps``, ...).
         ppo: PPO hyper-parameters (``--proxy.ppo.n_envs``, ...).
@@ -38,6 +40,7 @@ class ProxyStage:
     total_steps: int = 150_000
     stop_success_rate: float = 0.95
     confirm_success_rate: float = 0.8
+    check_every: int = 6
     eval_episodes: int = 10
     agent: ProxySettings = field(default_factory=ProxySettings)
     ppo: PPOArgs = field(default_factory=PPOArgs)
@@ -49,6 +52,10 @@ class ProxyStage:
             raise ValueError(
                 f"proxy.max_minutes={self.max_minutes}, proxy.total_steps={self.total_steps}, "
                 f"proxy.eval_episodes={self.eval_episodes}: expected > 0"
+            )
+        if self.check_every < 0:
+            raise ValueError(
+                f"proxy.check_every={self.check_every}: expected >= 0 PPO iterations (0 = never)"
             )
 
 

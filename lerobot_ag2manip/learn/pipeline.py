@@ -213,7 +213,7 @@ def _proxy(run: LearnRun, number: int) -> None:
     cfg = run.cfg
     settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **asdict(cfg.proxy)}
     # More minutes or steps continue PPO from its checkpoint instead of starting over.
-    budgets = ("max_minutes", "total_steps", "stop_success_rate", "confirm_success_rate")
+    budgets = ("max_minutes", "total_steps", "stop_success_rate", "confirm_success_rate", "check_every")
     stage = run.open("proxy", settings, ["proxy"], budgets=budgets)
 
     def work(resume: bool) -> dict:
@@ -230,6 +230,7 @@ def _proxy(run: LearnRun, number: int) -> None:
                 max_minutes=cfg.proxy.max_minutes,
                 stop_success_rate=cfg.proxy.stop_success_rate,
                 confirm_success_rate=cfg.proxy.confirm_success_rate,
+                check_every=cfg.proxy.check_every,
                 eval_episodes=cfg.proxy.eval_episodes,
                 resume=True,
                 proxy=cfg.proxy.agent,

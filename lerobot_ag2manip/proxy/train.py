@@ -105,6 +105,10 @@ class TrainProxyConfig:
             iteration of a stochastic policy is not a learned skill (on an unseen door, one iteration at 100 %
             evaluated at 10 %). Below it PPO goes on, and the next check comes at least ``CONFIRM_GAP``
             iterations later. The confirming evaluation is the run's final one.
+        check_every: iterations between deterministic evaluations once any training episode succeeded,
+            whatever the training success (0 = only on ``stop_success_rate``). The deterministic policy can
+            have the skill long before the stochastic one shows it: MoveBasket's evaluated 100 % at 49,200
+            steps, its training iterations 19 %. A check costs about one iteration's time.
         eval_episodes: deterministic evaluation episodes after training.
         checkpoint_every: iterations between checkpoints (``output_dir/checkpoint``); a rerun resumes there.
         resume: continue from ``output_dir/checkpoint`` when it exists.
@@ -131,6 +135,7 @@ class TrainProxyConfig:
     max_minutes: float = 10.0
     stop_success_rate: float = 0.95
     confirm_success_rate: float = 0.8
+    check_every: int = 6
     eval_episodes: int = 10
     checkpoint_every: int = 10
     resume: bool = True
@@ -155,6 +160,8 @@ class TrainProxyConfig:
             )
         if self.checkpoint_every < 1:
             raise ValueError(f"checkpoint_every={self.checkpoint_every}: expected >= 1 PPO iterations")
+        if self.check_every < 0:
+            raise ValueError(f"check_every={self.check_every}: expected >= 0 PPO iterations (0 = never)")
         if not self.max_minutes > 0:
             raise ValueError(f"max_minutes={self.max_minutes}: expected a positive budget")
         if not 0 < self.confirm_success_rate <= 1:
@@ -223,12 +230,18 @@ class TrainingProgress(BaseCallback):
             save_checkpoint(self.model, self.out, self.history, self.identity)
 
     def wants_check(self) -> bool:
-        """Whether the last iteration's training success calls for the deterministic evaluation: at least
-        ``stop_success_rate``, and ``CONFIRM_GAP`` iterations after the last check that did not confirm."""
-        if not self.history or self.history[-1]["success_rate"] < self.cfg.stop_success_rate:
+        """Whether the deterministic evaluation runs after the last iteration: its training success reached
+        ``stop_success_rate`` (and ``CONFIRM_GAP`` iterations passed since the last check), or
+        ``check_every`` iterations passed since the last check (or since the first training success)."""
+        if not self.history:
             return False
+        last = self.history[-1]["iteration"]
         checked = [row["iteration"] for row in self.history if "eval_success_rate" in row]
-        return not checked or self.history[-1]["iteration"] - checked[-1] >= CONFIRM_GAP
+        if self.history[-1]["success_rate"] >= self.cfg.stop_success_rate:
+            return not checked or last - checked[-1] >= CONFIRM_GAP
+        succeeded = [row["iteration"] for row in self.history if row["success_rate"] > 0]
+        since = checked[-1] if checked else (succeeded[0] if succeeded else None)
+        return bool(self.cfg.check_every) and since is not None and last - since >= self.cfg.check_every
 
     def record_check(self, eval_success_rate: float) -> None:
         self.history[-1]["eval_success_rate"] = eval_success_rate
