@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import os
 import shutil
 from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -42,6 +44,32 @@ def write_file(target: Path, write: Callable[[Path], object]) -> None:
         os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)  # a write that failed leaves nothing behind
+
+
+class InUseError(RuntimeError):
+    """Another process holds the lock of what this one was about to write."""
+
+
+@contextmanager
+def exclusive(lock_file: Path, what: str):
+    """Hold ``lock_file`` (an advisory lock the kernel drops when the process ends, however it ends) for the
+    block; raises ``InUseError`` naming ``what`` and the holder's pid when another process holds it."""
+    lock_file.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_file, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "?"
+            raise InUseError(f"{what} is in use by another process (pid {holder})") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def cache_dir(kind: str) -> Path:

@@ -9,6 +9,7 @@ import shlex
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -120,6 +121,29 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
         ProxyStage(check_every=-1)
 
 
+def test_a_second_run_on_the_same_output_dir_is_refused_while_the_first_runs(tmp_path):
+    """Two runs writing one dataset corrupted each other (LeRobot's image staging folder removed under the
+    other's feet); the lock is the kernel's, so a killed run leaves none behind."""
+    out = tmp_path / "run"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from pathlib import Path; "
+         "from lerobot_ag2manip.fileio import exclusive\n"
+         "with exclusive(Path(sys.argv[1]), 'x'):\n    print('held', flush=True); time.sleep(60)",
+         str(out / "state" / ".lock")],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(
+            LearnInputError, match=rf"output_dir=.*run is in use by another process \(pid {holder.pid}\)"
+        ):
+            learn(LearnConfig(output_dir=out, stop_after="goal"))
+    finally:
+        holder.kill()
+        holder.wait()
+    assert learn(LearnConfig(output_dir=out, stop_after="goal"))["stages"]["goal"]["status"] == "done"
+
+
 def _parsed(command: str) -> LearnConfig:
     words = shlex.split(command)
     assert words[0] == "ag2manip-learn"
@@ -141,8 +165,8 @@ def test_too_few_retargeted_episodes_stop_before_the_policy_with_the_commands_th
     more, better, these = (_parsed(c) for c in re.findall(r"ag2manip-learn [^;]+", message))
     for parsed in (more, better, these):  # the same run otherwise: its folder, task and seed
         assert (parsed.output_dir, parsed.task, parsed.seed) == (cfg.output_dir, "PickBag", 3)
-    assert (more.max_attempts, more.proxy.max_minutes, more.min_episodes) == (120, 5, 10)
-    assert (better.max_attempts, better.proxy.max_minutes) == (60, 10)
+    assert (more.max_attempts, more.proxy.total_steps, more.min_episodes) == (120, 54_000, 10)
+    assert (better.max_attempts, better.proxy.total_steps, better.proxy.max_minutes) == (60, 108_000, 40)
     assert (these.max_attempts, these.min_episodes) == (60, 1)
     check_enough_episodes(these, retargeted)  # the third command goes on with the one episode
     check_enough_episodes(cfg, {**retargeted, "episodes": 10})

@@ -22,10 +22,12 @@ class ProxyStage:
     Attributes:
         reward: ``shaped`` (the paper's Eq. 4), ``similarity``, ``authors`` or ``oracle`` (a state-based
             diagnostic: the skill is then not learned from the goal image).
-        max_minutes: wall-clock budget of PPO; training also stops once ``stop_success_rate`` of an
-            iteration's episodes succeed and the deterministic evaluation confirms it
-            (``confirm_success_rate``).
-        total_steps: env steps of PPO at most.
+        max_minutes: wall-clock budget of PPO, a backstop for a slow or busy machine: ``total_steps`` is
+            the budget (the same on every machine), and training stops earlier once the deterministic
+            evaluation confirms the skill (``confirm_success_rate``).
+        total_steps: env steps of PPO at most: 54,000 covers the four tasks' confirmed stops (18,000 to
+            43,200 steps; MoveBasket evaluated 100 % at 49,200), about 4 minutes on an AVX-512 BF16 CPU and
+            14 on an AVX2 one (BENCHMARKS.md, "The stop rule").
         stop_success_rate: see ``max_minutes``.
         confirm_success_rate: see ``max_minutes``; below it PPO goes on.
         check_every: PPO iterations between deterministic evaluations once a training episode succeeded,
@@ -36,8 +38,8 @@ class ProxyStage:
     """
 
     reward: str = "shaped"
-    max_minutes: float = 5.0
-    total_steps: int = 150_000
+    max_minutes: float = 20.0
+    total_steps: int = 54_000
     stop_success_rate: float = 0.95
     confirm_success_rate: float = 0.8
     check_every: int = 6

@@ -34,7 +34,7 @@ from lerobot_ag2manip.encoder.modeling_encoder import (
     AgentAgnosticEncoder,
     encoder_directory,
 )
-from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes, write_file
+from lerobot_ag2manip.fileio import InUseError, exclusive, file_sha256, quiet_dataset_writes, write_file
 from lerobot_ag2manip.learn.config import STAGES, EvalStage, LearnConfig, PolicyStage, learn_command
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
 from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError
@@ -48,6 +48,7 @@ REPORT = "report.html"
 EPISODES_DIR = "episodes"  # eval/episodes/: every evaluation episode's trace, failure cause and key frames
 # Seconds per unit on 2 CPU cores (BENCHMARKS.md, "One command"), for the plan printed at the start.
 ESTIMATE_S = {
+    "proxy_step": 1 / 200,  # the AVX-512 BF16 machine's PPO (BENCHMARKS.md, "Speed"; about 3x on AVX2)
     "proxy_eval": 15.0,
     "retarget_episode": 4.5,
     "mask_episode": 0.8,
@@ -106,7 +107,7 @@ class LearnRun:
         if not path.is_file():
             raise FileNotFoundError(f"task_file={path} does not exist: expected a task YAML")
         # Checked before any work; a rerun of a started run (state/ exists) has its stages to compare.
-        fresh = not (self.out / "state").is_dir()
+        fresh = not any((self.out / "state").glob("*.json"))
         failure = next((check for check in check_task_file(path) if not check.ok), None) if fresh else None
         if failure is not None:
             raise ValueError(
@@ -142,7 +143,15 @@ def learn(cfg: LearnConfig) -> dict:
     quiet_dataset_writes()
     started = time.perf_counter()
     run = LearnRun(cfg)
-    run.out.mkdir(parents=True, exist_ok=True)
+    try:  # two runs writing one output_dir would corrupt each other's datasets
+        with exclusive(run.out / "state" / ".lock", f"output_dir={run.out}"):
+            return _learn(run, started)
+    except InUseError as err:
+        raise LearnInputError(f"{err}: wait for it to finish, or choose another output_dir") from None
+
+
+def _learn(run: LearnRun, started: float) -> dict:
+    cfg = run.cfg
     _print_plan(run)
     steps = [_goal, _proxy, _retarget, _mask, _train, _eval][: STAGES.index(cfg.stop_after) + 1]
     failure = None
@@ -251,12 +260,13 @@ def _proxy(run: LearnRun, number: int) -> None:
         )
         return {**{k: summary[k] for k in keys}, "train_wall_s": summary["wall_s"]}
 
-    result = _run_stage(run, stage, number, f"proxy skill (PPO, at most {cfg.proxy.max_minutes:g} min)", work)
+    budget = f"at most {cfg.proxy.total_steps:,} steps or {cfg.proxy.max_minutes:g} min"
+    result = _run_stage(run, stage, number, f"proxy skill (PPO, {budget})", work)
     if result["eval_success_rate"] == 0:
         raise StageError(
             f"proxy: none of {result['eval_episodes']} evaluation episodes succeeded after {result['steps']} "
             f"PPO steps: the skill was not learned from this goal image; to train it longer: "
-            f"{learn_command(cfg, proxy__max_minutes=2 * cfg.proxy.max_minutes)} (or another --camera or "
+            f"{longer_proxy_command(cfg)} (or another --camera or "
             "--seed)"
         )
 
@@ -291,6 +301,14 @@ def _retarget(run: LearnRun, number: int) -> None:
     check_enough_episodes(cfg, result)
 
 
+def longer_proxy_command(cfg: LearnConfig) -> str:
+    """The command that continues PPO from its checkpoint with twice the budget (steps and minutes)."""
+    proxy = cfg.proxy
+    return learn_command(
+        cfg, proxy__total_steps=2 * proxy.total_steps, proxy__max_minutes=2 * proxy.max_minutes
+    )
+
+
 def check_enough_episodes(cfg: LearnConfig, retargeted: dict) -> None:
     """The gate before the policy: fewer FR3 episodes than ``--min_episodes`` raise ``StageError`` with the
     three commands that continue the run (more rollouts, a better proxy, or these episodes)."""
@@ -298,7 +316,7 @@ def check_enough_episodes(cfg: LearnConfig, retargeted: dict) -> None:
     if done >= cfg.min_episodes:
         return
     more_rollouts = learn_command(cfg, max_attempts=2 * cfg.max_attempts)
-    better_proxy = learn_command(cfg, proxy__max_minutes=2 * cfg.proxy.max_minutes)
+    better_proxy = longer_proxy_command(cfg)
     raise StageError(
         f"retarget: {done} of the {cfg.episodes} FR3 episodes asked for after {retargeted['attempts_total']} "
         f"proxy rollouts (proxy success {retargeted['proxy_success_rate']:.0%}, FR3 "
@@ -595,7 +613,7 @@ def _headline(name: str, result: dict) -> str:
 def _print_plan(run: LearnRun) -> None:
     cfg, e = run.cfg, ESTIMATE_S
     estimate = {
-        "proxy": 60 * cfg.proxy.max_minutes + e["proxy_eval"],
+        "proxy": min(60 * cfg.proxy.max_minutes, e["proxy_step"] * cfg.proxy.total_steps) + e["proxy_eval"],
         "retarget": e["retarget_episode"] * cfg.episodes,
         "mask": e["mask_episode"] * cfg.episodes,
         "train": e["train_start"] + e["train_step"] * cfg.policy.steps,

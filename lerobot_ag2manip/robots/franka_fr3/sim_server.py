@@ -10,6 +10,18 @@ import sys
 import threading
 from pathlib import Path
 
+SERVER_NICE = -10  # where permitted (root, CAP_SYS_NICE); otherwise the server runs at the caller's
+
+
+def _ahead_of_other_work() -> None:
+    """The simulated arm's 1 kHz loop stands for the FR3's own controller, which no process on the
+    workstation slows down: ahead of the machine's other work where the OS permits, so that a busy machine
+    (a training beside it, the tests' second worker) delays the arm's clock less."""
+    try:
+        os.nice(SERVER_NICE)
+    except PermissionError:
+        pass
+
 
 class FrankySimServer:
     """``with FrankySimServer("127.0.0.2") as ip: FrankaFR3(FrankaFR3Config(ip=ip))...``
@@ -35,6 +47,7 @@ class FrankySimServer:
             stderr=subprocess.STDOUT,
             text=True,
             start_new_session=True,
+            preexec_fn=_ahead_of_other_work,
         )
         ready = threading.Event()
 
