@@ -9,6 +9,11 @@ if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
     _share = max(1, (os.cpu_count() or 1) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
     os.environ.setdefault("OMP_NUM_THREADS", str(_share))
 
+import fcntl  # noqa: E402
+import tempfile  # noqa: E402
+from contextlib import contextmanager  # noqa: E402
+from pathlib import Path  # noqa: E402
+
 import pytest  # noqa: E402
 from own_task import write_own_task  # noqa: E402
 
@@ -46,3 +51,43 @@ def pytest_collection_modifyitems(items):
         return LONG_MODULES.index(name) if name in LONG_MODULES else len(LONG_MODULES)
 
     items.sort(key=rank)  # stable: the tests of a module keep their order
+
+
+# A test marked `alone` (the FR3 module: franky-sim's arm runs a 1 kHz loop on wall time, standing for the
+# robot's own controller) runs while the other workers wait, since their load made the simulated arm end
+# 2.7 rad off in a replay. Two locks, so that the waiting test is not starved: a turnstile every test passes
+# through, and the machine lock, shared by ordinary tests and held exclusively by an `alone` one.
+_RUN = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+_LOCKS = Path(tempfile.gettempdir()) / f"ag2manip-tests-{_RUN}"
+
+
+@contextmanager
+def _flock(name: str, mode: int):
+    _LOCKS.mkdir(exist_ok=True)
+    with open(_LOCKS / name, "a") as handle:
+        fcntl.flock(handle, mode)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+@contextmanager
+def machine_alone():
+    """Hold the machine for the block: every other worker waits before its next test."""
+    if _RUN is None:
+        yield
+        return
+    with _flock("turnstile", fcntl.LOCK_EX), _flock("machine", fcntl.LOCK_EX):
+        yield
+
+
+@pytest.fixture(autouse=True)
+def _share_the_machine(request):
+    if _RUN is None or request.node.get_closest_marker("alone"):
+        yield
+        return
+    with _flock("turnstile", fcntl.LOCK_EX):
+        pass  # an `alone` test waiting or running holds it
+    with _flock("machine", fcntl.LOCK_SH):
+        yield

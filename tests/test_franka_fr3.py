@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 from cli import run_cli
+from conftest import machine_alone
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
 
@@ -30,6 +31,15 @@ def start_server() -> FrankySimServer:
     server = FrankySimServer(f"127.0.0.{next(_addresses)}")
     server.start()
     return server
+
+
+pytestmark = pytest.mark.alone  # the simulated arm keeps wall time: no other worker's load beside it
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _machine_alone():
+    with machine_alone():
+        yield
 
 
 @pytest.fixture(scope="module")
