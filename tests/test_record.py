@@ -43,13 +43,13 @@ def test_recording_leaves_this_thread_on_the_normal_scheduler(recording, tmp_pat
     priority 99, and every process started afterwards (lerobot-train, lerobot-eval) inherits it: the bare
     encode, in a thread of its own, shows it; the recording (in this thread) put the thread back."""
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
-    if os.geteuid() == 0:  # without the privilege the encoder cannot raise its thread's priority
-        policies = []
-        thread = threading.Thread(target=lambda: (_encode_av1(tmp_path / "a.mp4"), policies.append(
-            os.sched_getscheduler(0))))  # fmt: skip
-        thread.start()
-        thread.join()
-        assert policies == [os.SCHED_FIFO]
+    policies = []
+    thread = threading.Thread(target=lambda: (_encode_av1(tmp_path / "a.mp4"), policies.append(
+        os.sched_getscheduler(0))))  # fmt: skip
+    thread.start()
+    thread.join()
+    # Without the privilege (not root) the encoder cannot raise its thread's priority.
+    assert policies == [os.SCHED_FIFO if os.geteuid() == 0 else os.SCHED_OTHER]
 
 
 def test_recording_round_trips_through_lerobot_dataset(recording):
