@@ -10,6 +10,7 @@ if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
     os.environ.setdefault("OMP_NUM_THREADS", str(_share))
 
 import fcntl  # noqa: E402
+import shutil  # noqa: E402
 import tempfile  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -57,13 +58,24 @@ def pytest_collection_modifyitems(items):
 # robot's own controller) runs while the other workers wait, since their load made the simulated arm end
 # 2.7 rad off in a replay. Two locks, so that the waiting test is not starved: a turnstile every test passes
 # through, and the machine lock, shared by ordinary tests and held exclusively by an `alone` one.
-_RUN = os.environ.get("PYTEST_XDIST_TESTRUNUID")
-_LOCKS = Path(tempfile.gettempdir()) / f"ag2manip-tests-{_RUN}"
+# The lock folder is made by the controlling process, handed to the workers it starts, and removed at its end.
+_LOCKS_ENV = "AG2MANIP_TEST_LOCKS"
+_IN_WORKER = "PYTEST_XDIST_WORKER" in os.environ and _LOCKS_ENV in os.environ
+_LOCKS = Path(os.environ[_LOCKS_ENV]) if _IN_WORKER else None
+
+
+def pytest_configure(config):
+    if not hasattr(config, "workerinput"):
+        os.environ[_LOCKS_ENV] = tempfile.mkdtemp(prefix="ag2manip-tests-")
+
+
+def pytest_unconfigure(config):
+    if not hasattr(config, "workerinput"):
+        shutil.rmtree(os.environ.pop(_LOCKS_ENV), ignore_errors=True)
 
 
 @contextmanager
 def _flock(name: str, mode: int):
-    _LOCKS.mkdir(exist_ok=True)
     with open(_LOCKS / name, "a") as handle:
         fcntl.flock(handle, mode)
         try:
@@ -75,7 +87,7 @@ def _flock(name: str, mode: int):
 @contextmanager
 def machine_alone():
     """Hold the machine for the block: every other worker waits before its next test."""
-    if _RUN is None:
+    if _LOCKS is None:
         yield
         return
     with _flock("turnstile", fcntl.LOCK_EX), _flock("machine", fcntl.LOCK_EX):
@@ -84,7 +96,7 @@ def machine_alone():
 
 @pytest.fixture(autouse=True)
 def _share_the_machine(request):
-    if _RUN is None or request.node.get_closest_marker("alone"):
+    if _LOCKS is None or request.node.get_closest_marker("alone"):
         yield
         return
     with _flock("turnstile", fcntl.LOCK_EX):

@@ -356,6 +356,9 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
     history = json.loads((out / "history.json").read_text())
     assert [row.get("eval_success_rate") for row in history] == [0.0, None, None]
     assert first["stopped_by"] == "steps" and first["steps"] == 3600
+    scratch = tmp_path / "tmp"  # the child's temporary folder: PPO leaves nothing in it
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))
     proc = run_cli(
         [
             "ag2manip-train-proxy",
@@ -376,6 +379,7 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
     assert summary["stopped_by"] == "steps" and summary["torch_threads"] == 1
     assert summary["reward_precision"] == resolve_precision("auto")  # fp32 where the CPU has no native bf16
     assert json.loads(proc.stdout.strip().splitlines()[-1])["task"] == "PushDrawer"
+    assert not list(scratch.glob("SB3-*")), "stable-baselines3's default logger left its folders"
     history = json.loads((out / "history.json").read_text())
     assert [row["iteration"] for row in history] == list(range(1, 7))  # resumed, not restarted
     assert [row.get("eval_success_rate") for row in history][1:] == [None] * 5

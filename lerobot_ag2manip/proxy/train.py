@@ -21,6 +21,7 @@ import torch
 from PIL import Image
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 from tqdm import tqdm
 
@@ -372,6 +373,8 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
             device="cpu",
             verbose=0,
         )
+    # SB3's default logger makes an empty /tmp/SB3-<time> folder at every learn() call; ours has no outputs.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     callback = TrainingProgress(cfg, out, time.perf_counter(), history, identity)
     reward_env = venv.venv.venv  # VecNormalize -> VecMonitor -> VisualRewardVecEnv
     evaluation = None
