@@ -24,7 +24,14 @@ from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder import modeling_encoder
 from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, load_encoder
 from lerobot_ag2manip.fileio import quiet_dataset_writes
-from lerobot_ag2manip.learn.config import STAGES, LearnConfig, PolicyStage, ProxyStage, learn_command
+from lerobot_ag2manip.learn.config import (
+    STAGES,
+    EvalStage,
+    LearnConfig,
+    PolicyStage,
+    ProxyStage,
+    learn_command,
+)
 from lerobot_ag2manip.learn.lerobot_jobs import child_env
 from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun, check_enough_episodes, learn
 from lerobot_ag2manip.learn.stages import StageBook, StageError
@@ -119,6 +126,8 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
             LearnConfig(min_episodes=wrong)
     with pytest.raises(ValueError, match="proxy.check_every=-1: expected >= 0"):
         ProxyStage(check_every=-1)
+    with pytest.raises(ValueError, match="eval.episode_length=0: expected a positive step count"):
+        EvalStage(episode_length=0)
 
 
 def test_a_second_run_on_the_same_output_dir_is_refused_while_the_first_runs(tmp_path):
@@ -308,7 +317,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
         f"--output_dir={out}", "--image_size=64", "--episodes=2", "--proxy.reward=oracle",
         "--proxy.total_steps=14400", "--proxy.eval_episodes=2", "--policy.steps=50", "--policy.save_freq=10",
         "--policy.batch_size=8", "--policy.num_workers=0", "--policy.extra_args=--policy.hidden_dim=64",
-        "--eval.episodes=2", "--eval.batch_size=2",
+        "--eval.episodes=2", "--eval.batch_size=2", "--eval.episode_length=60",
     ]  # fmt: skip
     first = subprocess.Popen(
         [str(BIN / command[0]), *command[1:]], cwd=tmp_path, env=child_env(), stdout=subprocess.PIPE,
@@ -344,7 +353,8 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     failed = round(2 - info["pc_success"] / 50)
     assert sum(summary["failure_causes"].values()) == failures["failures"] == failed
     for seed in (300000, 300001):
-        assert (out / "eval" / "episodes" / f"episode_seed{seed}.json").is_file()
+        record = json.loads((out / "eval" / "episodes" / f"episode_seed{seed}.json").read_text())
+        assert record["steps"] <= 60  # --eval.episode_length
     assert summary["success"]["policy"] == info["pc_success"] / 100
     assert summary["success"]["proxy"] > 0 and stages["retarget"]["episodes"] == 2
     assert set(summary["wall_s"]) >= {"this_run", "goal", "proxy", "retarget", "mask", "train", "eval"}

@@ -111,17 +111,22 @@ class EvalStage:
         batch_size: envs stepped together (LeRobot's ``--eval.batch_size``).
         seed: the first episode's reset seed (episode ``i`` uses ``seed + i``); proxy training uses seeds
             from 0, its evaluation from 100,000 and the retargeting rollouts from 200,000.
+        episode_length: control steps per episode (None: the task's own ``episode_steps``); a shorter one
+            gives a quick look at a policy, a longer one more time to a slow one.
     """
 
     episodes: int = 20
     batch_size: int = 10
     seed: int = 300_000
+    episode_length: int | None = None
 
     def __post_init__(self):
         if self.episodes < 1 or self.batch_size < 1:
             raise ValueError(
                 f"eval.episodes={self.episodes}, eval.batch_size={self.batch_size}: expected >= 1"
             )
+        if self.episode_length is not None and self.episode_length < 1:
+            raise ValueError(f"eval.episode_length={self.episode_length}: expected a positive step count")
 
 
 @dataclass

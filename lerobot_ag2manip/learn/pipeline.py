@@ -560,6 +560,7 @@ def policy_eval_args(
         f"--job_name={job_name}",
         f"--output_dir={output_dir}",
         f"--env.diagnosis_dir={output_dir / EPISODES_DIR}",
+        *([f"--env.episode_length={ev.episode_length}"] if ev.episode_length else []),
     ]
 
 
