@@ -68,6 +68,9 @@ LEVERS = {
     "finetune": {"flags": {"freeze_backbone": "false"}},
     "scratch": {"flags": {"vision_backbone": "resnet18", "freeze_backbone": "false"}},
     "encoder96": {"flags": {"encoder_image_size": 96}},
+    "absolute": {"flags": {"relative_actions": "false"}},
+    "statenoise": {"flags": {"state_noise": 0.2}},
+    "statenoise5": {"flags": {"state_noise": 0.5}},
     # The ceiling: the objects' true state beside the images (perfect perception on the same data)
     "object_state": {"flags": {"use_object_state": "true"}},
     "chunk20": {"policy": {"chunk_size": 20, "n_action_steps": 10}},

@@ -508,3 +508,20 @@ def test_random_shift_moves_training_images_only(demos):
     assert torch.equal(policy.image_features(batch, key), policy.backbone_features(batch[key]))
     with pytest.raises(ValueError, match="random_shift=17"):
         make_config(demos, random_shift=17)
+
+
+def test_state_noise_moves_the_training_state_only(demos):
+    """With ``state_noise`` the head reads a perturbed state while training (the targets stay the recorded
+    actions) and the true state in evaluation."""
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    config = make_config(demos, weighting="uniform", state_noise=0.2, dropout=0.0)
+    policy = make_policy(config, ds_meta=meta)
+    pre, _ = make_pre_post_processors(config, dataset_stats=meta.stats)
+    batch = training_batch(demos, meta, pre)
+    policy.train()
+    assert not torch.equal(policy.predict_normalized_chunk(batch), policy.predict_normalized_chunk(batch))
+    policy.eval()
+    assert torch.equal(policy.predict_normalized_chunk(batch), policy.predict_normalized_chunk(batch))
+    for wrong in (-0.1, 1.5):
+        with pytest.raises(ValueError, match=f"state_noise={wrong}: expected 0"):
+            make_config(demos, state_noise=wrong)

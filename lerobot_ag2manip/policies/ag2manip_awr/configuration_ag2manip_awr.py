@@ -62,6 +62,11 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         relative_actions: predict the chunk as offsets from the current state (the action and the state
             must be the same quantities, as the FR3's joint targets and joint positions are); ``False``
             predicts absolute actions.
+        state_noise: while training, add Gaussian noise of this std (in units of each state dimension's
+            dataset std) to the state the head reads, with the recorded actions as targets: the policy sees
+            the arm off its demonstrated path and learns the way back (with relative actions, an offset
+            that undoes the noise, which a small dataset's regression otherwise shrinks toward its mean).
+            0 is off.
         use_object_state: also read ``observation.environment_state`` (the objects' true joints and poses)
             next to the images: the ceiling that perfect perception would give on the same demonstrations.
             Simulation only (``lerobot-eval`` of the ag2manip env passes that state), never a real arm.
@@ -117,6 +122,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     random_shift: int = 0
     image_feature_dim: int = 256
     relative_actions: bool = True
+    state_noise: float = 0.0
     use_object_state: bool = False
     hidden_dim: int = 512
     n_layers: int = 3
@@ -179,6 +185,8 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
                 raise ValueError(f"{name}={size}: expected 32 to 1024 px")
         if not 1 <= self.spatial_layer <= 4:
             raise ValueError(f"spatial_layer={self.spatial_layer}: expected a ResNet stage, 1 to 4")
+        if not 0 <= self.state_noise <= 1:
+            raise ValueError(f"state_noise={self.state_noise}: expected 0 (off) to 1 state std")
         if not 0 <= self.random_shift <= 16:
             raise ValueError(f"random_shift={self.random_shift}: expected 0 (off) to 16 px")
         if self.spatial_keypoints < 1:

@@ -341,6 +341,8 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         -> (B, chunk_size, action_dim)."""
         features = [self.image_proj(self.pool(self.image_features(batch, key))) for key in self.image_keys]
         state = last_step(batch[OBS_STATE])
+        if self.training and self.config.state_noise:  # normalised units: each dimension's std
+            state = state + self.config.state_noise * torch.randn_like(state)
         if self.config.use_object_state:
             features.append(last_step(batch[OBS_ENV_STATE]))
         out = self.head(torch.cat([*features, state], dim=-1))  # (B, chunk_size * action_dim)
