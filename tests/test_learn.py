@@ -126,6 +126,8 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
             LearnConfig(min_episodes=wrong)
     with pytest.raises(ValueError, match="proxy.check_every=-1: expected >= 0"):
         ProxyStage(check_every=-1)
+    with pytest.raises(ValueError, match="policy.state_noise=2.0: expected 0"):
+        PolicyStage(state_noise=2.0)
     with pytest.raises(ValueError, match="eval.episode_length=0: expected a positive step count"):
         EvalStage(episode_length=0)
 

@@ -74,6 +74,9 @@ class PolicyStage:
         learning_rate: AdamW's learning rate (the Table III runs used 1e-3).
         chunk_size: actions predicted per call (also the advantage horizon).
         n_action_steps: actions executed per predicted chunk.
+        state_noise: noise on the arm state the policy reads while training, in units of each state
+            dimension's std (``ag2manip_awr``'s ``state_noise``): the policy learns to undo an arm start that
+            is off its demonstrations (0 is off; 0.2 in BENCHMARKS "What decides a failed PickBag episode").
         save_freq: steps between checkpoints (a killed run resumes from the last one).
         num_workers: data-loader processes.
         seed: lerobot-train's seed.
@@ -87,6 +90,7 @@ class PolicyStage:
     learning_rate: float = 1e-3
     chunk_size: int = 10
     n_action_steps: int = 5
+    state_noise: float = 0.0
     save_freq: int = 1000
     num_workers: int = 2
     seed: int = 1000
@@ -100,6 +104,8 @@ class PolicyStage:
             )
         if self.weighting not in ("awr", "uniform"):
             raise ValueError(f"policy.weighting={self.weighting!r}: expected 'awr' or 'uniform'")
+        if not 0 <= self.state_noise <= 1:
+            raise ValueError(f"policy.state_noise={self.state_noise}: expected 0 (off) to 1 state std")
 
 
 @dataclass

@@ -509,6 +509,7 @@ def policy_train_args(
         f"--policy.optimizer_lr={policy.learning_rate}",
         f"--policy.chunk_size={policy.chunk_size}",
         f"--policy.n_action_steps={policy.n_action_steps}",
+        f"--policy.state_noise={policy.state_noise}",
         "--policy.push_to_hub=false",
         f"--policy.device={device}",
         f"--steps={policy.steps}",
