@@ -34,7 +34,8 @@ def own_task(tmp_path_factory):
 
 # The modules that take longest, longest first (measured, `--durations=0`): xdist hands whole modules
 # (`--dist loadfile`, so that module fixtures are built once) to the workers in this order, and a long module
-# that starts last would leave one core idle at the end.
+# that starts last would leave one core idle at the end. A module of `alone` tests goes last: the other
+# worker then waits for it only while finishing its last, short module, not through the whole run.
 LONG_MODULES = (
     "test_learn.py",
     "test_proxy.py",
@@ -42,12 +43,13 @@ LONG_MODULES = (
     "test_encoder.py",
     "test_lerobot_integration.py",
     "test_awr_policy.py",
-    "test_franka_fr3.py",
 )
 
 
 def pytest_collection_modifyitems(items):
     def rank(item):
+        if item.get_closest_marker("alone"):
+            return len(LONG_MODULES) + 1
         name = item.path.name
         return LONG_MODULES.index(name) if name in LONG_MODULES else len(LONG_MODULES)
 
