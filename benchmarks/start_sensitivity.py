@@ -53,7 +53,8 @@ def start_states(task: str, seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
     return np.array(joints), np.array(objects)
 
 
-def cell_sensitivity(task: str, pattern: str) -> dict:
+def cell_sensitivity(task: str, pattern: str) -> tuple[dict, np.ndarray, np.ndarray]:
+    """The cell's numbers, and per reset seed its success rate and start joints."""
     outcomes = defaultdict(list)
     for path in glob.glob(pattern):
         record = json.loads(Path(path).read_text())
@@ -63,7 +64,7 @@ def cell_sensitivity(task: str, pattern: str) -> dict:
     seeds = sorted(outcomes)
     success = np.array([np.mean(outcomes[s]) for s in seeds])
     joints, objects = start_states(task, seeds)
-    return {
+    numbers = {
         "seeds": len(seeds),
         "runs_per_seed": max(len(v) for v in outcomes.values()),
         "success": round(float(success.mean()), 3),
@@ -71,6 +72,25 @@ def cell_sensitivity(task: str, pattern: str) -> dict:
         "r2_success_on_joints": round(float(r_squared(joints, success[:, None])[0]), 2),
         "r2_success_on_object": round(float(r_squared(objects, success[:, None])[0]), 2),
     }
+    return numbers, success, joints
+
+
+def draw(cells: dict[str, tuple[np.ndarray, np.ndarray]], joint: int, task: str, path: Path) -> None:
+    """Each reset seed's success rate against its start offset on ``joint`` (0-based), one panel per cell."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(cells), figsize=(3.2 * len(cells), 2.8), sharey=True, squeeze=False)
+    for ax, (label, (success, joints)) in zip(axes[0], cells.items(), strict=True):
+        offset = joints[:, joint] - joints[:, joint].mean()
+        ax.scatter(offset, 100 * success, s=14, alpha=0.7)
+        ax.set_title(f"{label}: {100 * success.mean():.0f} %", fontsize=9)
+        ax.set_xlabel(f"start offset of joint {joint + 1} (rad)", fontsize=8)
+    axes[0][0].set_ylabel(f"{task} success per reset seed (%)", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
 
 
 def grasp_dependence(dataset: Path) -> dict:
@@ -99,14 +119,19 @@ def main() -> None:
     parser.add_argument("--cells", action="append", default=[], help="label=glob of episode records")
     parser.add_argument("--datasets", default="", help="comma-separated retargeted datasets")
     parser.add_argument("--output", type=Path, required=True)
+    parser.add_argument("--picture", type=Path, help="a PNG of success against one joint's start offset")
+    parser.add_argument("--joint", type=int, default=2, help="the picture's joint (1-7)")
     args = parser.parse_args()
     out = {"task": args.task, "cells": {}, "datasets": {}}
+    per_seed = {}
     for cell in args.cells:
         label, sep, pattern = cell.partition("=")
         if not sep:
             raise SystemExit(f"--cells={cell}: expected label=glob")
-        out["cells"][label] = cell_sensitivity(args.task, pattern)
+        out["cells"][label], *per_seed[label] = cell_sensitivity(args.task, pattern)
         print(label, out["cells"][label], flush=True)
+    if args.picture:
+        draw(per_seed, args.joint - 1, args.task, args.picture)
     for dataset in filter(None, args.datasets.split(",")):
         out["datasets"][dataset] = grasp_dependence(Path(dataset))
         print(dataset, out["datasets"][dataset], flush=True)
