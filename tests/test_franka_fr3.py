@@ -204,6 +204,9 @@ def test_a_failed_last_gripper_command_is_reported_at_disconnect(server_ip, monk
     with pytest.raises(FrankaFR3Error, match=expected):
         robot.disconnect()
     assert not robot.is_connected
+    after = FrankaFR3(FrankaFR3Config(ip=server_ip, connect_timeout_s=5.0))
+    after.connect()  # the jammed robot released its gripper at disconnect: the server's gripper answers
+    after.disconnect()
 
 
 def _write_video(path: Path, frames: int, size=(64, 48)) -> None:

@@ -76,7 +76,9 @@ class _GripperWorker:
             try:
                 getattr(self._gripper, method)(*args)
             except Exception as err:  # noqa: BLE001 - surfaced on the next action or at disconnect
-                self.last_error = err
+                # Without its frames: they hold the gripper, whose connection would then stay open (and
+                # the server's gripper busy) until a garbage collection.
+                self.last_error = err.with_traceback(None)
 
     def close(self, timeout_s: float) -> bool:
         """Finish the running command (drop any pending one); False if it did not end in time."""
@@ -84,7 +86,10 @@ class _GripperWorker:
             self._request, self._closing = None, True
             self._wake.notify()
         self._thread.join(timeout_s)
-        return not self._thread.is_alive()
+        if self._thread.is_alive():
+            return False
+        self._gripper = None  # the connection closes here, not at the next garbage collection
+        return True
 
 
 class FrankaFR3(Robot):
