@@ -20,6 +20,11 @@ import pandas as pd
 SPANS = ((0, 20), (20, 50), (0, None))
 
 
+def dataset_frames(dataset: Path) -> pd.DataFrame:
+    """Every frame row of a LeRobotDataset on disk, in file order."""
+    return pd.concat(pd.read_parquet(f) for f in sorted((dataset / "data").rglob("*.parquet")))
+
+
 def modes(dataset: Path) -> dict:
     summary = json.loads((dataset / "summary.json").read_text())
     choice = {
@@ -27,7 +32,7 @@ def modes(dataset: Path) -> dict:
         for a in summary["attempts"]
         if a.get("episode") is not None
     }
-    frames = pd.concat(pd.read_parquet(f) for f in sorted((dataset / "data").rglob("*.parquet")))
+    frames = dataset_frames(dataset)
     last = frames.groupby("episode_index").tail(1)
     final = {int(e): np.asarray(a) for e, a in zip(last["episode_index"], last["action"], strict=True)}
     episodes = sorted(choice)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-import pandas as pd
+from demo_modes import dataset_frames
 
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.tasks import get_task
@@ -94,7 +94,7 @@ def draw(cells: dict[str, tuple[np.ndarray, np.ndarray]], joint: int, task: str,
 
 
 def grasp_dependence(dataset: Path) -> dict:
-    frames = pd.concat(pd.read_parquet(f) for f in sorted((dataset / "data").rglob("*.parquet")))
+    frames = dataset_frames(dataset)
     start, grasp, obj = [], [], []
     for _, episode in frames.groupby("episode_index"):
         state = np.stack(episode["observation.state"].to_numpy())
