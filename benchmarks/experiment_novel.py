@@ -25,6 +25,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_learn import row, run_task  # noqa: E402
 
+from lerobot_ag2manip.fileio import write_file  # noqa: E402
+
 ROOT = Path(__file__).parent.parent
 TASKS = ROOT / "examples" / "tasks"
 
@@ -143,26 +145,28 @@ def main() -> None:
     scene_pictures(task_files, args.figure)
     if args.pictures_only:
         return
-    results = json.loads(args.output.read_text()) if args.output.is_file() else {"runs": {}}
     for seed in (int(s) for s in args.seeds.split(",")):  # seed-major: a partial run has every task
         for task_file in task_files:
             name = task_file.stem
             key, out = f"{name}/{seed}", args.work_dir / name / f"seed{seed}"
-            done = (out / "summary.json").is_file() and json.loads((out / "summary.json").read_text())[
-                "completed"
-            ]
-            if key in results["runs"] and done:
+            if (out / "cell.json").is_file():  # whatever the outcome: a rerun must not buy more budget
                 print(f"[skip] {key}", flush=True)
                 continue
             print(f"[run ] {key}", flush=True)
             log = args.work_dir / f"{name}_seed{seed}.log"
             run = run_task(str(task_file), out, [f"--seed={seed}", *args.flags.split()], log)
-            results["runs"][key] = cell(name, seed, run)
-            results["machine"] = {"cpus": os.cpu_count(), "platform": platform.platform()}
-            results["flags"] = args.flags
-            args.output.write_text(json.dumps(results, indent=2))
-            c = results["runs"][key]
-            print(f"       {key}: {c['stopped_at']}, policy {c['policy_success']}", flush=True)
+            if run["returncode"] < 0 or not run["summary"]:  # killed: the next start resumes it
+                raise SystemExit(f"{key}: ag2manip-learn ended by signal or without a summary, see {log}")
+            entry = cell(name, seed, run) | {"flags": args.flags}
+            write_file(out / "cell.json", lambda tmp, e=entry: tmp.write_text(json.dumps(e, indent=2)))
+            print(f"       {key}: {entry['stopped_at']}, policy {entry['policy_success']}", flush=True)
+    # Rebuilt from every cell on disk, so streams running other tasks into the same work_dir add up.
+    cells = [json.loads(p.read_text()) for p in sorted(args.work_dir.glob("*/seed*/cell.json"))]
+    results = {
+        "runs": {f"{c['task']}/{c['seed']}": c for c in cells},
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+    }
+    write_file(args.output, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
     cells = sorted(results["runs"].values(), key=lambda c: (c["task"], c["seed"]))
     text = summary_table(cells) + "\n\n" + table(cells)
     args.output.with_suffix(".md").write_text(text + "\n")

@@ -34,8 +34,8 @@ def own_task(tmp_path_factory):
 
 # The modules that take longest, longest first (measured, `--durations=0`): xdist hands whole modules
 # (`--dist loadfile`, so that module fixtures are built once) to the workers in this order, and a long module
-# that starts last would leave one core idle at the end. A module of `alone` tests goes last: the other
-# worker then waits for it only while finishing its last, short module, not through the whole run.
+# that starts last would leave one core idle at the end. A module with `alone` tests goes last: an `alone`
+# test waits for the other worker's current test to end, which should then be a short one.
 LONG_MODULES = (
     "test_learn.py",
     "test_proxy.py",
@@ -47,19 +47,22 @@ LONG_MODULES = (
 
 
 def pytest_collection_modifyitems(items):
+    with_alone = {item.path.name for item in items if item.get_closest_marker("alone")}
+
     def rank(item):
-        if item.get_closest_marker("alone"):
-            return len(LONG_MODULES) + 1
         name = item.path.name
+        if name in with_alone:
+            return len(LONG_MODULES) + 1
         return LONG_MODULES.index(name) if name in LONG_MODULES else len(LONG_MODULES)
 
     items.sort(key=rank)  # stable: the tests of a module keep their order
 
 
-# A test marked `alone` (the FR3 module: franky-sim's arm runs a 1 kHz loop on wall time, standing for the
-# robot's own controller) runs while the other workers wait, since their load made the simulated arm end
-# 2.7 rad off in a replay. Two locks, so that the waiting test is not starved: a turnstile every test passes
-# through, and the machine lock, shared by ordinary tests and held exclusively by an `alone` one.
+# A test marked `alone` (the FR3 tests that move the arm along a path: franky-sim's arm runs a 1 kHz loop on
+# wall time, standing for the robot's own controller) runs while the other workers wait, since their load
+# made the simulated arm end 2.7 rad off in a replay. Two locks, so that the waiting test is not starved: a
+# turnstile every test passes through, and the machine lock, shared by ordinary tests and held exclusively
+# by an `alone` one.
 # The lock folder is made by the controlling process, handed to the workers it starts, and removed at its end.
 _LOCKS_ENV = "AG2MANIP_TEST_LOCKS"
 _IN_WORKER = "PYTEST_XDIST_WORKER" in os.environ and _LOCKS_ENV in os.environ
@@ -98,8 +101,12 @@ def machine_alone():
 
 @pytest.fixture(autouse=True)
 def _share_the_machine(request):
-    if _LOCKS is None or request.node.get_closest_marker("alone"):
+    if _LOCKS is None:
         yield
+        return
+    if request.node.get_closest_marker("alone"):
+        with machine_alone():
+            yield
         return
     with _flock("turnstile", fcntl.LOCK_EX):
         pass  # an `alone` test waiting or running holds it

@@ -11,7 +11,6 @@ import cv2
 import numpy as np
 import pytest
 from cli import run_cli
-from conftest import machine_alone
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
 
@@ -33,13 +32,8 @@ def start_server() -> FrankySimServer:
     return server
 
 
-pytestmark = pytest.mark.alone  # the simulated arm keeps wall time: no other worker's load beside it
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _machine_alone():
-    with machine_alone():
-        yield
+# The simulated arm keeps wall time: a test that checks how it tracks a path, or how fast, runs with no other
+# test beside it (tests/conftest.py, `alone`); the others share the machine.
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +87,7 @@ def test_config_rejects_bad_values(field, value):
         FrankaFR3Config(**{"ip": "127.0.0.1", field: value})
 
 
+@pytest.mark.alone
 def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
     obs = robot.get_observation()
     assert set(obs) == set(STATE_NAMES)
@@ -134,6 +129,7 @@ def test_out_of_limit_and_too_large_commands_are_clamped(robot):
     robot.move_to([obs[n] for n in ACTION_NAMES[:7]])
 
 
+@pytest.mark.alone  # its 5 s deadline
 def test_gripper_closes_and_opens(robot):
     obs = robot.get_observation()
 
@@ -263,6 +259,7 @@ def _joints(server_ip: str) -> np.ndarray:
 
 
 @pytest.mark.slow
+@pytest.mark.alone
 def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_recording, tmp_path):
     last = LeRobotDataset("local/ag2manip_PushDrawer", root=sim_recording)[-1]["action"].numpy()[:7]
     before = _joints(server_ip)
@@ -285,6 +282,7 @@ def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_re
 
 
 @pytest.mark.slow
+@pytest.mark.alone
 def test_lerobot_rollout_runs_a_policy_checkpoint(server_ip, sim_recording, tmp_path):
     """An ag2manip_awr checkpoint as lerobot-train writes it (weights, config, processors with the dataset's
     statistics; lerobot-train itself: tests/test_lerobot_integration.py, tests/test_learn.py). The robot

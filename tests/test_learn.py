@@ -319,7 +319,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
         f"--output_dir={out}", "--image_size=64", "--episodes=2", "--proxy.reward=oracle",
         "--proxy.total_steps=14400", "--proxy.eval_episodes=2", "--policy.steps=50", "--policy.save_freq=10",
         "--policy.batch_size=8", "--policy.num_workers=0", "--policy.extra_args=--policy.hidden_dim=64",
-        "--eval.episodes=2", "--eval.batch_size=2", "--eval.episode_length=60",
+        "--eval.episodes=2", "--eval.batch_size=2", "--eval.episode_length=30",
     ]  # fmt: skip
     first = subprocess.Popen(
         [str(BIN / command[0]), *command[1:]], cwd=tmp_path, env=child_env(), stdout=subprocess.PIPE,
@@ -356,7 +356,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     assert sum(summary["failure_causes"].values()) == failures["failures"] == failed
     for seed in (300000, 300001):
         record = json.loads((out / "eval" / "episodes" / f"episode_seed{seed}.json").read_text())
-        assert record["steps"] <= 60  # --eval.episode_length
+        assert record["steps"] <= 30  # --eval.episode_length
     assert summary["success"]["policy"] == info["pc_success"] / 100
     assert summary["success"]["proxy"] > 0 and stages["retarget"]["episodes"] == 2
     assert set(summary["wall_s"]) >= {"this_run", "goal", "proxy", "retarget", "mask", "train", "eval"}
