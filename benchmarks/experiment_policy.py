@@ -28,6 +28,7 @@ import shutil
 import subprocess
 import sys
 import time
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
@@ -249,6 +250,7 @@ def summarize(runs: dict) -> dict:
     out = {}
     for (task, name), members in sorted(groups.items()):
         success = [m["success"] for m in members]
+        drops = sum((Counter(m["failures"].get("dropped_by", {})) for m in members), start=Counter())
         out[f"{task}/{name}"] = {
             "task": task,
             "lever": name,
@@ -258,6 +260,7 @@ def summarize(runs: dict) -> dict:
             "seeds": [m["train_seed"] for m in members],
             "success": success,
             "causes": {c: sum(m["failures"]["causes"][c] for m in members) for c in CAUSES},
+            "dropped_by": dict(drops),
             "eval_episodes": sum(m["n_episodes"] for m in members),
             "wall_s": float(np.mean([m["train_s"] + m["eval_s"] for m in members])),
         }
@@ -272,6 +275,8 @@ def format_table(summary: dict) -> str:
     ]
     for s in summary.values():
         causes = ", ".join(f"{c.replace('_', ' ')} {n}" for c, n in s["causes"].items() if n) or "none"
+        how = ", ".join(f"{way} {n}" for way, n in sorted(s.get("dropped_by", {}).items()))
+        causes = causes.replace("dropped", f"dropped ({how})", 1) if how else causes
         per_seed = " / ".join(f"{v:.0f}" for v in s["success"])
         lines.append(
             f"| {s['task']} | {s['lever']} | {s['episodes']} | {s['mean']:.1f} ± {s['std']:.1f} | "

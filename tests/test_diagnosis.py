@@ -7,17 +7,19 @@ import mujoco
 import numpy as np
 import pytest
 
-from lerobot_ag2manip.sim.diagnosis import CAUSES, Thresholds, classify, summarize_failures
+from lerobot_ag2manip.sim.diagnosis import CAUSES, Thresholds, classify, dropped_by, summarize_failures
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.expert import ScriptedExpert
 
 
-def _trace(progress, touch=None, force=None, height=None):
+def _trace(progress, touch=None, force=None, height=None, gripper=None, width=None):
     n = len(progress)
     return {
         "progress": progress,
         "touch": [False] * n if touch is None else touch,
         "collision_force": [0.0] * n if force is None else force,
+        "gripper_command": [0.0] * n if gripper is None else gripper,
+        "gripper_width": [0.0] * n if width is None else width,
         "height": height,
     }
 
@@ -51,6 +53,24 @@ def test_each_cause_on_a_constructed_trace():
     assert classify(placed, False) == "stopped_short"
 
 
+def test_a_drop_is_a_release_when_the_hand_was_commanded_open():
+    """A handle 14 mm wide held until step 9, the fall at step 10: an action that asked for less than the
+    measured width (a squeeze) there is a slip; one that asked for more, at the last contact or between it
+    and the fall, is a release; one before the last contact is not."""
+    held = [True] * 10 + [False] * 10
+    height = [0.05] * 11 + list(np.maximum(0.0, 0.05 - 0.02 * np.arange(1, 10)))
+    width = [0.014] * 20
+    for gripper, how in (
+        ([0.0] * 20, "slip"),
+        ([0.0] * 9 + [0.017] * 11, "release"),
+        ([0.0] * 10 + [0.02] + [0.0] * 9, "release"),
+        ([0.0] * 5 + [0.08] + [0.0] * 14, "slip"),
+        ([0.0] * 9 + [0.014] * 11, "slip"),
+    ):
+        trace = _trace([0.3] * 20, held, height=height, gripper=gripper, width=width)
+        assert classify(trace, False) == "dropped" and dropped_by(trace) == how, gripper
+
+
 def _run(env, seed, act, steps=None):
     obs, _ = env.reset(seed=seed)
     for _ in range(steps or env.spec_task.episode_steps):
@@ -80,7 +100,10 @@ def test_real_episodes_get_their_known_cause(task, tmp_path):
         assert clean["success"] and clean["cause"] is None and clean["max_collision_force"] == 0.0
         assert clean["touched"] and clean["final_progress"] > 0.8
         assert expert_run(3, "stop_short")["cause"] == "stopped_short"
-        assert expert_run(3, "let_go")["cause"] == ("dropped" if task == "PickBag" else "stopped_short")
+        let_go = expert_run(3, "let_go")
+        assert let_go["cause"] == ("dropped" if task == "PickBag" else "stopped_short")
+        assert let_go["dropped_by"] == ("release" if task == "PickBag" else None)
+        assert len(let_go["trace"]["gripper_command"]) == let_go["steps"]
         still = _run(env, 3, lambda obs: obs["agent_pos"], steps=60)
         assert still["cause"] == "never_reached" and not still["touched"]
 
@@ -124,6 +147,7 @@ def test_records_pictures_and_summary(tmp_path):
     summary = summarize_failures(tmp_path)
     assert summary["episodes"] == 2 and summary["failures"] == 2
     assert summary["causes"]["never_reached"] == 2 and summary["examples"]["never_reached"]["seed"] == 5
+    assert summary["dropped_by"] == {}
     assert summarize_failures(tmp_path, [6])["episodes"] == 1
     with pytest.raises(FileNotFoundError, match=r"no diagnosis record for reset seeds \[7\]"):
         summarize_failures(tmp_path, [6, 7])

@@ -4,12 +4,15 @@ per failed episode.
 The trace, per control step: the objects' progress toward the task's solved state (0 at the start, 1 at the
 goal; in task space: joint values and free bodies' centres of mass, as the oracle reward measures it),
 whether the agent touches the object (the body the task's object joint moves, and that body's subtree), the
-strongest contact between the agent and anything else (the table, a cabinet's carcass), and a free object's
-height above its start.
+strongest contact between the agent and anything else (the table, a cabinet's carcass), the gripper width
+the action commanded and the one measured after it, and a free object's height above its start.
 
 ``classify`` gives a failed episode the first cause that fits, in the order of ``CAUSES``:
 
-- ``dropped``: a free object fell while out of the agent's contact, from at least ``drop_height`` up;
+- ``dropped``: a free object fell while out of the agent's contact, from at least ``drop_height`` up; the
+  record says how (``dropped_by``): ``release`` when, between its last contact and the fall, an action
+  asked for the gripper wider than it was (it opened the hand), else ``slip`` (squeezed, and it fell
+  anyway);
 - ``timed_out_near_goal``: the episode ended with the object at least ``near_goal`` of its way;
 - ``collided``: the agent pressed on something other than the object (``collision_force``) for
   ``collision_steps`` control steps;
@@ -65,13 +68,8 @@ def classify(trace: dict, success: bool, thresholds: Thresholds = Thresholds()) 
     force = np.asarray(trace["collision_force"], dtype=float)
     if len(progress) == 0:
         return "never_reached"
-    height = trace.get("height")
-    if height is not None and len(height) > 1:
-        h = np.asarray(height, dtype=float)
-        free = ~touch[1:] & ~touch[:-1]
-        falling = (h[:-1] >= t.drop_height) & (h[:-1] - h[1:] >= t.drop_fall)
-        if np.any(free & falling):
-            return "dropped"
+    if first_fall(trace, t) is not None:
+        return "dropped"
     if progress[-1] >= t.near_goal:
         return "timed_out_near_goal"
     if _longest_run(force >= t.collision_force) >= t.collision_steps:
@@ -81,6 +79,29 @@ def classify(trace: dict, success: bool, thresholds: Thresholds = Thresholds()) 
     if progress.max() >= t.moved:
         return "stopped_short"
     return "wrong_contact"
+
+
+def first_fall(trace: dict, thresholds: Thresholds = Thresholds()) -> int | None:
+    """The first step at which a free object falls out of the agent's contact (None: it never does)."""
+    height, t = trace.get("height"), thresholds
+    if height is None or len(height) < 2:
+        return None
+    h, touch = np.asarray(height, dtype=float), np.asarray(trace["touch"], dtype=bool)
+    free = ~touch[1:] & ~touch[:-1]
+    falling = (h[:-1] >= t.drop_height) & (h[:-1] - h[1:] >= t.drop_fall)
+    steps = np.flatnonzero(free & falling)
+    return int(steps[0]) if len(steps) else None
+
+
+def dropped_by(trace: dict, thresholds: Thresholds = Thresholds()) -> str:
+    """``release`` if, from the object's last contact before its fall to the fall, an action asked for a
+    gripper width above the one measured before it; else ``slip``."""
+    fall = first_fall(trace, thresholds)
+    touched = np.flatnonzero(np.asarray(trace["touch"][: fall + 1], dtype=bool))
+    since = max(1, int(touched[-1]) if len(touched) else 0)
+    commanded = np.asarray(trace["gripper_command"][since : fall + 1], dtype=float)
+    before = np.asarray(trace["gripper_width"][since - 1 : fall], dtype=float)
+    return "release" if np.any(commanded > before) else "slip"
 
 
 def _longest_run(flags: np.ndarray) -> int:
@@ -112,6 +133,8 @@ class EpisodeTracer:
         self.progress: list[float] = []
         self.touch: list[bool] = []
         self.collision_force: list[float] = []
+        self.gripper_command: list[float] = []
+        self.gripper_width: list[float] = []
         self.height: list[float] = []
         self.frames: list[np.ndarray] = []
         self.last_frame: np.ndarray | None = None
@@ -126,7 +149,10 @@ class EpisodeTracer:
         self.start_height = float(data.xipos[self.body, 2])
         self.span = max(float(np.linalg.norm(self.goal - self.start)), 1e-9)
 
-    def step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    def step(
+        self, model: mujoco.MjModel, data: mujoco.MjData, gripper_command: float, gripper_width: float
+    ) -> None:
+        """After an action that asked for ``gripper_command`` (m), the gripper now ``gripper_width`` wide."""
         distance = float(np.linalg.norm(self.objects.task_space(data) - self.goal))
         self.progress.append(1.0 - distance / self.span)
         touch, strongest = False, 0.0
@@ -142,6 +168,8 @@ class EpisodeTracer:
                 strongest = max(strongest, abs(float(self._force[0])))
         self.touch.append(touch)
         self.collision_force.append(round(strongest, 2))
+        self.gripper_command.append(round(float(gripper_command), 4))
+        self.gripper_width.append(round(float(gripper_width), 4))
         if self.free:
             self.height.append(float(data.xipos[self.body, 2]) - self.start_height)
 
@@ -161,13 +189,17 @@ class EpisodeTracer:
             "progress": [round(p, 4) for p in self.progress],
             "touch": self.touch,
             "collision_force": self.collision_force,
+            "gripper_command": self.gripper_command,
+            "gripper_width": self.gripper_width,
             "height": [round(h, 4) for h in self.height] if self.free else None,
         }
+        cause = classify(trace, success, thresholds)
         return {
             "seed": self.seed,
             "task": self.spec.name,
             "success": bool(success),
-            "cause": classify(trace, success, thresholds),
+            "cause": cause,
+            "dropped_by": dropped_by(trace, thresholds) if cause == "dropped" else None,
             "steps": len(self.progress),
             "final_progress": round(self.progress[-1], 4) if self.progress else None,
             "max_progress": round(max(self.progress), 4) if self.progress else None,
@@ -211,6 +243,7 @@ def summarize_failures(directory: Path, seeds: list[int] | None = None) -> dict:
         raise FileNotFoundError(f"{directory}: no diagnosis record for reset seeds {missing[:5]}")
     chosen = [records[s] for s in wanted]
     causes = Counter(r["cause"] for r in chosen if not r["success"])
+    drops = Counter(r.get("dropped_by") or "unknown" for r in chosen if r["cause"] == "dropped")
     examples = {}
     for record in chosen:
         cause = record["cause"]
@@ -222,5 +255,6 @@ def summarize_failures(directory: Path, seeds: list[int] | None = None) -> dict:
         "successes": sum(r["success"] for r in chosen),
         "failures": sum(not r["success"] for r in chosen),
         "causes": {cause: causes.get(cause, 0) for cause in CAUSES},
+        "dropped_by": dict(sorted(drops.items())),
         "examples": examples,
     }

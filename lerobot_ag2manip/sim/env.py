@@ -167,7 +167,7 @@ class Ag2ManipEnv(gym.Env):
         reward = float(self._is_success)
         observation = self._observation()
         if self.tracer is not None:
-            self.tracer.step(self.model, self.data)
+            self.tracer.step(self.model, self.data, float(action[-1]), float(observation["agent_pos"][-1]))
             if "pixels" in observation:
                 self.tracer.keep_frame(observation["pixels"][self.cameras[0]], self.spec_task.episode_steps)
         return observation, reward, self._is_success, False, {"is_success": self._is_success}
