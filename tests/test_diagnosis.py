@@ -151,3 +151,18 @@ def test_records_pictures_and_summary(tmp_path):
     assert summarize_failures(tmp_path, [6])["episodes"] == 1
     with pytest.raises(FileNotFoundError, match=r"no diagnosis record for reset seeds \[7\]"):
         summarize_failures(tmp_path, [6, 7])
+
+
+def test_the_report_says_how_the_dropped_objects_fell():
+    from lerobot_ag2manip.learn.report import failures_table
+
+    failures = {
+        "episodes": 10,
+        "failures": 4,
+        "causes": {cause: 0 for cause in CAUSES} | {"dropped": 3, "never_reached": 1},
+        "dropped_by": {"release": 2, "slip": 1},
+        "examples": {"dropped": {"seed": 7, "picture": None}},
+    }
+    page = failures_table({"stages": {"eval": {"failures": failures}}}, str)
+    assert "4 of 10 episodes failed" in page and "<td>3 (release 2, slip 1)</td>" in page
+    assert "<td>1</td>" in page and "reset seed 7" in page

@@ -10,6 +10,7 @@ from __future__ import annotations
 import html
 import logging
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -72,7 +73,7 @@ def write_report(run, summary: dict) -> Path:
         ),
         _section(
             "Why policy episodes failed",
-            _failures(summary, rel),
+            failures_table(summary, rel),
             "One cause per failed evaluation episode, from its object and robot state (the first that fits, "
             "in this order; see <code>lerobot_ag2manip/sim/diagnosis.py</code>); each picture is one such "
             "episode's key frames. Every episode's trace: <code>eval/episodes/</code>.",
@@ -199,7 +200,9 @@ def _stage_note(summary: dict, name: str) -> str:
     )
 
 
-def _failures(summary: dict, rel) -> str:
+def failures_table(summary: dict, rel: Callable[[str], str]) -> str:
+    """The report's table of failed evaluation episodes by cause (how the dropped ones fell), with one
+    example's frames each; ``rel`` makes a picture's path relative to the page."""
     failures = summary["stages"].get("eval", {}).get("failures")
     if not failures:
         return "<p class='missing'>(no evaluation yet)</p>"
@@ -210,6 +213,8 @@ def _failures(summary: dict, rel) -> str:
         example = failures["examples"].get(cause)
         picture = _img(rel(example["picture"]), cause, 600) if example and example["picture"] else ""
         seed = f"<br>reset seed {example['seed']}" if example else ""
+        how = failures.get("dropped_by") if cause == "dropped" else None
+        count = f"{count} ({', '.join(f'{way} {n}' for way, n in how.items())})" if how else count
         rows.append(f"<tr><td>{cause.replace('_', ' ')}{seed}</td><td>{count}</td><td>{picture}</td></tr>")
     return (
         f"<p>{failures['failures']} of {failures['episodes']} episodes failed.</p><table>"
