@@ -7,6 +7,7 @@ a cell whose output already has a finished summary is read, not rerun, so the sc
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/experiment_novel.py --work_dir=outputs/novel --seeds=0,1,2
     MUJOCO_GL=egl .venv/bin/python benchmarks/experiment_novel.py --pictures_only   # docs/novel_tasks.png
+    MUJOCO_GL=egl .venv/bin/python benchmarks/experiment_novel.py --tables_only     # from the cells so far
 """
 
 from __future__ import annotations
@@ -139,13 +140,18 @@ def main() -> None:
     parser.add_argument(
         "--pictures_only", action="store_true", help="draw the scenes and goals, learn nothing"
     )
+    parser.add_argument(
+        "--tables_only", action="store_true", help="the results and tables of the cells on disk, run nothing"
+    )
     args = parser.parse_args()
     task_files = [Path(p) for p in args.task_files.split(",")]
     args.work_dir.mkdir(parents=True, exist_ok=True)
-    scene_pictures(task_files, args.figure)
+    if not args.tables_only:
+        scene_pictures(task_files, args.figure)
     if args.pictures_only:
         return
-    for seed in (int(s) for s in args.seeds.split(",")):  # seed-major: a partial run has every task
+    seeds = [] if args.tables_only else [int(s) for s in args.seeds.split(",")]
+    for seed in seeds:  # seed-major: a partial run has every task
         for task_file in task_files:
             name = task_file.stem
             key, out = f"{name}/{seed}", args.work_dir / name / f"seed{seed}"
