@@ -70,7 +70,8 @@ LEVERS = {
     "scratch": {"flags": {"vision_backbone": "resnet18", "freeze_backbone": "false"}},
     "encoder96": {"flags": {"encoder_image_size": 96}},
     "absolute": {"flags": {"relative_actions": "false"}},
-    "statenoise": {"flags": {"state_noise": 0.2}},
+    "statenoise": {"flags": {"state_noise": 0.2}},  # ag2manip-learn's default since 2026-12-17
+    "nonoise": {"flags": {"state_noise": 0.0}},  # the default before (the "default" cells of earlier rounds)
     "statenoise5": {"flags": {"state_noise": 0.5}},
     # The ceiling: the objects' true state beside the images (perfect perception on the same data)
     "object_state": {"flags": {"use_object_state": "true"}},

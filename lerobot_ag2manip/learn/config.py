@@ -75,8 +75,10 @@ class PolicyStage:
         chunk_size: actions predicted per call (also the advantage horizon).
         n_action_steps: actions executed per predicted chunk.
         state_noise: noise on the arm state the policy reads while training, in units of each state
-            dimension's std (``ag2manip_awr``'s ``state_noise``): the policy learns to undo an arm start that
-            is off its demonstrations (0 is off; 0.2 in BENCHMARKS "What decides a failed PickBag episode").
+            dimension's std (``ag2manip_awr``'s ``state_noise``; 0 is off): the policy learns to bring back an
+            arm that is off its demonstrations, at its start or on its way. 0.2 gained on every task
+            measured, most where small errors decide (BENCHMARKS, "The arm's start, and
+            ``--policy.state_noise``").
         save_freq: steps between checkpoints (a killed run resumes from the last one).
         num_workers: data-loader processes.
         seed: lerobot-train's seed.
@@ -90,7 +92,7 @@ class PolicyStage:
     learning_rate: float = 1e-3
     chunk_size: int = 10
     n_action_steps: int = 5
-    state_noise: float = 0.0
+    state_noise: float = 0.2
     save_freq: int = 1000
     num_workers: int = 2
     seed: int = 1000
