@@ -48,7 +48,7 @@ from lerobot_ag2manip.learn.pipeline import (  # noqa: E402
     policy_torch_threads,
     policy_train_args,
 )
-from lerobot_ag2manip.sim.diagnosis import CAUSES  # noqa: E402
+from lerobot_ag2manip.sim.diagnosis import CAUSES, describe_drops  # noqa: E402
 
 DEFAULT_EPISODES = 20  # ag2manip-learn's --episodes
 DEMO_LEVERS = ("default", "demos50", "demos100", "demos200")  # the levers of the demonstrations picture
@@ -275,9 +275,15 @@ def format_table(summary: dict) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for s in summary.values():
-        causes = ", ".join(f"{c.replace('_', ' ')} {n}" for c, n in s["causes"].items() if n) or "none"
-        how = ", ".join(f"{way} {n}" for way, n in sorted(s.get("dropped_by", {}).items()))
-        causes = causes.replace("dropped", f"dropped ({how})", 1) if how else causes
+        how = s.get("dropped_by")
+        causes = (
+            ", ".join(
+                f"{c.replace('_', ' ')} {n}" + (f" ({describe_drops(how)})" if c == "dropped" and how else "")
+                for c, n in s["causes"].items()
+                if n
+            )
+            or "none"
+        )
         per_seed = " / ".join(f"{v:.0f}" for v in s["success"])
         lines.append(
             f"| {s['task']} | {s['lever']} | {s['episodes']} | {s['mean']:.1f} ± {s['std']:.1f} | "

@@ -21,6 +21,7 @@ import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.sim.diagnosis import describe_drops
 
 log = logging.getLogger(__name__)
 STRIP_FRAMES = 5
@@ -214,7 +215,7 @@ def failures_table(summary: dict, rel: Callable[[str], str]) -> str:
         picture = _img(rel(example["picture"]), cause, 600) if example and example["picture"] else ""
         seed = f"<br>reset seed {example['seed']}" if example else ""
         how = failures.get("dropped_by") if cause == "dropped" else None
-        count = f"{count} ({', '.join(f'{way} {n}' for way, n in how.items())})" if how else count
+        count = f"{count} ({describe_drops(how)})" if how else count
         rows.append(f"<tr><td>{cause.replace('_', ' ')}{seed}</td><td>{count}</td><td>{picture}</td></tr>")
     return (
         f"<p>{failures['failures']} of {failures['episodes']} episodes failed.</p><table>"

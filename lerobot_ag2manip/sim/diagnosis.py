@@ -104,6 +104,11 @@ def dropped_by(trace: dict, thresholds: Thresholds = Thresholds()) -> str:
     return "release" if np.any(commanded > before) else "slip"
 
 
+def describe_drops(dropped_by: dict[str, int]) -> str:
+    """``{"release": 2, "slip": 1}`` -> ``"release 2, slip 1"`` (the summary's ``dropped_by`` counts)."""
+    return ", ".join(f"{way} {n}" for way, n in sorted(dropped_by.items()))
+
+
 def _longest_run(flags: np.ndarray) -> int:
     best = run = 0
     for flag in flags:
