@@ -33,6 +33,7 @@ POLICIES = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED
 
 
 def encode_av1(path: Path) -> None:
+    """A bare SVT-AV1 encode of five 64 x 64 frames in this thread (tests/test_record.py shows the fault)."""
     with av.open(str(path), "w") as container:
         stream = container.add_stream("libsvtav1", rate=20)
         stream.width = stream.height = 64

@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,9 @@ from PIL import Image
 from lerobot_ag2manip.datasets.recorder import load_agent_masks, record
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.expert import FAILING_MODES
+
+sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
+from bench_scheduling import encode_av1  # noqa: E402  the bare encode the benchmark times
 
 
 @pytest.fixture(scope="module")
@@ -25,26 +29,13 @@ def recording(tmp_path_factory):
     return root, summary
 
 
-def _encode_av1(path) -> None:
-    import av
-
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream("libsvtav1", rate=20)
-        stream.width = stream.height = 64
-        stream.pix_fmt = "yuv420p"
-        for level in range(5):
-            frame = av.VideoFrame.from_ndarray(np.full((64, 64, 3), 40 * level, np.uint8), format="rgb24")
-            container.mux(stream.encode(frame))
-        container.mux(stream.encode())
-
-
 def test_recording_leaves_this_thread_on_the_normal_scheduler(recording, tmp_path):
     """Run as root, SVT-AV1 (LeRobot's video encoder) leaves the thread that encoded in SCHED_FIFO at
     priority 99, and every process started afterwards (lerobot-train, lerobot-eval) inherits it: the bare
     encode, in a thread of its own, shows it; the recording (in this thread) put the thread back."""
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
     policies = []
-    thread = threading.Thread(target=lambda: (_encode_av1(tmp_path / "a.mp4"), policies.append(
+    thread = threading.Thread(target=lambda: (encode_av1(tmp_path / "a.mp4"), policies.append(
         os.sched_getscheduler(0))))  # fmt: skip
     thread.start()
     thread.join()
