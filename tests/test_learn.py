@@ -33,7 +33,13 @@ from lerobot_ag2manip.learn.config import (
     learn_command,
 )
 from lerobot_ag2manip.learn.lerobot_jobs import child_env
-from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun, check_enough_episodes, learn
+from lerobot_ag2manip.learn.pipeline import (
+    LearnInputError,
+    LearnRun,
+    check_enough_episodes,
+    learn,
+    proxy_failure,
+)
 from lerobot_ag2manip.learn.stages import StageBook, StageError
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
@@ -249,7 +255,24 @@ def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_r
         learn(LearnConfig(task="PickBag", output_dir=out, proxy=proxy))
     stages = json.loads((out / "summary.json").read_text())["stages"]
     assert stages["proxy"]["runs"] == 2 and stages["goal"]["runs"] == 1
-    assert len(json.loads((out / "proxy" / "history.json").read_text())) == 2  # one more PPO iteration
+    history = json.loads((out / "proxy" / "history.json").read_text())
+    assert len(history) == 2  # one more PPO iteration
+    reached = [row["iteration"] for row in history if row["reach_rate"] > 0]
+    assert stages["proxy"]["iterations"] == 2
+    assert stages["proxy"]["last_reach_iteration"] == (reached[-1] if reached else None)
+
+
+def test_a_proxy_that_stopped_reaching_the_object_says_since_when():
+    cfg = LearnConfig(task="PickBag")
+    result = {"eval_episodes": 10, "steps": 54000, "iterations": 45}
+    fled = proxy_failure(cfg, result | {"last_reach_iteration": 1})
+    assert fled.startswith(
+        "proxy: none of 10 evaluation episodes succeeded after 54000 PPO steps; no training episode reached "
+        "the object after iteration 1 of 45: the skill was not learned"
+    )
+    assert "--proxy.total_steps=108000" in fled  # training longer stays the advice: PullTray's came back
+    assert "ever reached the object" in proxy_failure(cfg, result | {"last_reach_iteration": None})
+    assert "reached" not in proxy_failure(cfg, result | {"last_reach_iteration": 45})
 
 
 def test_the_default_encoder_is_shipped_checked_and_loads(tmp_path, monkeypatch):

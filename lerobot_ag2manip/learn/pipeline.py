@@ -257,18 +257,34 @@ def _proxy(run: LearnRun, number: int) -> None:
             "torch_threads",
             "first_training_success",
             "grasps",
+            "iterations",
+            "last_reach_iteration",
         )
         return {**{k: summary[k] for k in keys}, "train_wall_s": summary["wall_s"]}
 
     budget = f"at most {cfg.proxy.total_steps:,} steps or {cfg.proxy.max_minutes:g} min"
     result = _run_stage(run, stage, number, f"proxy skill (PPO, {budget})", work)
     if result["eval_success_rate"] == 0:
-        raise StageError(
-            f"proxy: none of {result['eval_episodes']} evaluation episodes succeeded after {result['steps']} "
-            f"PPO steps: the skill was not learned from this goal image; to train it longer: "
-            f"{longer_proxy_command(cfg)} (or another --camera or "
-            "--seed)"
-        )
+        raise StageError(proxy_failure(cfg, result))
+
+
+def proxy_failure(cfg: LearnConfig, result: dict) -> str:
+    """Why a proxy whose evaluation never succeeded stops the run, and the command that trains it longer.
+    A policy that stopped reaching the object sees only zero rewards, so the line says when that began
+    (PullTray's came back after 12 such iterations, TurnLever's never did in 44)."""
+    last, iterations = result.get("last_reach_iteration"), result.get("iterations")
+    reached = (
+        "; no training episode ever reached the object"
+        if last is None
+        else ""
+        if last == iterations
+        else f"; no training episode reached the object after iteration {last} of {iterations}"
+    )
+    return (
+        f"proxy: none of {result['eval_episodes']} evaluation episodes succeeded after {result['steps']} PPO "
+        f"steps{reached}: the skill was not learned from this goal image; to train it longer: "
+        f"{longer_proxy_command(cfg)} (or another --camera or --seed)"
+    )
 
 
 def _retarget(run: LearnRun, number: int) -> None:

@@ -29,7 +29,7 @@ from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, encoder_or_default, load_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes, swap_into_place, write_file
-from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
+from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import (
     PRECISIONS,
@@ -206,7 +206,11 @@ class TrainingProgress(BaseCallback):
         for info in self.locals["infos"]:
             if "episode" in info:
                 self.episodes.append(
-                    {"return": info["episode"]["r"], "success": bool(info.get("is_success"))}
+                    {
+                        "return": info["episode"]["r"],
+                        "success": bool(info.get("is_success")),
+                        "reached": info.get("phase") == INTERACTION,  # the phase never switches back
+                    }
                 )
         return True
 
@@ -222,6 +226,7 @@ class TrainingProgress(BaseCallback):
             "episodes": len(done),
             "mean_return": float(np.mean([e["return"] for e in done])) if done else float("nan"),
             "success_rate": float(np.mean([e["success"] for e in done])) if done else float("nan"),
+            "reach_rate": float(np.mean([e["reached"] for e in done])) if done else float("nan"),
         }
         self.history.append(row)
         self.started = time.perf_counter()
@@ -394,6 +399,7 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
     if evaluation is None:
         evaluation = evaluate(model, venv, cfg, image_size, grasps, encoder, goal, out)
     first = next((row for row in history if row["success_rate"] > 0), None)
+    reached = [row["iteration"] for row in history if row.get("reach_rate", 1.0) > 0]
     summary = {
         "task": cfg.task,
         "camera": cfg.camera,
@@ -415,6 +421,8 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
         if first is None
         else {"steps": first["steps"], "wall_s": first["wall_s"]},
         "grasps": len(grasps),
+        "iterations": len(history),
+        "last_reach_iteration": reached[-1] if reached else None,
         "grasp_taken": evaluation["grasp_taken"],
         "trajectory": evaluation["trajectory"],
         "config": json.loads(json.dumps(asdict(cfg), default=str)),
