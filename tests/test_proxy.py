@@ -22,6 +22,7 @@ from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
 from lerobot_ag2manip.proxy.train import (
     CONFIRM_GAP,
+    LEARNING_WINDOW,
     EncoderArgs,
     PPOArgs,
     TrainingProgress,
@@ -436,6 +437,30 @@ def test_one_lucky_iteration_does_not_stop_training(tmp_path):
     progress.record_check(0.8)
     assert progress.stop_reason() == "success"
     progress.bar.close()
+
+
+def test_a_run_still_learning_at_its_step_budget_goes_on_to_the_longer_one(tmp_path):
+    """PullTray's runs were at 69-81 % training success when 54,000 steps stopped them: a training success in
+    the last ``LEARNING_WINDOW`` iterations buys up to ``learning_steps``; a run that learned nothing stops.
+    """
+    cfg = TrainProxyConfig(reward="oracle", output_dir=tmp_path, total_steps=6000, learning_steps=24000)
+
+    def stop(success_rates: list[float]) -> tuple[int, str]:
+        history = []
+        progress = TrainingProgress(cfg, tmp_path, time.perf_counter(), history, identity={})
+        for k, success_rate in enumerate(success_rates, start=1):
+            row = {"iteration": k, "steps": 1200 * k, "wall_s": 1.0, "episodes": 16, "mean_return": 0.0}
+            history.append(row | {"success_rate": success_rate, "reach_rate": 1.0})
+            reason = progress.stop_reason(1200 * k)
+            if reason is not None:
+                progress.bar.close()
+                return 1200 * k, reason
+        raise AssertionError("never stopped")
+
+    assert stop([0.0] * 30) == (6000, "steps")  # nothing learned: the step budget
+    # A success at iteration 4 keeps it going until it leaves the window.
+    assert stop([0, 0, 0, 0.25] + [0.0] * 26) == (1200 * (4 + LEARNING_WINDOW), "steps")
+    assert stop([0, 0, 0, 0.25] + [0.5] * 26) == (24000, "steps")  # still learning: the longer budget ends it
 
 
 def test_the_deterministic_policy_is_checked_every_few_iterations_once_anything_succeeded(tmp_path):

@@ -28,6 +28,10 @@ class ProxyStage:
         total_steps: env steps of PPO at most: 54,000 covers the four tasks' confirmed stops (18,000 to
             43,200 steps; MoveBasket evaluated 100 % at 49,200), about 4 minutes on an AVX-512 BF16 CPU and
             14 on an AVX2 one (BENCHMARKS.md, "The stop rule").
+        learning_steps: the step budget of a run still learning at ``total_steps`` (a training episode
+            succeeded in its last iterations, the evaluation did not confirm yet); 0 stops every run at
+            ``total_steps``. The four built-in tasks confirm before 54,000 steps, so it changes none of their
+            runs; on the novel tasks PullTray's runs were still learning there (training 69-81 % at the stop).
         stop_success_rate: see ``max_minutes``.
         confirm_success_rate: see ``max_minutes``; below it PPO goes on.
         check_every: PPO iterations between deterministic evaluations once a training episode succeeded,
@@ -40,6 +44,7 @@ class ProxyStage:
     reward: str = "shaped"
     max_minutes: float = 20.0
     total_steps: int = 54_000
+    learning_steps: int = 108_000
     stop_success_rate: float = 0.95
     confirm_success_rate: float = 0.8
     check_every: int = 6

@@ -45,6 +45,8 @@ log = logging.getLogger(__name__)
 CHECKPOINT = "checkpoint"
 # PPO iterations after a deterministic evaluation that did not confirm the training success, before the next
 CONFIRM_GAP = 3
+# Iterations a training success counts as "still learning" at the step budget (``learning_steps``).
+LEARNING_WINDOW = 6
 RUN_IDENTITY = "run.json"
 EVAL_SEED_OFFSET = 100_000  # evaluation episodes start from seeds no training env uses
 
@@ -97,7 +99,11 @@ class TrainProxyConfig:
         goal_image: the goal image (RGB, square; another size is resized to the encoder's input). Default: the
             reward camera's agent-free render of the task's solved state from the ``seed`` scene.
         output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
-        total_steps: env steps of training at most.
+        total_steps: env steps of training at most, unless the run is still learning (see ``learning_steps``).
+        learning_steps: the budget of a run still learning when it reaches ``total_steps``: a training
+            episode succeeded in the last ``LEARNING_WINDOW`` iterations, and the deterministic evaluation
+            did not confirm yet. Such a run goes on up to this many steps (0, or any number up to
+            ``total_steps``: it stops there). A run that learned nothing still stops at ``total_steps``.
         max_minutes: wall-clock budget of training (the run stops after the iteration that exceeds it).
         stop_success_rate: an iteration whose episodes succeed at this share or more triggers the
             deterministic evaluation (1.01 = never); training stops when it confirms (see
@@ -133,6 +139,7 @@ class TrainProxyConfig:
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/proxy")
     total_steps: int = 150_000
+    learning_steps: int = 0
     max_minutes: float = 10.0
     stop_success_rate: float = 0.95
     confirm_success_rate: float = 0.8
@@ -230,6 +237,8 @@ class TrainingProgress(BaseCallback):
         }
         self.history.append(row)
         self.started = time.perf_counter()
+        if steps >= self.bar.total and self.stop_reason(steps) is None:  # still learning: a longer budget
+            self.bar.total = max(self.cfg.learning_steps, steps + 1)
         self.bar.update(steps - self.bar.n)
         self.bar.set_postfix(ret=f"{row['mean_return']:.1f}", success=f"{row['success_rate']:.2f}")
         if row["iteration"] % self.cfg.checkpoint_every == 0:
@@ -255,14 +264,16 @@ class TrainingProgress(BaseCallback):
     def stop_reason(self, steps: int | None = None) -> str | None:
         """Why training stops after the last iteration: ``success`` (the deterministic evaluation after it
         confirmed its training success), ``time`` (``max_minutes``: a machine-dependent number of steps),
-        ``steps`` (``total_steps``), or None."""
+        ``steps`` (``total_steps``, or ``learning_steps`` for a run still learning), or None."""
         row = self.history[-1] if self.history else None
         if row is not None and row.get("eval_success_rate", -1.0) >= self.cfg.confirm_success_rate:
             return "success"
         if row is not None and row["wall_s"] >= 60 * self.cfg.max_minutes:
             return "time"
         if steps is not None and steps >= self.cfg.total_steps:
-            return "steps"
+            learning = any(r["success_rate"] > 0 for r in self.history[-LEARNING_WINDOW:])
+            if not learning or steps >= max(self.cfg.learning_steps, self.cfg.total_steps):
+                return "steps"
         return None
 
 
