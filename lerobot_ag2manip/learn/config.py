@@ -30,8 +30,8 @@ class ProxyStage:
             14 on an AVX2 one (BENCHMARKS.md, "The stop rule").
         learning_steps: the step budget of a run still learning at ``total_steps`` (a training episode
             succeeded in its last iterations, the evaluation did not confirm yet); 0 stops every run at
-            ``total_steps``. The four built-in tasks confirm before 54,000 steps, so it changes none of their
-            runs; on the novel tasks PullTray's runs were still learning there (training 69-81 % at the stop).
+            ``total_steps``. The built-in tasks' runs stopped by 50,400 steps, so it changes none of them;
+            the novel PullTray's were still learning at 54,000 (training 69-81 %, evaluation 10-40 %).
         stop_success_rate: see ``max_minutes``.
         confirm_success_rate: see ``max_minutes``; below it PPO goes on.
         check_every: PPO iterations between deterministic evaluations once a training episode succeeded,
