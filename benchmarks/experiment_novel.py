@@ -60,12 +60,13 @@ def scene_pictures(task_files: list[Path], path: Path, size: int = 160) -> None:
 
 
 def stopped_at(summary: dict) -> str:
-    """The stage a run stopped in (or ``completed``)."""
+    """The stage a run stopped in (or ``completed``): an unfinished stage, or the gate after a finished one
+    (its failure line starts with the stage's name)."""
     if summary.get("completed"):
         return "completed"
     stages = summary.get("stages", {})
     unfinished = [name for name, stage in stages.items() if stage.get("status") != "done"]
-    return unfinished[0] if unfinished else (summary.get("failure") or "unknown")[:40]
+    return unfinished[0] if unfinished else (summary.get("failure") or "unknown").split(":")[0] + " (gate)"
 
 
 def cell(task: str, seed: int, run: dict) -> dict:
