@@ -77,6 +77,15 @@ def cell(task: str, seed: int, run: dict) -> dict:
     return entry
 
 
+def read_cell(path: Path) -> dict:
+    """A ``cell.json``, with where it stopped read again from the run's summary (the rule may be newer)."""
+    entry = json.loads(path.read_text())
+    summary = path.with_name("summary.json")
+    if summary.is_file():
+        entry["stopped_at"] = stopped_at(json.loads(summary.read_text()))
+    return entry
+
+
 def mean_std(values: list[float]) -> str:
     if not values:
         return "—"
@@ -168,7 +177,7 @@ def main() -> None:
             write_file(out / "cell.json", lambda tmp, e=entry: tmp.write_text(json.dumps(e, indent=2)))
             print(f"       {key}: {entry['stopped_at']}, policy {entry['policy_success']}", flush=True)
     # Rebuilt from every cell on disk, so streams running other tasks into the same work_dir add up.
-    cells = [json.loads(p.read_text()) for p in sorted(args.work_dir.glob("*/seed*/cell.json"))]
+    cells = [read_cell(p) for p in sorted(args.work_dir.glob("*/seed*/cell.json"))]
     results = {
         "runs": {f"{c['task']}/{c['seed']}": c for c in cells},
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
