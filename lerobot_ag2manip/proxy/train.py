@@ -557,8 +557,12 @@ def _plot_history(history: list[dict], path: Path, title: str) -> None:
     ax.set_xlabel("env steps")
     ax.set_ylabel("mean episode return (visual reward)", color="tab:blue")
     twin = ax.twinx()
-    twin.plot(steps, [row["success_rate"] for row in history], color="tab:green")
-    twin.set_ylabel("training success rate", color="tab:green")
+    twin.plot(steps, [row["success_rate"] for row in history], color="tab:green", label="success")
+    if all("reach_rate" in row for row in history):  # histories before it was recorded lack it
+        reach = [row["reach_rate"] for row in history]
+        twin.plot(steps, reach, color="tab:orange", linestyle="--", label="reached the object")
+        twin.legend(loc="center right", fontsize=8)
+    twin.set_ylabel("share of training episodes")
     twin.set_ylim(-0.02, 1.02)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
