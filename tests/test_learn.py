@@ -270,7 +270,7 @@ def test_a_proxy_that_stopped_reaching_the_object_says_since_when():
         "proxy: none of 10 evaluation episodes succeeded after 54000 PPO steps; no training episode reached "
         "the object after iteration 1 of 45: the skill was not learned"
     )
-    assert "--proxy.total_steps=108000" in fled  # training longer stays the advice: PullTray's came back
+    assert "--proxy.total_steps=108000" in fled and "--proxy.learning_steps=216000" in fled
     assert "ever reached the object" in proxy_failure(cfg, result | {"last_reach_iteration": None})
     assert "reached" not in proxy_failure(cfg, result | {"last_reach_iteration": 45})
 

@@ -323,7 +323,10 @@ def longer_proxy_command(cfg: LearnConfig) -> str:
     """The command that continues PPO from its checkpoint with twice the budget (steps and minutes)."""
     proxy = cfg.proxy
     return learn_command(
-        cfg, proxy__total_steps=2 * proxy.total_steps, proxy__max_minutes=2 * proxy.max_minutes
+        cfg,
+        proxy__total_steps=2 * proxy.total_steps,
+        proxy__learning_steps=2 * proxy.learning_steps,
+        proxy__max_minutes=2 * proxy.max_minutes,
     )
 
 
