@@ -236,7 +236,10 @@ def test_cli_names_a_bad_input_in_one_line(tmp_path):
 
 def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_report(tmp_path, monkeypatch):
     monkeypatch.setenv("AG2MANIP_CACHE", str(tmp_path / "cache"))
-    proxy = ProxyStage(reward="oracle", total_steps=300, eval_episodes=1, ppo=PPOArgs(n_envs=4))
+    # The gate, not the longer budget of a run still learning (an oracle iteration may succeed).
+    proxy = ProxyStage(
+        reward="oracle", total_steps=300, learning_factor=1.0, eval_episodes=1, ppo=PPOArgs(n_envs=4)
+    )
     out = tmp_path / "run"
     with pytest.raises(
         StageError, match="proxy: none of 1 evaluation episodes succeeded after 300 PPO steps"
@@ -270,7 +273,7 @@ def test_a_proxy_that_stopped_reaching_the_object_says_since_when():
         "proxy: none of 10 evaluation episodes succeeded after 54000 PPO steps; no training episode reached "
         "the object after iteration 1 of 45: the skill was not learned"
     )
-    assert "--proxy.total_steps=108000" in fled and "--proxy.learning_steps=216000" in fled
+    assert "--proxy.total_steps=108000" in fled  # training longer stays the advice: PullTray's came back
     assert "ever reached the object" in proxy_failure(cfg, result | {"last_reach_iteration": None})
     assert "reached" not in proxy_failure(cfg, result | {"last_reach_iteration": 45})
 

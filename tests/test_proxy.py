@@ -441,9 +441,10 @@ def test_one_lucky_iteration_does_not_stop_training(tmp_path):
 
 def test_a_run_still_learning_at_its_step_budget_goes_on_to_the_longer_one(tmp_path):
     """PullTray's runs were at 69-81 % training success when 54,000 steps stopped them: a training success in
-    the last ``LEARNING_WINDOW`` iterations buys up to ``learning_steps``; a run that learned nothing stops.
+    the last ``LEARNING_WINDOW`` iterations buys up to ``learning_factor`` times the budget; a run that
+    learned nothing stops.
     """
-    cfg = TrainProxyConfig(reward="oracle", output_dir=tmp_path, total_steps=6000, learning_steps=24000)
+    cfg = TrainProxyConfig(reward="oracle", output_dir=tmp_path, total_steps=6000, learning_factor=4.0)
 
     def stop(success_rates: list[float]) -> tuple[int, str]:
         history = []

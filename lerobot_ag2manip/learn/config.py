@@ -28,10 +28,11 @@ class ProxyStage:
         total_steps: env steps of PPO at most: 54,000 covers the four tasks' confirmed stops (18,000 to
             43,200 steps; MoveBasket evaluated 100 % at 49,200), about 4 minutes on an AVX-512 BF16 CPU and
             14 on an AVX2 one (BENCHMARKS.md, "The stop rule").
-        learning_steps: the step budget of a run still learning at ``total_steps`` (a training episode
-            succeeded in its last iterations, the evaluation did not confirm yet); 0 stops every run at
-            ``total_steps``. The built-in tasks' runs stopped by 50,400 steps, so it changes none of them;
-            the novel PullTray's were still learning at 54,000 (training 69-81 %, evaluation 10-40 %).
+        learning_factor: the step budget of a run still learning at ``total_steps`` (a training episode
+            succeeded in its last iterations, the evaluation did not confirm yet), as a multiple of
+            ``total_steps``; 1 stops every run there. The built-in tasks' runs stopped by 50,400 steps, so
+            it changes none of them; the novel PullTray's were still learning at 54,000 (training 69-81 %,
+            evaluation 10-40 %).
         stop_success_rate: see ``max_minutes``.
         confirm_success_rate: see ``max_minutes``; below it PPO goes on.
         check_every: PPO iterations between deterministic evaluations once a training episode succeeded,
@@ -44,7 +45,7 @@ class ProxyStage:
     reward: str = "shaped"
     max_minutes: float = 20.0
     total_steps: int = 54_000
-    learning_steps: int = 108_000
+    learning_factor: float = 2.0
     stop_success_rate: float = 0.95
     confirm_success_rate: float = 0.8
     check_every: int = 6
@@ -64,6 +65,8 @@ class ProxyStage:
             raise ValueError(
                 f"proxy.check_every={self.check_every}: expected >= 0 PPO iterations (0 = never)"
             )
+        if not self.learning_factor >= 1:
+            raise ValueError(f"proxy.learning_factor={self.learning_factor}: expected >= 1 (1 = off)")
 
 
 @dataclass

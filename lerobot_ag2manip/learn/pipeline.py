@@ -222,7 +222,7 @@ def _proxy(run: LearnRun, number: int) -> None:
     cfg = run.cfg
     settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **asdict(cfg.proxy)}
     # More minutes or steps continue PPO from its checkpoint instead of starting over.
-    budgets = ("max_minutes", "total_steps", "learning_steps", "stop_success_rate", "confirm_success_rate")
+    budgets = ("max_minutes", "total_steps", "learning_factor", "stop_success_rate", "confirm_success_rate")
     budgets += ("check_every",)
     stage = run.open("proxy", settings, ["proxy"], budgets=budgets)
 
@@ -237,7 +237,7 @@ def _proxy(run: LearnRun, number: int) -> None:
                 goal_image=run.dirs["goal"] / "proxy.png",
                 output_dir=run.dirs["proxy"],
                 total_steps=cfg.proxy.total_steps,
-                learning_steps=cfg.proxy.learning_steps,
+                learning_factor=cfg.proxy.learning_factor,
                 max_minutes=cfg.proxy.max_minutes,
                 stop_success_rate=cfg.proxy.stop_success_rate,
                 confirm_success_rate=cfg.proxy.confirm_success_rate,
@@ -325,7 +325,6 @@ def longer_proxy_command(cfg: LearnConfig) -> str:
     return learn_command(
         cfg,
         proxy__total_steps=2 * proxy.total_steps,
-        proxy__learning_steps=2 * proxy.learning_steps,
         proxy__max_minutes=2 * proxy.max_minutes,
     )
 

@@ -45,7 +45,7 @@ log = logging.getLogger(__name__)
 CHECKPOINT = "checkpoint"
 # PPO iterations after a deterministic evaluation that did not confirm the training success, before the next
 CONFIRM_GAP = 3
-# Iterations a training success counts as "still learning" at the step budget (``learning_steps``).
+# Iterations a training success counts as "still learning" at the step budget (``learning_factor``).
 LEARNING_WINDOW = 6
 RUN_IDENTITY = "run.json"
 EVAL_SEED_OFFSET = 100_000  # evaluation episodes start from seeds no training env uses
@@ -99,11 +99,12 @@ class TrainProxyConfig:
         goal_image: the goal image (RGB, square; another size is resized to the encoder's input). Default: the
             reward camera's agent-free render of the task's solved state from the ``seed`` scene.
         output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
-        total_steps: env steps of training at most, unless the run is still learning (see ``learning_steps``).
-        learning_steps: the budget of a run still learning when it reaches ``total_steps``: a training
+        total_steps: env steps of training at most, unless the run is still learning (``learning_factor``).
+        learning_factor: the budget of a run still learning when it reaches ``total_steps`` (a training
             episode succeeded in the last ``LEARNING_WINDOW`` iterations, and the deterministic evaluation
-            did not confirm yet. Such a run goes on up to this many steps (0, or any number up to
-            ``total_steps``: it stops there). A run that learned nothing still stops at ``total_steps``.
+            did not confirm yet), as a multiple of ``total_steps``: such a run goes on up to
+            ``learning_factor * total_steps`` steps (1: off). A run that learned nothing stops at
+            ``total_steps``.
         max_minutes: wall-clock budget of training (the run stops after the iteration that exceeds it).
         stop_success_rate: an iteration whose episodes succeed at this share or more triggers the
             deterministic evaluation (1.01 = never); training stops when it confirms (see
@@ -139,7 +140,7 @@ class TrainProxyConfig:
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/proxy")
     total_steps: int = 150_000
-    learning_steps: int = 0
+    learning_factor: float = 1.0
     max_minutes: float = 10.0
     stop_success_rate: float = 0.95
     confirm_success_rate: float = 0.8
@@ -166,6 +167,8 @@ class TrainProxyConfig:
             raise ValueError(
                 f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0"
             )
+        if not self.learning_factor >= 1:
+            raise ValueError(f"learning_factor={self.learning_factor}: expected >= 1 (1 = off)")
         if self.checkpoint_every < 1:
             raise ValueError(f"checkpoint_every={self.checkpoint_every}: expected >= 1 PPO iterations")
         if self.check_every < 0:
@@ -238,7 +241,7 @@ class TrainingProgress(BaseCallback):
         self.history.append(row)
         self.started = time.perf_counter()
         if steps >= self.bar.total and self.stop_reason(steps) is None:  # still learning: a longer budget
-            self.bar.total = max(self.cfg.learning_steps, steps + 1)
+            self.bar.total = max(self.learning_budget, steps + 1)
         self.bar.update(steps - self.bar.n)
         self.bar.set_postfix(ret=f"{row['mean_return']:.1f}", success=f"{row['success_rate']:.2f}")
         if row["iteration"] % self.cfg.checkpoint_every == 0:
@@ -258,13 +261,18 @@ class TrainingProgress(BaseCallback):
         since = checked[-1] if checked else (succeeded[0] if succeeded else None)
         return bool(self.cfg.check_every) and since is not None and last - since >= self.cfg.check_every
 
+    @property
+    def learning_budget(self) -> int:
+        """The steps a run still learning at ``total_steps`` may go on to."""
+        return round(self.cfg.learning_factor * self.cfg.total_steps)
+
     def record_check(self, eval_success_rate: float) -> None:
         self.history[-1]["eval_success_rate"] = eval_success_rate
 
     def stop_reason(self, steps: int | None = None) -> str | None:
         """Why training stops after the last iteration: ``success`` (the deterministic evaluation after it
         confirmed its training success), ``time`` (``max_minutes``: a machine-dependent number of steps),
-        ``steps`` (``total_steps``, or ``learning_steps`` for a run still learning), or None."""
+        ``steps`` (``total_steps``, or ``learning_factor`` times it for a run still learning), or None."""
         row = self.history[-1] if self.history else None
         if row is not None and row.get("eval_success_rate", -1.0) >= self.cfg.confirm_success_rate:
             return "success"
@@ -272,7 +280,7 @@ class TrainingProgress(BaseCallback):
             return "time"
         if steps is not None and steps >= self.cfg.total_steps:
             learning = any(r["success_rate"] > 0 for r in self.history[-LEARNING_WINDOW:])
-            if not learning or steps >= max(self.cfg.learning_steps, self.cfg.total_steps):
+            if not learning or steps >= self.learning_budget:
                 return "steps"
         return None
 
