@@ -222,8 +222,14 @@ def _proxy(run: LearnRun, number: int) -> None:
     cfg = run.cfg
     settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **asdict(cfg.proxy)}
     # More minutes or steps continue PPO from its checkpoint instead of starting over.
-    budgets = ("max_minutes", "total_steps", "learning_factor", "stop_success_rate", "confirm_success_rate")
-    budgets += ("check_every",)
+    budgets = (
+        "max_minutes",
+        "total_steps",
+        "learning_factor",
+        "stop_success_rate",
+        "confirm_success_rate",
+        "check_every",
+    )
     stage = run.open("proxy", settings, ["proxy"], budgets=budgets)
 
     def work(resume: bool) -> dict:
@@ -275,13 +281,11 @@ def proxy_failure(cfg: LearnConfig, result: dict) -> str:
     A policy that stopped reaching the object sees only zero rewards, so the line says when that began
     (PullTray's came back after 12 such iterations, TurnLever's never did in 44)."""
     last, iterations = result.get("last_reach_iteration"), result.get("iterations")
-    reached = (
-        "; no training episode ever reached the object"
-        if last is None
-        else ""
-        if last == iterations
-        else f"; no training episode reached the object after iteration {last} of {iterations}"
-    )
+    reached = ""
+    if last is None:
+        reached = "; no training episode ever reached the object"
+    elif last != iterations:
+        reached = f"; no training episode reached the object after iteration {last} of {iterations}"
     return (
         f"proxy: none of {result['eval_episodes']} evaluation episodes succeeded after {result['steps']} PPO "
         f"steps{reached}: the skill was not learned from this goal image; to train it longer: "
@@ -323,9 +327,7 @@ def longer_proxy_command(cfg: LearnConfig) -> str:
     """The command that continues PPO from its checkpoint with twice the budget (steps and minutes)."""
     proxy = cfg.proxy
     return learn_command(
-        cfg,
-        proxy__total_steps=2 * proxy.total_steps,
-        proxy__max_minutes=2 * proxy.max_minutes,
+        cfg, proxy__total_steps=2 * proxy.total_steps, proxy__max_minutes=2 * proxy.max_minutes
     )
 
 
