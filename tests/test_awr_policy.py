@@ -84,6 +84,22 @@ def test_config_round_trips_through_config_json(demos, tmp_path):
     assert Ag2ManipAWRConfig(device="cpu").encoder_path == "default"  # the shipped encoder, logged
 
 
+def test_the_cosine_schedule_anneals_the_learning_rate_to_zero_over_the_run(demos):
+    config = make_config(demos, lr_schedule="cosine", optimizer_lr=1e-3)
+    optimizer = config.get_optimizer_preset().build([torch.nn.Parameter(torch.zeros(1))])
+    scheduler = config.get_scheduler_preset().build(optimizer, num_training_steps=100)
+    rates = []
+    for _ in range(101):
+        rates.append(optimizer.param_groups[0]["lr"])
+        optimizer.step()
+        scheduler.step()
+    assert rates[0] == pytest.approx(1e-3) and rates[50] == pytest.approx(5e-4) and rates[100] == 0.0
+    assert all(a >= b for a, b in zip(rates, rates[1:], strict=False))
+    assert make_config(demos).get_scheduler_preset() is None  # constant, as before
+    with pytest.raises(ValueError, match="lr_schedule='linear': expected one of"):
+        make_config(demos, lr_schedule="linear")
+
+
 def test_forward_select_action_and_checkpoint_round_trip(demos, tmp_path):
     meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
     torch.manual_seed(0)

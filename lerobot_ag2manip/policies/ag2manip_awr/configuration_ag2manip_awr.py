@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
+from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 
 from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default
 
@@ -14,6 +15,7 @@ POOLINGS = ("global", "spatial_softmax", "flatten")
 WEIGHTINGS = ("awr", "uniform")
 NORMALIZATIONS = ("episode", "dataset")
 ACTION_LIMITS = ("fr3", "none")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 @PreTrainedConfig.register_subclass("ag2manip_awr")
@@ -95,6 +97,9 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         encoder_config: the backbone encoder's architecture, filled in when the policy is first built, so
             that a checkpoint loads without the encoder folder.
         optimizer_lr, optimizer_weight_decay: AdamW.
+        lr_schedule: ``constant`` (``optimizer_lr`` throughout) or ``cosine`` (annealed from
+            ``optimizer_lr`` to 0 over the run's ``--steps``, LeRobot's ``cosine_annealing_with_warmup``
+            without warmup): the last weights are then those of a small step size, not a noisy one.
     """
 
     n_obs_steps: int = 1
@@ -145,6 +150,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
 
     optimizer_lr: float = 3e-4
     optimizer_weight_decay: float = 1e-4
+    lr_schedule: str = "constant"
 
     def __post_init__(self):
         super().__post_init__()
@@ -162,6 +168,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
             "weighting": WEIGHTINGS,
             "advantage_normalization": NORMALIZATIONS,
             "action_limits": ACTION_LIMITS,
+            "lr_schedule": LR_SCHEDULES,
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -195,7 +202,9 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay)
 
-    def get_scheduler_preset(self) -> None:
+    def get_scheduler_preset(self) -> CosineAnnealingWithWarmupSchedulerConfig | None:
+        if self.lr_schedule == "cosine":
+            return CosineAnnealingWithWarmupSchedulerConfig(num_warmup_steps=0)
         return None
 
     def validate_features(self) -> None:
