@@ -47,15 +47,17 @@ SUMMARY = "summary.json"
 REPORT = "report.html"
 EPISODES_DIR = "episodes"  # eval/episodes/: every evaluation episode's trace, failure cause and key frames
 # Seconds per unit on 2 CPU cores (BENCHMARKS.md, "One command"), for the plan printed at the start.
+# Seconds on the slower machine kind measured, an AMD EPYC (AVX2), so that the plan's "at most" holds on
+# both (BENCHMARKS.md, "The whole loop in one command": PPO with its checks at 96-171 steps/s there).
 ESTIMATE_S = {
-    "proxy_step": 1 / 200,  # the AVX-512 BF16 machine's PPO (BENCHMARKS.md, "Speed"; about 3x on AVX2)
+    "proxy_step": 1 / 100,
     "proxy_eval": 15.0,
-    "retarget_episode": 4.5,
-    "mask_episode": 0.8,
+    "retarget_episode": 6.5,
+    "mask_episode": 1.0,
     "train_start": 40.0,
-    "train_step": 0.07,
+    "train_step": 0.085,
     "eval_start": 20.0,
-    "eval_episode": 4.0,
+    "eval_episode": 4.5,
 }
 
 
