@@ -46,9 +46,9 @@ log = logging.getLogger(__name__)
 SUMMARY = "summary.json"
 REPORT = "report.html"
 EPISODES_DIR = "episodes"  # eval/episodes/: every evaluation episode's trace, failure cause and key frames
-# Seconds per unit on 2 CPU cores (BENCHMARKS.md, "One command"), for the plan printed at the start.
-# Seconds on the slower machine kind measured, an AMD EPYC (AVX2), so that the plan's "at most" holds on
-# both (BENCHMARKS.md, "The whole loop in one command": PPO with its checks at 96-171 steps/s there).
+# Seconds per unit on 2 cores of the slower machine kind measured, an AMD EPYC (AVX2), for the plan printed
+# at the start, so that its "at most" holds on both (BENCHMARKS.md, "The whole loop in one command": PPO
+# with its checks at 96-171 steps/s there).
 ESTIMATE_S = {
     "proxy_step": 1 / 100,
     "proxy_eval": 15.0,
