@@ -134,6 +134,8 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
         ProxyStage(check_every=-1)
     with pytest.raises(ValueError, match="policy.state_noise=2.0: expected 0"):
         PolicyStage(state_noise=2.0)
+    with pytest.raises(ValueError, match="policy.lr_schedule='linear': expected one of"):
+        PolicyStage(lr_schedule="linear")
     with pytest.raises(ValueError, match="eval.episode_length=0: expected a positive step count"):
         EvalStage(episode_length=0)
 
@@ -399,7 +401,8 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     assert json.loads((out / "dataset_agnostic" / "meta" / "info.json").read_text())["total_episodes"] == 2
     policy = json.loads((Path(summary["checkpoint"]) / "config.json").read_text())
     assert policy["type"] == "ag2manip_awr" and policy["encoder_config"]["image_size"] == 64
-    assert policy["state_noise"] == PolicyStage().state_noise > 0  # the learn default reaches the policy
+    assert policy["state_noise"] == PolicyStage().state_noise > 0  # the learn defaults reach the policy
+    assert policy["lr_schedule"] == PolicyStage().lr_schedule
     assert list((out / "eval" / "videos").rglob("*.mp4"))
     page = (out / "report.html").read_text()
     assert "lerobot-rollout" in page and "--robot.type=franka_fr3" in page and summary["checkpoint"] in page

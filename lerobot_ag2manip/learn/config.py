@@ -7,6 +7,7 @@ import shlex
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import LR_SCHEDULES
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import PROXY_REWARDS
 from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
@@ -80,6 +81,8 @@ class PolicyStage:
             (plain behaviour cloning).
         awr_temperature: tau of the advantage weights.
         learning_rate: AdamW's learning rate (the Table III runs used 1e-3).
+        lr_schedule: ``constant`` or ``cosine`` (``learning_rate`` annealed to 0 over ``steps``; the policy's
+            last weights are then those of a small step, not a noisy one).
         chunk_size: actions predicted per call (also the advantage horizon).
         n_action_steps: actions executed per predicted chunk.
         state_noise: noise on the arm state the policy reads while training, in units of each state
@@ -98,6 +101,7 @@ class PolicyStage:
     weighting: str = "awr"
     awr_temperature: float = 30.0
     learning_rate: float = 1e-3
+    lr_schedule: str = "constant"
     chunk_size: int = 10
     n_action_steps: int = 5
     state_noise: float = 0.2
@@ -114,6 +118,8 @@ class PolicyStage:
             )
         if self.weighting not in ("awr", "uniform"):
             raise ValueError(f"policy.weighting={self.weighting!r}: expected 'awr' or 'uniform'")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"policy.lr_schedule={self.lr_schedule!r}: expected one of {list(LR_SCHEDULES)}")
         if not 0 <= self.state_noise <= 1:
             raise ValueError(f"policy.state_noise={self.state_noise}: expected 0 (off) to 1 state std")
 

@@ -531,6 +531,7 @@ def policy_train_args(
         f"--policy.weighting={policy.weighting}",
         f"--policy.awr_temperature={policy.awr_temperature}",
         f"--policy.optimizer_lr={policy.learning_rate}",
+        f"--policy.lr_schedule={policy.lr_schedule}",
         f"--policy.chunk_size={policy.chunk_size}",
         f"--policy.n_action_steps={policy.n_action_steps}",
         f"--policy.state_noise={policy.state_noise}",
