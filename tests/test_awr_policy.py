@@ -14,15 +14,10 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetad
 from lerobot.policies.factory import make_policy, make_pre_post_processors
 from PIL import Image
 
-from lerobot_ag2manip.datasets.progress_annotation import (
-    RABC_FILE,
-    annotate_progress,
-    cached_progress,
-    write_parquet,
-)
+from lerobot_ag2manip.datasets.frames import load_clips
+from lerobot_ag2manip.progress.annotation import RABC_FILE, annotate_progress, cached_progress, write_parquet
 from lerobot_ag2manip.datasets.recorder import record
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
-from lerobot_ag2manip.encoder.data import load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction
 from lerobot_ag2manip.policies.ag2manip_act import Ag2ManipACTConfig

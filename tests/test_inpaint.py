@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from lerobot_ag2manip.datasets.frames import decode_episode
 from lerobot_ag2manip.datasets.inpaint import (
     check_clip,
     dilate_masks,
@@ -15,7 +16,6 @@ from lerobot_ag2manip.datasets.inpaint import (
     ssim_in_mask,
 )
 from lerobot_ag2manip.datasets.recorder import load_agent_hidden, load_agent_masks, record
-from lerobot_ag2manip.encoder.data import decode_episode
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.expert import ScriptedExpert, scripted_agent
 

@@ -20,10 +20,10 @@ import pytest
 from cli import BIN, run_cli
 from PIL import Image
 
-from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder import modeling_encoder
 from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, load_encoder
 from lerobot_ag2manip.fileio import quiet_dataset_writes
+from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.learn.config import (
     STAGES,
     EvalStage,

@@ -12,10 +12,10 @@ from cli import run_cli
 from PIL import Image
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
+from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
 from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs, resolve_precision

@@ -172,9 +172,9 @@ def test_the_shipped_encoder_follows_the_bag_better_than_an_untrained_one(record
     # Judged against the recorded object state: the Pearson correlation of the similarity to the goal frame
     # with the bag's ground-truth progress. Measured 0.76 for the shipped encoder, 0.52-0.62 for the same
     # network untrained (seeds 0-4).
-    from lerobot_ag2manip.encoder.data import load_clips
+    from lerobot_ag2manip.datasets.frames import load_clips
     from lerobot_ag2manip.encoder.modeling_encoder import load_encoder, random_encoder
-    from lerobot_ag2manip.encoder.progress import evaluate_progress, summarize
+    from lerobot_ag2manip.progress.consistency import evaluate_progress, summarize
 
     root, _ = recording
     ours = load_encoder("default")

@@ -12,7 +12,7 @@ from own_task import write_own_task
 
 from lerobot_ag2manip.learn.config import LearnConfig
 from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun
-from lerobot_ag2manip.sim.task_check import check_task_file
+from lerobot_ag2manip.learn.task_check import check_task_file
 
 NAMES = ["parses", "compiles", "renders", "start unsolved", "solved state", "goal differs", "grasps"]
 # Looks straight up into the sky with a 4 degree view.

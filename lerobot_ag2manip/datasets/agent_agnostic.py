@@ -24,10 +24,10 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
+from lerobot_ag2manip.datasets.frames import decode_episode
 from lerobot_ag2manip.datasets.inpaint import CLASSICAL_INPAINTERS, dilate_masks, load_inpainter
 from lerobot_ag2manip.datasets.recorder import load_agent_masks
 from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
-from lerobot_ag2manip.encoder.data import decode_episode
 from lerobot_ag2manip.fileio import file_sha256, finalize, quiet_dataset_writes, save_episode
 
 METADATA = "ag2manip_mask.json"

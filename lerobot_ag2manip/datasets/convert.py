@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from lerobot_ag2manip.datasets.recorder import MASKS_DIR, save_agent_masks
 from lerobot_ag2manip.fileio import finalize, save_episode
+from lerobot_ag2manip.images import fit
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".webm", ".mov", ".mkv")
 FRAME_SUFFIXES = (".jpg", ".jpeg", ".png")
@@ -99,17 +100,6 @@ def resample_indices(times_s: np.ndarray, fps: float) -> np.ndarray:
         left_closer = (grid - times_s[idx - 1]) <= (times_s[idx] - grid)
         idx = np.where(left_closer, idx - 1, idx)
     return idx
-
-
-def fit(image: np.ndarray, height: int, width: int, interpolation=cv2.INTER_AREA) -> np.ndarray:
-    """Centre-crop to the output aspect ratio, then resize (any input size works)."""
-    h, w = image.shape[:2]
-    scale = min(h / height, w / width)
-    crop_h, crop_w = round(height * scale), round(width * scale)
-    top, left = (h - crop_h) // 2, (w - crop_w) // 2
-    return cv2.resize(
-        image[top : top + crop_h, left : left + crop_w], (width, height), interpolation=interpolation
-    )
 
 
 # -- sources -----------------------------------------------------------------------------------------------

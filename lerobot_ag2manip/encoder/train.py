@@ -26,8 +26,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from lerobot_ag2manip.datasets.frames import load_clips
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
-from lerobot_ag2manip.encoder.data import SAMPLE_FROM, FrameTupleSampler, augment, load_clips
+from lerobot_ag2manip.encoder.data import SAMPLE_FROM, FrameTupleSampler, augment
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import OBJECTIVES, embedding_penalty, tcn_loss, vip_loss
 from lerobot_ag2manip.fileio import write_dir

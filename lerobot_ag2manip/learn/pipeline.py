@@ -27,7 +27,6 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.modeling_encoder import (
     DEFAULT_ENCODER,
     WEIGHTS_NAME,
@@ -35,11 +34,12 @@ from lerobot_ag2manip.encoder.modeling_encoder import (
     encoder_directory,
 )
 from lerobot_ag2manip.fileio import InUseError, exclusive, file_sha256, quiet_dataset_writes, write_file
+from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.learn.config import STAGES, EvalStage, LearnConfig, PolicyStage, learn_command
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
 from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError
 from lerobot_ag2manip.sim import register_envs
-from lerobot_ag2manip.sim.task_check import check_task_file
+from lerobot_ag2manip.learn.task_check import check_task_file
 from lerobot_ag2manip.sim.tasks import TaskSpec, get_task, register_task_file
 
 log = logging.getLogger(__name__)

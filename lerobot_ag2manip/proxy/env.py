@@ -30,13 +30,12 @@ from lerobot_ag2manip.proxy.grasps import (
     detect_grasps,
     grasp_cache_key,
     load_grasps,
-    movable_bodies,
     save_grasps,
 )
 from lerobot_ag2manip.sim.env import SETTLE_SUBSTEPS
 from lerobot_ag2manip.sim.objects import ObjectState
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
-from lerobot_ag2manip.sim.scene import AGENT_GROUP, ASSETS_DIR, load_scene_spec
+from lerobot_ag2manip.sim.scene import AGENT_GROUP, ASSETS_DIR, load_scene_spec, movable_bodies
 from lerobot_ag2manip.sim.tasks import (
     TaskSpec,
     apply_solved_state,

@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from lerobot_ag2manip.fileio import write_file
 from lerobot_ag2manip.sim.render import geom_ids
-from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH
+from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, movable_bodies
 
 GRASP_CACHE_VERSION = 3
 
@@ -102,20 +102,6 @@ class PointCloud:
     bodies: np.ndarray  # (N,) body id
     meta: dict = field(default_factory=dict)
     geoms: np.ndarray | None = None  # (N,) geom id
-
-
-def movable_bodies(model: mujoco.MjModel, exclude: Sequence[int] = ()) -> list[int]:
-    """Bodies that can move: a joint somewhere on their path to the world (drawer, door, free objects)."""
-    out = []
-    for body in range(1, model.nbody):
-        if body in exclude:
-            continue
-        b = body
-        while b > 0 and model.body_jntnum[b] == 0:
-            b = model.body_parentid[b]
-        if b > 0 and b not in exclude:
-            out.append(body)
-    return out
 
 
 def _camera_views(model: mujoco.MjModel, data: mujoco.MjData, centre: np.ndarray, cameras, settings):

@@ -25,10 +25,10 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 from tqdm import tqdm
 
-from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, encoder_or_default, load_encoder
 from lerobot_ag2manip.encoder.objectives import visual_reward
-from lerobot_ag2manip.fileio import file_sha256, quiet_dataset_writes, swap_into_place, write_file
+from lerobot_ag2manip.fileio import file_sha256, swap_into_place, write_file
+from lerobot_ag2manip.images import read_goal_image, write_video
 from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import (
@@ -522,25 +522,6 @@ def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.n
     z0 = embed(encoder, env.start_image()[None], cfg.reward_precision).expand_as(z)
     kind = encoder.config.similarity
     return visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha, kind).numpy()
-
-
-def write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:
-    """H.264 MP4 through PyAV (LeRobot's video backend), written to a temporary name first."""
-    import av
-
-    quiet_dataset_writes()  # libx264 prints its statistics per file otherwise
-    tmp = path.with_name(f".{path.name}.partial.mp4")
-    with av.open(str(tmp), "w") as container:
-        stream = container.add_stream("libx264", rate=fps)
-        stream.height, stream.width = frames[0].shape[:2]
-        stream.pix_fmt = "yuv420p"
-        for frame in frames:
-            container.mux(
-                stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24"))
-            )
-        container.mux(stream.encode())
-    tmp.replace(path)
-    return path
 
 
 def _save_grasp_picture(env: ProxyEnv, cfg: TrainProxyConfig, path: Path) -> None:

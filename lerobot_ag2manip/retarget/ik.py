@@ -15,8 +15,7 @@ import mink
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.proxy.grasps import movable_bodies
-from lerobot_ag2manip.sim.scene import ARM_JOINTS, HOME_ARM_QPOS, RobotIndex
+from lerobot_ag2manip.sim.scene import ARM_JOINTS, HOME_ARM_QPOS, RobotIndex, movable_bodies
 
 IK_SOLVER = "daqp"
 IK_DAMPING = 1e-3

@@ -8,8 +8,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from lerobot_ag2manip.images import write_video
 from lerobot_ag2manip.proxy.env import ProxyEnv
-from lerobot_ag2manip.proxy.train import write_video
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.execute import JointTrajectoryPlayer
 from lerobot_ag2manip.retarget.planner import RetargetPlan

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import draccus
 
-from lerobot_ag2manip.datasets.progress_annotation import read_goal_image
-from lerobot_ag2manip.encoder.data import camera_keys, load_clips
+from lerobot_ag2manip.datasets.frames import camera_keys, load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
-from lerobot_ag2manip.encoder.progress import evaluate_progress, format_report, plot_curves, summarize
+from lerobot_ag2manip.progress.consistency import evaluate_progress, format_report, plot_curves, summarize
+from lerobot_ag2manip.images import read_goal_image
 
 
 @dataclass
@@ -31,7 +31,7 @@ class ProgressConfig:
         goal_image: a goal image (PNG/JPG) used for every clip instead of each clip's last frame.
         output_dir: progress.json (per clip), progress.md (the tables), curves.png. Recordings with
             ``observation.environment_state`` also get the ground-truth columns (oracle ceiling, the
-            moving part, Pearson with object progress; see ``encoder/progress.py``).
+            moving part, Pearson with object progress; see ``progress/consistency.py``).
         device: where the encoders run.
     """
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import warnings
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 from importlib.metadata import version
@@ -249,3 +250,17 @@ def _is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:
 
 def width_to_ctrl(width: float | np.ndarray) -> float | np.ndarray:
     return np.clip(width, 0.0, GRIPPER_MAX_WIDTH) / GRIPPER_MAX_WIDTH * GRIPPER_CTRL_MAX
+
+
+def movable_bodies(model: mujoco.MjModel, exclude: Sequence[int] = ()) -> list[int]:
+    """Bodies that can move: a joint somewhere on their path to the world (drawer, door, free objects)."""
+    out = []
+    for body in range(1, model.nbody):
+        if body in exclude:
+            continue
+        b = body
+        while b > 0 and model.body_jntnum[b] == 0:
+            b = model.body_parentid[b]
+        if b > 0 and b not in exclude:
+            out.append(body)
+    return out

@@ -26,7 +26,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     Each training sample (an observation and the next ``chunk_size`` actions) is weighted by
     w_t = min(exp(awr_temperature * (p_{t+k} - p_t)), awr_max_weight), with k = ``advantage_horizon``
     (default ``chunk_size``) and p the progress toward the goal in the frozen encoder's embedding (see
-    ``lerobot_ag2manip.datasets.progress_annotation``); the loss is normalised by the batch's weights.
+    ``lerobot_ag2manip.progress.annotation``); the loss is normalised by the batch's weights.
     The progress table is computed once per dataset and encoder and cached.
 
     Inputs: every image feature of the dataset (a shared backbone per camera) and ``observation.state``;

@@ -179,10 +179,10 @@ def awr_weights(
 
 
 def advantage_table(table, horizon: int, normalization: str = "episode"):
-    """A progress table (``progress_annotation.COLUMNS``) with ``advantage`` = p_{t+k} - p_t, where p is
+    """A progress table (``progress.annotation.COLUMNS``) with ``advantage`` = p_{t+k} - p_t, where p is
     the per-episode progress (``episode``) or the similarity gain over the mean start distance of all
     episodes (``dataset``)."""
-    from lerobot_ag2manip.datasets.progress_annotation import progress_advantage
+    from lerobot_ag2manip.progress.annotation import progress_advantage
 
     if normalization == "dataset":
         table = table.sort_values("index")
@@ -273,7 +273,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
             )
 
     def build_sample_weights(self, dataset_meta) -> Tensor:
-        from lerobot_ag2manip.datasets.progress_annotation import cached_progress
+        from lerobot_ag2manip.progress.annotation import cached_progress
 
         config = self.config
         root = Path(config.progress_root or dataset_meta.root)
@@ -441,7 +441,7 @@ def frame_features(backbone: nn.Module, images: Tensor) -> Tensor:
 def dataset_backbone_features(backbone: nn.Module, dataset, keys: list[str]) -> dict[str, Tensor]:
     """Camera key -> (frames, out_dim) backbone features of every frame of a LeRobotDataset, by global frame
     index; frames are read as the data loader reads them (``decode_episode``)."""
-    from lerobot_ag2manip.encoder.data import decode_episode
+    from lerobot_ag2manip.datasets.frames import decode_episode
 
     meta = dataset.meta
     cache = {}

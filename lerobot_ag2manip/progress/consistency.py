@@ -25,9 +25,10 @@ import numpy as np
 import torch
 from scipy.stats import spearmanr
 
-from lerobot_ag2manip.encoder.data import Clip, resize_frames
+from lerobot_ag2manip.datasets.frames import Clip
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import similarity
+from lerobot_ag2manip.images import resize_frames
 
 TIE_RESOLUTION = 1e-3  # ground-truth progress steps below 0.1 % of the way are a resting object
 MOVED = 0.02  # the object has moved once its progress differs from the start by 2 % of the way

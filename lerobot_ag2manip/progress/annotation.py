@@ -26,12 +26,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
-from PIL import Image
 
 from lerobot_ag2manip import fileio
-from lerobot_ag2manip.encoder.data import camera_keys, load_clips, resize_frames
+from lerobot_ag2manip.datasets.frames import camera_keys, load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import WEIGHTS_NAME, AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction, similarity
+from lerobot_ag2manip.images import read_goal_image, resize_frames
 
 log = logging.getLogger(__name__)
 
@@ -44,43 +44,6 @@ COLUMNS = [
     "progress",
     "progress_sparse",
 ]
-
-
-def read_goal_image(
-    path: str | Path, expected_shape: tuple[int, int, int], resize: bool = False, crop: bool = False
-) -> np.ndarray:
-    """A goal image file as (H, W, 3) uint8. It must be RGB; one of another size is refused, or with
-    ``resize`` resized when its aspect ratio matches (a crop from another camera would not), or with
-    ``crop`` centre-cropped to the expected aspect ratio and resized (for a user's own photo)."""
-    from lerobot_ag2manip.datasets.convert import fit
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"goal image {path} does not exist")
-    try:
-        image = Image.open(path)
-        image.load()
-    except (OSError, SyntaxError) as err:  # PIL's UnidentifiedImageError is an OSError
-        raise ValueError(f"goal image {path} cannot be read as an image ({err})") from None
-    if image.mode != "RGB":
-        raise ValueError(
-            f"goal image {path} has mode {image.mode} ({len(image.getbands())} channels): expected RGB"
-        )
-    height, width = expected_shape[:2]
-    if image.size == (width, height):
-        return np.array(image)
-    same_aspect = abs(image.width / image.height - width / height) <= 0.05 * width / height
-    if crop or (resize and same_aspect):
-        how = "resized" if same_aspect else "centre-cropped and resized"
-        log.warning(
-            "goal image %s is %dx%d px: %s to %dx%d", path, image.width, image.height, how, width, height
-        )
-        return fit(np.array(image), height, width)
-    allowed = " (or the same aspect ratio)" if resize else ""
-    raise ValueError(
-        f"goal image {path} is {image.width}x{image.height} px: expected the camera's "
-        f"{width}x{height}{allowed}; render or crop it at that size"
-    )
 
 
 def camera_shape(root: Path, camera: str) -> tuple[str, tuple[int, int, int]]:
