@@ -18,7 +18,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.expert import ScriptedExpert  # noqa: E402
+from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert  # noqa: E402
 from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
 
 

@@ -54,7 +54,7 @@ def silhouette_iou(task: str, px: int, steps: int = 60) -> list[dict]:
     against the renderer's agent masks, per camera; rate next to a bare segmentation render of the scene."""
     from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette, intersection_over_union
     from lerobot_ag2manip.sim.env import Ag2ManipEnv
-    from lerobot_ag2manip.sim.expert import ScriptedExpert
+    from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert
 
     env = Ag2ManipEnv(task, cameras="front,left,right", image_height=px, image_width=px)
     expert = ScriptedExpert(env)

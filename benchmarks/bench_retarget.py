@@ -37,8 +37,8 @@ from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy  # noqa: 
 from lerobot_ag2manip.retarget.ik import IK_DAMPING, IK_SOLVER, ArmIK, Pose  # noqa: E402
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget  # noqa: E402
 from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.expert import MAX_JOINT_SPEED  # noqa: E402
 from lerobot_ag2manip.sim.scene import ARM_JOINTS, TCP_SITE, fr3_model  # noqa: E402
+from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED  # noqa: E402
 
 TASKS = ("PushDrawer", "CloseCabinet", "PickBag", "MoveBasket")
 

@@ -34,7 +34,8 @@ import numpy as np  # noqa: E402
 
 from lerobot_ag2manip.datasets.recorder import record  # noqa: E402
 from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.expert import run_expert_episode, scripted_agent  # noqa: E402
+from lerobot_ag2manip.sim.scripted import scripted_agent  # noqa: E402
+from lerobot_ag2manip.sim.scripted.plan import run_expert_episode  # noqa: E402
 from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
 
 

@@ -40,9 +40,9 @@ from lerobot_ag2manip.datasets.recorder import (  # noqa: E402
     record,
 )
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig  # noqa: E402
-from lerobot_ag2manip.progress.consistency import GROUND_TRUTH_METRICS, plot_curves  # noqa: E402
 from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain  # noqa: E402
 from lerobot_ag2manip.fileio import quiet_dataset_writes, save_episode, swap_into_place  # noqa: E402
+from lerobot_ag2manip.progress.consistency import GROUND_TRUTH_METRICS, plot_curves  # noqa: E402
 from lerobot_ag2manip.scripts.progress import ProgressConfig  # noqa: E402
 from lerobot_ag2manip.scripts.progress import run as run_progress  # noqa: E402
 from lerobot_ag2manip.sim.tasks import get_task, task_names  # noqa: E402

@@ -15,7 +15,6 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 from PIL import Image
 
 from lerobot_ag2manip.datasets.frames import load_clips
-from lerobot_ag2manip.progress.annotation import RABC_FILE, annotate_progress, cached_progress, write_parquet
 from lerobot_ag2manip.datasets.recorder import record
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
@@ -29,6 +28,7 @@ from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import (
     random_shift,
 )
 from lerobot_ag2manip.policies.ag2manip_awr.processor_ag2manip_awr import fr3_action_limits
+from lerobot_ag2manip.progress.annotation import RABC_FILE, annotate_progress, cached_progress, write_parquet
 
 CHUNK = 8
 

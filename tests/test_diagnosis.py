@@ -9,7 +9,7 @@ import pytest
 
 from lerobot_ag2manip.sim.diagnosis import CAUSES, Thresholds, classify, dropped_by, summarize_failures
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.expert import ScriptedExpert
+from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert
 
 
 def _trace(progress, touch=None, force=None, height=None, gripper=None, width=None):

@@ -16,8 +16,8 @@ from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.data import FrameTupleSampler, scene_change_start
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder, random_encoder
 from lerobot_ag2manip.encoder.objectives import tcn_loss, vip_loss, visual_reward
-from lerobot_ag2manip.progress.consistency import ground_truth_metrics, object_progress, progress_correlation
 from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain
+from lerobot_ag2manip.progress.consistency import ground_truth_metrics, object_progress, progress_correlation
 
 SMALL = EncoderConfig(image_size=48, embedding_dim=32)
 

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.expert import (
+from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert
+from lerobot_ag2manip.sim.scripted.plan import (
     FAILING_MODES,
     SUCCEEDING_MODES,
-    ScriptedExpert,
     applicable_modes,
     parse_suboptimal,
     run_expert_episode,

@@ -6,8 +6,9 @@ import pytest
 
 from lerobot_ag2manip.datasets.recorder import load_agent_hidden, load_agent_masks, record
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.expert import ScriptedExpert, run_expert_episode
-from lerobot_ag2manip.sim.hand import HandScript
+from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert
+from lerobot_ag2manip.sim.scripted.hand import HandScript
+from lerobot_ag2manip.sim.scripted.plan import run_expert_episode
 from lerobot_ag2manip.sim.tasks import task_names
 
 

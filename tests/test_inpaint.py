@@ -17,7 +17,8 @@ from lerobot_ag2manip.datasets.inpaint import (
 )
 from lerobot_ag2manip.datasets.recorder import load_agent_hidden, load_agent_masks, record
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.expert import ScriptedExpert, scripted_agent
+from lerobot_ag2manip.sim.scripted import scripted_agent
+from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert
 
 
 @pytest.fixture(scope="module", params=["hand", "fr3"])

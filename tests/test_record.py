@@ -14,7 +14,7 @@ from PIL import Image
 
 from lerobot_ag2manip.datasets.recorder import load_agent_masks, record
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.expert import FAILING_MODES
+from lerobot_ag2manip.sim.scripted.plan import FAILING_MODES
 
 sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
 from bench_scheduling import encode_av1  # noqa: E402  the bare encode the benchmark times

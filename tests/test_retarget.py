@@ -19,8 +19,8 @@ from lerobot_ag2manip.retarget.ik import Pose
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
 from lerobot_ag2manip.retarget.planner import Candidate, Retargeter, RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.expert import MAX_JOINT_SPEED
 from lerobot_ag2manip.sim.scene import fr3_arm_limits
+from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED
 
 TASKS = ["PushDrawer", "CloseCabinet", "PickBag", "MoveBasket"]
 SEED = 11

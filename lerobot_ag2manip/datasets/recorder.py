@@ -39,12 +39,12 @@ os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per vid
 
 from lerobot_ag2manip.fileio import finalize, quiet_dataset_writes, save_episode, swap_into_place
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES, Ag2ManipEnv, parse_cameras
-from lerobot_ag2manip.sim.expert import (
+from lerobot_ag2manip.sim.scripted import scripted_agent
+from lerobot_ag2manip.sim.scripted.plan import (
     FAILING_MODES,
     applicable_modes,
     parse_suboptimal,
     run_expert_episode,
-    scripted_agent,
 )
 
 MASKS_DIR = "agent_masks"

@@ -9,7 +9,6 @@ import torch.nn.functional as F  # noqa: N812
 
 from lerobot_ag2manip.datasets.frames import Clip
 
-
 SAMPLE_FROM = ("all", "scene_change")
 SCENE_CHANGE = 0.1  # of the clip's largest change from its first frame
 

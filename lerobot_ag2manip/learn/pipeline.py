@@ -38,8 +38,8 @@ from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.learn.config import STAGES, EvalStage, LearnConfig, PolicyStage, learn_command
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
 from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError
-from lerobot_ag2manip.sim import register_envs
 from lerobot_ag2manip.learn.task_check import check_task_file
+from lerobot_ag2manip.sim import register_envs
 from lerobot_ag2manip.sim.tasks import TaskSpec, get_task, register_task_file
 
 log = logging.getLogger(__name__)

@@ -23,12 +23,13 @@ from dataclasses import asdict, dataclass, field
 import mujoco
 import numpy as np
 
+from lerobot_ag2manip.geometry import min_jerk
 from lerobot_ag2manip.proxy.grasps import Grasp
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.ik import ArmIK, Pose, interpolate_pose, pose_error
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.expert import MAX_JOINT_SPEED
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, HOME_ARM_QPOS
+from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED
 
 # Tasks judged with the object at rest and let go of: the FR3 must set it down and open.
 RELEASE_PREDICATES = ("rests_in_zone",)
@@ -214,10 +215,6 @@ class RetargetPlan:
             "unreachable": self.unreachable,
             "candidates": [asdict(c) for c in self.candidates],
         }
-
-
-def _min_jerk(s: float) -> float:
-    return 10 * s**3 - 15 * s**4 + 6 * s**5
 
 
 class Retargeter:
@@ -421,7 +418,7 @@ class _Recorder:
         first, waited, step = len(self.actions), 0, 0
         while step < n:
             u = (step + 1) / n
-            target = pose_at(_min_jerk(u) if smooth else u)
+            target = pose_at(min_jerk(u) if smooth else u)
             error = r.ik.step(target, r.dt)
             if width is not None:
                 self.width = width(u)
@@ -540,4 +537,4 @@ def _line(a: Pose, b: Pose) -> Callable[[float], Pose]:
 
 
 def _ramp(a: float, b: float) -> Callable[[float], float]:
-    return lambda u: a + _min_jerk(u) * (b - a)
+    return lambda u: a + min_jerk(u) * (b - a)

@@ -20,8 +20,8 @@ from pathlib import Path
 import draccus
 import torch
 
-from lerobot_ag2manip.progress.annotation import RABC_FILE, annotate_progress, write_parquet
 from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default, load_encoder
+from lerobot_ag2manip.progress.annotation import RABC_FILE, annotate_progress, write_parquet
 
 
 @dataclass

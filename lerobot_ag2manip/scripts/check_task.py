@@ -13,8 +13,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from lerobot_ag2manip.scripts import parse_flags
 from lerobot_ag2manip.learn.task_check import check_task_file
+from lerobot_ag2manip.scripts import parse_flags
 
 
 @dataclass

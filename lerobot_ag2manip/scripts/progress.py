@@ -15,8 +15,8 @@ import draccus
 
 from lerobot_ag2manip.datasets.frames import camera_keys, load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
-from lerobot_ag2manip.progress.consistency import evaluate_progress, format_report, plot_curves, summarize
 from lerobot_ag2manip.images import read_goal_image
+from lerobot_ag2manip.progress.consistency import evaluate_progress, format_report, plot_curves, summarize
 
 
 @dataclass

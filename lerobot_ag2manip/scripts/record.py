@@ -31,7 +31,7 @@ class RecordConfig:
         cameras: comma-separated cameras recorded as ``observation.images.<camera>``.
         image_height, image_width: image size in pixels.
         fps: control and recording rate.
-        suboptimal: comma-separated expert degradations (``sim/expert.py``): detour, pause, failed_grasp,
+        suboptimal: comma-separated plan degradations (``sim/scripted/plan.py``): detour, pause, failed_grasp,
             noise (these still succeed; ``all`` is all four), stop_short, let_go, undo (these fail;
             ``failing`` is all three). Which episode succeeded is in ``summary.json``.
         suboptimal_fraction: fraction of episodes (chosen by seed) that get the degradations.

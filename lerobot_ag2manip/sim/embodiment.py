@@ -103,13 +103,3 @@ class FR3Embodiment(Embodiment):
     def state(self, data):
         width = data.qpos[self.robot.finger_qpos].sum()
         return np.append(data.qpos[self.robot.arm_qpos], width).astype(np.float32)
-
-
-def make_embodiment(name: str, task: TaskSpec) -> Embodiment:
-    if name == "fr3":
-        return FR3Embodiment(task)
-    if name == "hand":
-        from lerobot_ag2manip.sim.hand import HandEmbodiment
-
-        return HandEmbodiment(task)
-    raise ValueError(f"unknown embodiment {name!r}: expected one of {EMBODIMENTS}")

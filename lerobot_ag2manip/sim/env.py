@@ -17,11 +17,13 @@ import mujoco
 import numpy as np
 
 from lerobot_ag2manip.sim.diagnosis import EpisodeTracer
-from lerobot_ag2manip.sim.embodiment import FR3Embodiment, make_embodiment
+from lerobot_ag2manip.sim.embodiment import EMBODIMENTS, Embodiment, FR3Embodiment
+from lerobot_ag2manip.sim.hand import HandEmbodiment
 from lerobot_ag2manip.sim.objects import ObjectState
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 from lerobot_ag2manip.sim.scene import AGENT_GROUP, load_scene_spec
 from lerobot_ag2manip.sim.tasks import (
+    TaskSpec,
     apply_solved_state,
     get_task,
     make_success,
@@ -238,3 +240,12 @@ class Ag2ManipEnv(gym.Env):
                 f"action[{names[i]}]={action[i]:.4f} is outside its limits [{low[i]:.4f}, {high[i]:.4f}]"
             )
         return np.clip(action, low, high)
+
+
+def make_embodiment(name: str, task: TaskSpec) -> Embodiment:
+    """The embodiment called ``name`` (one of ``EMBODIMENTS``) for ``task``'s scene."""
+    if name == "fr3":
+        return FR3Embodiment(task)
+    if name == "hand":
+        return HandEmbodiment(task)
+    raise ValueError(f"unknown embodiment {name!r}: expected one of {EMBODIMENTS}")

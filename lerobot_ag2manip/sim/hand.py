@@ -7,9 +7,9 @@ within ``GRASP_RADIUS`` of a grasp site of a free object welds the object to the
 constraint activated at the current relative pose, not a teleport); opening it releases the object.
 
 Hand frame: origin at the grip point (where a held handle sits), +x along the extended fingers, +z out of
-the palm, the forearm leaves the wrist along -x and rises toward -z. ``HandScript`` drives it through the
-task's stage plan (the same plan as the FR3 expert's TCP) with per-episode speed, curved paths, a
-physiological tremor and idle sway, so its videos move unlike the Franka's.
+the palm, the forearm leaves the wrist along -x and rises toward -z. ``sim.scripted.hand.HandScript``
+drives it through the task's stage plan (the same plan as the FR3 expert's TCP) with per-episode speed,
+curved paths, a physiological tremor and idle sway, so its videos move unlike the Franka's.
 
 Action and state: ``hand.x, hand.y, hand.z`` (m, world), ``hand.qw .. hand.qz`` (orientation) and
 ``hand.grip`` (0 open .. 1 closed).
@@ -17,18 +17,16 @@ Action and state: ``hand.x, hand.y, hand.z`` (m, world), ``hand.qw .. hand.qz`` 
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
+from lerobot_ag2manip.geometry import axis_angle_quat, quat_inverse, quat_mul, quat_rotate, slerp
 from lerobot_ag2manip.sim.embodiment import Embodiment
-from lerobot_ag2manip.sim.expert import PlanFollower, slerp
-from lerobot_ag2manip.sim.scene import AGENT_GROUP, GRIPPER_MAX_WIDTH
+from lerobot_ag2manip.sim.scene import AGENT_GROUP
 
 if TYPE_CHECKING:
-    from lerobot_ag2manip.sim.env import Ag2ManipEnv
     from lerobot_ag2manip.sim.tasks import TaskSpec
 
 HAND_BODY = "human_hand"
@@ -46,28 +44,6 @@ REST_POS = np.array([0.08, -0.3, 0.36])  # where the hand waits before reaching 
 REST_QUAT = np.array([0.0, 1.0, 0.0, 0.0])  # palm down, fingers along +x
 WORKSPACE_LOW = np.array([-0.4, -0.9, -0.05])
 WORKSPACE_HIGH = np.array([1.4, 0.9, 1.2])
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    out = np.empty(4)
-    mujoco.mju_mulQuat(out, a, b)
-    return out
-
-
-def _quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    out = np.empty(3)
-    mujoco.mju_rotVecQuat(out, np.asarray(v, dtype=float), q)
-    return out
-
-
-def _axis_angle(axis: Sequence[float], angle: float) -> np.ndarray:
-    out = np.empty(4)
-    mujoco.mju_axisAngle2Quat(out, np.asarray(axis, dtype=float), angle)
-    return out
-
-
-def _quat_inverse(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
 
 
 def add_hand(spec: mujoco.MjSpec) -> list[str]:
@@ -110,7 +86,7 @@ def add_hand(spec: mujoco.MjSpec) -> list[str]:
         capsule(tip, f"hand_finger{i}_distal", (0, 0, 0), (distal, 0, 0), 0.0078)
         joints += [f"hand_finger{i}_mcp", f"hand_finger{i}_pip"]
     thumb = hand.add_body(
-        name="hand_thumb", pos=[-0.045, -0.03, PALM_Z + 0.004], quat=_axis_angle([0, 0, 1], -0.8)
+        name="hand_thumb", pos=[-0.045, -0.03, PALM_Z + 0.004], quat=axis_angle_quat([0, 0, 1], -0.8)
     )
     thumb.add_joint(name="hand_thumb_cmc", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.3, 0.4, -1.0])
     capsule(thumb, "hand_thumb_proximal", (0, 0, 0), (0.045, 0, 0.006), 0.011)
@@ -170,7 +146,7 @@ class HandEmbodiment(Embodiment):
 
     def reset(self, model, data, rng):
         data.mocap_pos[self._mocap] = REST_POS + rng.uniform(-0.04, 0.04, 3)
-        data.mocap_quat[self._mocap] = _quat_mul(_axis_angle([0, 0, 1], rng.uniform(-0.3, 0.3)), REST_QUAT)
+        data.mocap_quat[self._mocap] = quat_mul(axis_angle_quat([0, 0, 1], rng.uniform(-0.3, 0.3)), REST_QUAT)
         self._curl = 0.0
         self._set_fingers(data)
         if self._weld >= 0:
@@ -212,85 +188,11 @@ class HandEmbodiment(Embodiment):
             near = [np.linalg.norm(data.site_xpos[s] - grip_point) for s in self._grasp_site_ids]
             if near and min(near) <= GRASP_RADIUS:
                 # Weld at the current relative pose: the object's pose in the hand's frame.
-                hand_quat_inv = _quat_inverse(data.mocap_quat[self._mocap])
-                rel_pos = _quat_rotate(hand_quat_inv, data.xpos[self._object] - grip_point)
-                rel_quat = _quat_mul(hand_quat_inv, data.xquat[self._object])
+                hand_quat_inv = quat_inverse(data.mocap_quat[self._mocap])
+                rel_pos = quat_rotate(hand_quat_inv, data.xpos[self._object] - grip_point)
+                rel_quat = quat_mul(hand_quat_inv, data.xquat[self._object])
                 model.eq_data[self._weld, :3] = 0.0
                 model.eq_data[self._weld, 3:6] = rel_pos
                 model.eq_data[self._weld, 6:10] = rel_quat
                 model.eq_data[self._weld, 10] = 1.0
                 data.eq_active[self._weld] = 1
-
-
-class HandScript(PlanFollower):
-    """The task's stage plan performed by the hand the way a person would.
-
-    Per episode (seeded): an overall speed (0.7-1.2x the robot plan's durations, each stage jittered),
-    curved reaches (an arc of 1-5 cm on every free-space move), an idle hover before reaching and now and
-    then a hesitation before the grasp, a tremor of a few millimetres and a slow sway while waiting. The
-    task spec's ``hand`` entry places the hand relative to the robot's tool frame: ``yaw_deg`` about its
-    approach axis and ``offset`` (m, in that frame), e.g. so that the knuckles, not the grip point, push.
-    """
-
-    embodiment = "hand"
-
-    def __init__(self, env: Ag2ManipEnv, suboptimal: str | Sequence[str] | None = None, seed: int = 0):
-        super().__init__(env, suboptimal, seed)
-        placement = env.spec_task.hand
-        self._offset = np.asarray(placement.get("offset", [0.0, 0.0, 0.0]), dtype=float)
-        self._yaw = float(np.deg2rad(placement.get("yaw_deg", 0.0)))
-        self.style = np.random.default_rng([seed, 1])
-
-    def reset(self, seed: int | None = None) -> None:
-        if seed is not None:
-            self.style = np.random.default_rng([seed, 1])
-        rng, env = self.style, self.env
-        self._hand_yaw = _axis_angle([0, 0, 1], self._yaw + rng.uniform(-0.15, 0.15))
-        state = env.agent_pos().astype(float)
-        tool_quat = _quat_mul(state[3:7], _quat_inverse(self._hand_yaw))
-        tool_pos = state[:3] - _quat_rotate(tool_quat, self._offset)
-        width = GRIPPER_MAX_WIDTH * (1.0 - state[7])
-        self.plan.reset((tool_pos, tool_quat), width, stages=self._humanized(env.spec_task.expert), seed=seed)
-        tremor_scale = 3.0 if "noise" in self.suboptimal else 1.0
-        self._tremor = (
-            rng.uniform(0.4, 2.0, (2, 3)),  # Hz
-            rng.uniform(0.0, 2 * np.pi, (2, 3)),
-            tremor_scale * rng.uniform(0.001, 0.0025, (2, 3)),  # m
-        )
-        self._sway = (
-            rng.uniform(0.15, 0.45, 3),
-            rng.uniform(0.0, 2 * np.pi, 3),
-            rng.uniform(0.004, 0.012, 3),
-        )
-        self._sway_weight = 0.0
-        self._t = 0
-
-    def _humanized(self, stages: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-        rng = self.style
-        speed = rng.uniform(0.7, 1.2)
-        out: list[dict[str, Any]] = [{"type": "wait", "duration": float(rng.uniform(0.2, 0.8))}]
-        for stage in stages:
-            stage = {**stage, "duration": stage["duration"] * speed * rng.uniform(0.9, 1.1)}
-            if stage.get("grasp") and rng.uniform() < 0.5:
-                out.append({"type": "wait", "duration": float(rng.uniform(0.2, 0.5))})  # hesitate
-            if stage["type"] in ("move", "shift") and not stage.get("grasp"):
-                direction = np.r_[rng.normal(size=2), abs(rng.normal())]
-                stage["arc"] = (rng.uniform(0.01, 0.05) * direction / np.linalg.norm(direction)).tolist()
-            out.append(stage)
-        return out
-
-    def act(self) -> np.ndarray:
-        pos, quat, width = self.plan.advance()
-        t = self._t * self.env.control_dt
-        self._t += 1
-        freq, phase, amp = self._tremor
-        wobble = (amp * np.sin(2 * np.pi * freq * t + phase)).sum(axis=0)
-        waiting = self.plan.stage is not None and self.plan.stage["type"] == "wait"
-        self._sway_weight += 0.15 * (float(waiting) - self._sway_weight)  # eases in and out over ~0.3 s
-        s_freq, s_phase, s_amp = self._sway
-        wobble += self._sway_weight * s_amp * np.sin(2 * np.pi * s_freq * t + s_phase)
-        hand_quat = _quat_mul(quat, self._hand_yaw)
-        hand_pos = pos + _quat_rotate(quat, self._offset) + wobble
-        grip = 1.0 - width / GRIPPER_MAX_WIDTH
-        action = np.r_[hand_pos, hand_quat, grip]
-        return np.clip(action, self.env.action_space.low, self.env.action_space.high).astype(np.float32)

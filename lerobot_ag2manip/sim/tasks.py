@@ -39,7 +39,7 @@ class TaskSpec:
         success: the success predicate, ``{type: ..., ...}`` (see ``make_success``).
         solved: a solved state, ``{joints: {name: value}}`` and/or ``{bodies: {name: {offset | to_site}}}``.
         cameras: the named cameras of the scene.
-        expert: the scripted expert's plan (see ``sim/expert.py``).
+        expert: the scripted expert's plan (see ``sim/scripted/plan.py``).
         hand: where the human hand (``embodiment="hand"``) holds its grip point relative to the expert's tool
             frame: ``yaw_deg`` about the approach axis, ``offset`` in metres (see ``sim/hand.py``).
     """

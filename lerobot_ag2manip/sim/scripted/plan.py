@@ -1,5 +1,5 @@
-"""Scripted experts: a task's plan (a list of stages in its YAML spec), tracked with mink IK on the FR3 (the
-human hand of ``sim/hand.py`` follows the same plan).
+"""The plan every scripted agent follows: a task's stages (a list in its YAML spec), advanced one control step
+at a time into tool-frame targets, with suboptimal variants.
 
 Stages, each with a ``duration`` in seconds:
     gripper      {width}                     ramp the gripper opening (m)
@@ -27,22 +27,24 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import mink
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.scene import ARM_JOINTS, HOME_ARM_QPOS, TCP_SITE, fr3_model
+from lerobot_ag2manip.geometry import min_jerk, slerp
+
+if TYPE_CHECKING:
+    from lerobot_ag2manip.sim.env import Ag2ManipEnv
+
 
 SUCCEEDING_MODES = ("detour", "pause", "failed_grasp", "noise")
+
+
 FAILING_MODES = ("stop_short", "let_go", "undo")
+
+
 SUBOPTIMAL_MODES = SUCCEEDING_MODES + FAILING_MODES
-_IK_ITERATIONS = 3
-# Joint speed cap of the plan (rad/s), well under the FR3's 2.62 rad/s: recorded actions must replay on the
-# real arm, where the robot plugin clamps anything faster.
-MAX_JOINT_SPEED = 1.2
 
 
 def parse_suboptimal(modes: str | Sequence[str] | None) -> tuple[str, ...]:
@@ -80,10 +82,6 @@ def applicable_modes(spec, modes: Sequence[str]) -> tuple[str, ...]:
         "undo": holds and stages[target]["type"] == "shift",
     }
     return tuple(m for m in modes if needs.get(m, True))
-
-
-def _min_jerk(s: float) -> float:
-    return 10 * s**3 - 15 * s**4 + 6 * s**5
 
 
 class StagePlan:
@@ -132,7 +130,7 @@ class StagePlan:
         """One control step along the plan; returns the target (pos, quat, width). Holds once done."""
         if not self.done:
             self._step_in_stage += 1
-            s = _min_jerk(self._step_in_stage / self._n_steps)
+            s = min_jerk(self._step_in_stage / self._n_steps)
             self.pose = self._stage_pose(s)
             self.width = self._start_width + s * (self._target_width - self._start_width)
             if self._step_in_stage >= self._n_steps:
@@ -312,71 +310,6 @@ class PlanFollower(abc.ABC):
         """The next action for the env's current state."""
 
 
-class ScriptedExpert(PlanFollower):
-    """The task's stage plan tracked by the FR3 with mink IK: absolute joint-position actions for an
-    ``Ag2ManipEnv``. Call ``reset()`` after ``env.reset()``."""
-
-    embodiment = "fr3"
-
-    def __init__(self, env: Ag2ManipEnv, suboptimal: str | Sequence[str] | None = None, seed: int = 0):
-        super().__init__(env, suboptimal, seed)
-        self.ik_model = fr3_model()
-        self.configuration = mink.Configuration(self.ik_model)
-        self.tcp_task = mink.FrameTask(
-            TCP_SITE, "site", position_cost=1.0, orientation_cost=0.5, lm_damping=1.0
-        )
-        self.posture_task = mink.PostureTask(self.ik_model, cost=1e-2)
-        self.limits = [
-            mink.ConfigurationLimit(self.ik_model),
-            mink.VelocityLimit(self.ik_model, dict.fromkeys(ARM_JOINTS, MAX_JOINT_SPEED)),
-        ]
-
-    def reset(self, seed: int | None = None) -> None:
-        """Plan for the env's current episode; ``seed`` re-seeds the suboptimal variants' randomness."""
-        env = self.env
-        robot = env.embodiment.robot
-        q = np.zeros(self.ik_model.nq)
-        q[:7] = env.data.qpos[robot.arm_qpos]
-        q[7:9] = env.data.qpos[robot.finger_qpos]
-        self.configuration.update(q)
-        posture = q.copy()
-        posture[:7] = HOME_ARM_QPOS
-        self.posture_task.set_target(posture)
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, env.data.site_xmat[robot.tcp_site])
-        self.plan.reset((env.data.site_xpos[robot.tcp_site], quat), float(env.agent_pos()[7]), seed=seed)
-
-    def act(self) -> np.ndarray:
-        """The next action (7 joint targets + gripper width) for the env's current state."""
-        pos, quat, width = self.plan.advance()
-        q = self._solve_ik(pos, quat)
-        action = np.append(q[:7], width)
-        if "noise" in self.suboptimal:
-            action[:7] += self.plan.rng.normal(0.0, 0.01, 7)
-        env = self.env
-        return np.clip(action, env.action_space.low, env.action_space.high).astype(np.float32)
-
-    def _solve_ik(self, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-        self.tcp_task.set_target(mink.SE3(wxyz_xyz=np.r_[quat, pos]))
-        dt = self.env.control_dt / _IK_ITERATIONS  # the velocity limit then bounds the whole control step
-        for _ in range(_IK_ITERATIONS):
-            vel = mink.solve_ik(
-                self.configuration, [self.tcp_task, self.posture_task], dt, "daqp", 1e-3, limits=self.limits
-            )
-            self.configuration.integrate_inplace(vel, dt)
-        return self.configuration.q
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
-    if np.dot(q0, q1) < 0:
-        q1 = -q1
-    dot = np.clip(np.dot(q0, q1), -1.0, 1.0)
-    theta = np.arccos(dot)
-    if theta < 1e-6:
-        return q0.copy()
-    return (np.sin((1 - s) * theta) * q0 + np.sin(s * theta) * q1) / np.sin(theta)
-
-
 def run_expert_episode(
     env: Ag2ManipEnv, expert: PlanFollower, seed: int, max_steps: int | None = None
 ) -> Mapping[str, Any]:
@@ -389,14 +322,3 @@ def run_expert_episode(
         if terminated:
             return {"success": True, "steps": t + 1}
     return {"success": False, "steps": steps}
-
-
-def scripted_agent(
-    env: Ag2ManipEnv, suboptimal: str | Sequence[str] | None = None, seed: int = 0
-) -> PlanFollower:
-    """The scripted driver of the env's embodiment: the FR3 expert, or the human hand's script."""
-    if env.embodiment.name == "hand":
-        from lerobot_ag2manip.sim.hand import HandScript
-
-        return HandScript(env, suboptimal, seed)
-    return ScriptedExpert(env, suboptimal, seed)
