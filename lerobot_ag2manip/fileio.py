@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
+import json
 import os
 import shutil
 from collections.abc import Callable
@@ -44,6 +45,46 @@ def write_file(target: Path, write: Callable[[Path], object]) -> None:
         os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)  # a write that failed leaves nothing behind
+
+
+def previous_run(
+    output_dir: Path,
+    *,
+    resume: bool,
+    overwrite: bool,
+    what: str,
+    summary: str,
+    identity: dict,
+    defaults: dict | None = None,
+) -> dict:
+    """The ``summary`` of the ``what`` (e.g. "recording") in ``output_dir`` when resuming, {} for a fresh
+    start. Refuses an output dir that is not empty unless ``resume`` or ``overwrite``, replacing anything
+    but a ``what``, and resuming one made with other ``identity`` settings (the summary's keys; ``defaults``
+    fills those that older summaries lack)."""
+    if resume and overwrite:
+        raise ValueError("--resume and --overwrite contradict each other: pass one")
+    exists = output_dir.exists() and any(output_dir.iterdir())
+    if overwrite and exists and not (output_dir / summary).is_file():
+        raise FileExistsError(
+            f"--overwrite: {output_dir} is not a {what} (no {summary}); refusing to replace it"
+        )
+    if overwrite or not exists:
+        if resume:
+            raise FileNotFoundError(f"--resume: {output_dir} holds no {what} to resume")
+        return {}
+    if not resume:
+        raise FileExistsError(
+            f"--output_dir={output_dir} exists and is not empty: pass --resume, --overwrite or another dir"
+        )
+    if not (output_dir / summary).is_file():
+        raise FileNotFoundError(f"--resume: {output_dir} has no {summary}; it is not a finished {what}")
+    previous = {**(defaults or {}), **json.loads((output_dir / summary).read_text())}
+    for key, value in identity.items():
+        if previous.get(key) != value:
+            raise ValueError(
+                f"--resume: {output_dir} was made with {key}={previous.get(key)!r}, not {value!r}"
+            )
+    return previous
 
 
 class InUseError(RuntimeError):

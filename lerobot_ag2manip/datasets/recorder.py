@@ -37,7 +37,13 @@ from tqdm import tqdm
 
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video otherwise
 
-from lerobot_ag2manip.fileio import finalize, quiet_dataset_writes, save_episode, swap_into_place
+from lerobot_ag2manip.fileio import (
+    finalize,
+    previous_run,
+    quiet_dataset_writes,
+    save_episode,
+    swap_into_place,
+)
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES, Ag2ManipEnv, parse_cameras
 from lerobot_ag2manip.sim.scripted import scripted_agent
 from lerobot_ag2manip.sim.scripted.plan import (
@@ -208,8 +214,22 @@ def record(
         embodiment=embodiment,
     )
     try:
-        previous = _check_output_dir(
-            output_dir, resume, overwrite, task, cams, image_height, image_width, fps, embodiment
+        identity = {
+            "task": task,
+            "embodiment": embodiment,
+            "cameras": list(cams),
+            "image_height": image_height,
+            "image_width": image_width,
+            "fps": fps,
+        }
+        previous = previous_run(
+            output_dir,
+            resume=resume,
+            overwrite=overwrite,
+            what="recording",
+            summary=SUMMARY,
+            identity=identity,
+            defaults={"embodiment": "fr3"},  # recordings from before the hand existed
         )
         work = output_dir.parent / f".{output_dir.name}.partial"
         records = [EpisodeRecord(**r) for r in previous.get("episode_records", [])]
@@ -350,47 +370,3 @@ def record_episode(
             _episode_file(root, HIDDEN_DIR, episode), **{c: np.stack(f) for c, f in hidden.items()}
         )
     return EpisodeRecord(episode, seed, success, frames, list(expert.suboptimal))
-
-
-def _check_output_dir(
-    output_dir: Path, resume: bool, overwrite: bool, task, cams, height, width, fps, embodiment
-) -> dict:
-    """The previous summary when resuming, {} for a fresh recording; refuses to overwrite unless asked."""
-    if resume and overwrite:
-        raise ValueError("--resume and --overwrite contradict each other: pass one")
-    if (
-        overwrite
-        and output_dir.exists()
-        and not (output_dir / SUMMARY).is_file()
-        and any(output_dir.iterdir())
-    ):
-        raise FileExistsError(
-            f"--overwrite: {output_dir} is not a recording (no {SUMMARY}); refusing to replace it"
-        )
-    if overwrite or not output_dir.exists() or not any(output_dir.iterdir()):
-        if resume:
-            raise FileNotFoundError(f"--resume: {output_dir} holds no recording to resume")
-        return {}
-    if not resume:
-        raise FileExistsError(
-            f"output_dir {output_dir} exists and is not empty: pass --resume, --overwrite or another dir"
-        )
-    summary_path = output_dir / SUMMARY
-    if not summary_path.is_file():
-        raise FileNotFoundError(f"--resume: {output_dir} has no {SUMMARY}; it is not a finished recording")
-    previous = json.loads(summary_path.read_text())
-    previous.setdefault("embodiment", "fr3")  # recordings from before the hand existed
-    expected = {
-        "task": task,
-        "embodiment": embodiment,
-        "cameras": list(cams),
-        "image_height": height,
-        "image_width": width,
-        "fps": fps,
-    }
-    for key, value in expected.items():
-        if previous.get(key) != value:
-            raise ValueError(
-                f"--resume: {output_dir} was recorded with {key}={previous.get(key)!r}, not {value!r}"
-            )
-    return previous

@@ -33,7 +33,7 @@ from lerobot_ag2manip.datasets.recorder import (
     record_episode,
     save_goal_images,
 )
-from lerobot_ag2manip.fileio import quiet_dataset_writes, swap_into_place
+from lerobot_ag2manip.fileio import previous_run, quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.execute import FAILURE_REASONS, ExecutionCheck, JointTrajectoryPlayer
 from lerobot_ag2manip.retarget.planner import Retargeter, RetargetPlan, RetargetSettings
@@ -184,7 +184,14 @@ def retarget(cfg: RetargetConfig) -> dict:
     record_env = Ag2ManipEnv(task, cams, cfg.image_height, cfg.image_width, control_hz=cfg.fps)
     work = out.parent / f".{out.name}.partial"
     try:
-        previous = _check_output_dir(out, cfg, identity)
+        previous = previous_run(
+            out,
+            resume=cfg.resume,
+            overwrite=cfg.overwrite,
+            what="retargeted dataset",
+            summary=SUMMARY,
+            identity=identity,
+        )
         attempts = [Attempt(**a) for a in previous.get("attempts", [])]
         if len(attempts) >= source.attempts:
             raise ValueError(
@@ -361,30 +368,6 @@ def _summary(identity: dict, repo_id: str, out: Path, attempts: list[Attempt], p
         ],
         "attempts": [asdict(a) for a in attempts],
     }
-
-
-def _check_output_dir(out: Path, cfg: RetargetConfig, identity: dict) -> dict:
-    """The previous summary when resuming, {} otherwise; refuses to overwrite unless asked."""
-    exists = out.exists() and any(out.iterdir())
-    if cfg.overwrite and exists and not (out / SUMMARY).is_file():
-        raise FileExistsError(
-            f"--overwrite: {out} is not a retargeted dataset (no {SUMMARY}); refusing to replace it"
-        )
-    if cfg.overwrite or not exists:
-        if cfg.resume:
-            raise FileNotFoundError(f"--resume: {out} holds no retargeted dataset to resume")
-        return {}
-    if not cfg.resume:
-        raise FileExistsError(
-            f"--output_dir={out} exists and is not empty: pass --resume, --overwrite or another dir"
-        )
-    if not (out / SUMMARY).is_file():
-        raise FileNotFoundError(f"--resume: {out} has no {SUMMARY}; it is not a finished retargeted dataset")
-    previous = json.loads((out / SUMMARY).read_text())
-    for key, value in identity.items():
-        if previous.get(key) != value:
-            raise ValueError(f"--resume: {out} was made with {key}={previous.get(key)!r}, not {value!r}")
-    return previous
 
 
 def plan_for(

@@ -1,0 +1,33 @@
+"""The shared output rules: what an output dir may hold before a run starts, resumes or replaces it."""
+
+import json
+
+import pytest
+
+from lerobot_ag2manip.fileio import previous_run
+
+
+def test_previous_run_starts_resumes_or_replaces_only_what_it_may(tmp_path):
+    out = tmp_path / "run"
+    rules = {"what": "recording", "summary": "summary.json", "identity": {"task": "PickBag", "fps": 10}}
+    assert previous_run(out, resume=False, overwrite=False, **rules) == {}  # absent: a fresh start
+    out.mkdir()
+    assert previous_run(out, resume=False, overwrite=False, **rules) == {}  # empty: a fresh start too
+    with pytest.raises(FileNotFoundError, match="holds no recording to resume"):
+        previous_run(out, resume=True, overwrite=False, **rules)
+    with pytest.raises(ValueError, match="contradict each other"):
+        previous_run(out, resume=True, overwrite=True, **rules)
+    (out / "notes.txt").write_text("somebody else's")
+    with pytest.raises(FileExistsError, match="is not a recording .no summary.json.; refusing to replace it"):
+        previous_run(out, resume=False, overwrite=True, **rules)
+    with pytest.raises(FileExistsError, match="exists and is not empty: pass --resume, --overwrite"):
+        previous_run(out, resume=False, overwrite=False, **rules)
+    with pytest.raises(FileNotFoundError, match="has no summary.json; it is not a finished recording"):
+        previous_run(out, resume=True, overwrite=False, **rules)
+    (out / "summary.json").write_text(json.dumps({"task": "PickBag", "fps": 10, "episodes": 3}))
+    assert previous_run(out, resume=True, overwrite=False, **rules)["episodes"] == 3
+    assert previous_run(out, resume=False, overwrite=True, **rules) == {}  # a finished one may be replaced
+    with pytest.raises(ValueError, match="was made with fps=10, not 30"):
+        previous_run(out, resume=True, overwrite=False, **{**rules, "identity": {"fps": 30}})
+    older = {**rules, "identity": {"embodiment": "fr3"}, "defaults": {"embodiment": "fr3"}}
+    assert previous_run(out, resume=True, overwrite=False, **older)["embodiment"] == "fr3"
