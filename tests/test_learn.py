@@ -112,7 +112,7 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
 
     refused("unknown task 'OpenFridge'", task="OpenFridge")
     refused("task_file=.*missing.yaml does not exist", task_file=tmp_path / "missing.yaml")
-    refused("camera='top'", camera="top")
+    refused("unknown camera 'top' for task PushDrawer: expected one of", camera="top")
     refused("goal image .*nothing.png does not exist", goal_image=tmp_path / "nothing.png")
     (tmp_path / "text.png").write_text("hello")
     refused("text.png cannot be read as an image", goal_image=tmp_path / "text.png")

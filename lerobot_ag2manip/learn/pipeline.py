@@ -80,10 +80,7 @@ class LearnRun:
                     "choose another"
                 )
             self.spec = self._task()
-            if cfg.camera not in self.spec.cameras:
-                raise ValueError(
-                    f"camera={cfg.camera!r}: task {self.spec.name} has cameras {self.spec.cameras}"
-                )
+            self.spec.check_camera(cfg.camera)
             self.encoder_dir, self.encoder = self._encoder()
             # Read here so that a bad file fails before any work (and is warned about once per size).
             self.user_goal = {}

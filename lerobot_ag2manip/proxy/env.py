@@ -190,10 +190,7 @@ class ProxyEnv(gym.Env):
         reuse_static_frames: bool = True,
     ):
         self.task_spec = get_task(task)
-        if camera not in self.task_spec.cameras:
-            raise ValueError(
-                f"unknown camera {camera!r} for task {task}: expected one of {self.task_spec.cameras}"
-            )
+        self.task_spec.check_camera(camera)
         self.task, self.camera = self.task_spec.name, camera
         self.settings = settings or ProxySettings()
         self.render_mode = "rgb_array"

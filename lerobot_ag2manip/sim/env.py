@@ -82,10 +82,7 @@ class Ag2ManipEnv(gym.Env):
         self.spec_task = get_task(task)
         self.cameras = parse_cameras(cameras)
         for cam in self.cameras:
-            if cam not in self.spec_task.cameras:
-                raise ValueError(
-                    f"unknown camera {cam!r} for task {task}: expected one of {self.spec_task.cameras}"
-                )
+            self.spec_task.check_camera(cam)
         if action_bounds not in ("error", "clip"):
             raise ValueError(f"action_bounds={action_bounds!r}: expected 'error' or 'clip'")
         if obs_type not in ("pixels_agent_pos", "agent_pos"):

@@ -58,10 +58,7 @@ class Ag2ManipEnvConfig(EnvConfig):
         spec = get_task(self.task)
         cameras = parse_cameras(self.camera)
         for cam in cameras:
-            if cam not in spec.cameras:
-                raise ValueError(
-                    f"unknown camera {cam!r} for task {self.task}: expected one of {spec.cameras}"
-                )
+            spec.check_camera(cam)
         RenderSettings(self.observation_height, self.observation_width)  # validates the size
         if self.episode_length is not None and self.episode_length < 1:
             raise ValueError(f"episode_length={self.episode_length}: expected a positive number of steps")

@@ -58,6 +58,13 @@ class TaskSpec:
     expert: tuple[Mapping[str, Any], ...] = ()
     hand: Mapping[str, Any] = field(default_factory=dict)
 
+    def check_camera(self, camera: str) -> None:
+        """Refuse a camera this task's scene does not declare, naming the ones it does."""
+        if camera not in self.cameras:
+            raise ValueError(
+                f"unknown camera {camera!r} for task {self.name}: expected one of {self.cameras}"
+            )
+
     @classmethod
     def from_file(cls, path: str | Path) -> TaskSpec:
         path = Path(path)
