@@ -37,7 +37,7 @@ class ClipReadError(RuntimeError):
 
 
 @dataclass
-class Clip:
+class SourceClip:
     """One episode to write: frames at their source timestamps, and where they came from."""
 
     name: str
@@ -105,7 +105,9 @@ def resample_indices(times_s: np.ndarray, fps: float) -> np.ndarray:
 # -- sources -----------------------------------------------------------------------------------------------
 
 
-def video_folder_clips(folder: Path, task: str, frames_fps: float = 30.0) -> Iterator[Clip | ClipReadError]:
+def video_folder_clips(
+    folder: Path, task: str, frames_fps: float = 30.0
+) -> Iterator[SourceClip | ClipReadError]:
     """One clip per video file, or per sub-folder of frame images, sorted by name."""
     if not folder.is_dir():
         raise FileNotFoundError(f"input folder {folder} does not exist")
@@ -122,7 +124,7 @@ def video_folder_clips(folder: Path, task: str, frames_fps: float = 30.0) -> Ite
             else:
                 frames, times = read_video(entry)
             masks = _masks_beside(entry, len(frames), frames[0].shape[:2])
-            yield Clip(entry.stem, task, frames, times, masks)
+            yield SourceClip(entry.stem, task, frames, times, masks)
         except ClipReadError as err:
             yield err
 
@@ -145,7 +147,7 @@ def _masks_beside(entry: Path, n_frames: int, size: tuple[int, int]) -> np.ndarr
     return masks
 
 
-def epic_clips(root: Path, annotations: Path, fps: float = 50.0) -> Iterator[Clip | ClipReadError]:
+def epic_clips(root: Path, annotations: Path, fps: float = 50.0) -> Iterator[SourceClip | ClipReadError]:
     """EPIC-KITCHENS-100: ``<root>/<participant>/rgb_frames/<video_id>/frame_%010d.jpg`` (1-based) and an
     annotation CSV with ``participant_id, video_id, start_frame, stop_frame, narration``; one clip per row."""
     if not annotations.is_file():
@@ -166,7 +168,7 @@ def epic_clips(root: Path, annotations: Path, fps: float = 50.0) -> Iterator[Cli
             continue
         try:
             frames, times = read_frame_files(files, fps)
-            yield Clip(name, row["narration"], frames, times)
+            yield SourceClip(name, row["narration"], frames, times)
         except ClipReadError as err:
             yield err
 
@@ -175,7 +177,7 @@ def epic_clips(root: Path, annotations: Path, fps: float = 50.0) -> Iterator[Cli
 
 
 def write_dataset(
-    clips: Iterable[Clip | ClipReadError],
+    clips: Iterable[SourceClip | ClipReadError],
     output_dir: str | Path,
     repo_id: str,
     fps: int = 10,
