@@ -28,7 +28,7 @@ def episode_rate(env: Ag2ManipEnv, seed: int) -> tuple[float, int]:
     env.reset(seed=seed)
     expert.reset(seed)
     spent, steps = 0.0, 0
-    for _ in range(env.spec_task.episode_steps):
+    for _ in range(env.task_spec.episode_steps):
         action = expert.act()
         start = time.perf_counter()
         _, _, terminated, _, _ = env.step(action)

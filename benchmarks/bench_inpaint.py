@@ -68,7 +68,7 @@ def silhouette_iou(task: str, px: int, steps: int = 60) -> list[dict]:
         env.step(expert.act())
     rows = []
     for cam in env.cameras:
-        silhouette = RobotSilhouette(CameraPose.from_scene(env.spec_task.scene, cam), px, px)
+        silhouette = RobotSilhouette(CameraPose.from_scene(env.task_spec.scene, cam), px, px)
         start = time.perf_counter()
         predicted = silhouette(np.stack(states))
         rate = steps / (time.perf_counter() - start)

@@ -73,7 +73,7 @@ def test_a_drop_is_a_release_when_the_hand_was_commanded_open():
 
 def _run(env, seed, act, steps=None):
     obs, _ = env.reset(seed=seed)
-    for _ in range(steps or env.spec_task.episode_steps):
+    for _ in range(steps or env.task_spec.episode_steps):
         obs, _, terminated, _, _ = env.step(act(obs))
         if terminated:
             break

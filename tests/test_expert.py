@@ -45,7 +45,7 @@ def test_failing_variants_move_the_object_and_fail(task):
     when its plan ends."""
     env = Ag2ManipEnv(task, obs_type="agent_pos")
     try:
-        modes = applicable_modes(env.spec_task, FAILING_MODES)
+        modes = applicable_modes(env.task_spec, FAILING_MODES)
         assert modes == (FAILING_MODES if task == "PickBag" else ("stop_short", "let_go"))
         for mode in modes:
             expert = ScriptedExpert(env, suboptimal=mode)
@@ -53,7 +53,7 @@ def test_failing_variants_move_the_object_and_fail(task):
             expert.reset(3)
             start = env.objects.task_space(env.data)
             moved, solved = [], False
-            for _ in range(env.spec_task.episode_steps):
+            for _ in range(env.task_spec.episode_steps):
                 solved = env.step(expert.act())[2]
                 moved.append(np.abs(env.objects.task_space(env.data) - start).max())
                 if solved or expert.done:

@@ -56,7 +56,7 @@ def test_grasp_welds_the_bag_where_it_is_and_lifts_it():
         env.reset(seed=0)
         script.reset(0)
         heights, jumps = [], []
-        for _ in range(env.spec_task.episode_steps):
+        for _ in range(env.task_spec.episode_steps):
             before = env.data.xpos[bag].copy()
             _, _, terminated, _, _ = env.step(script.act())
             jumps.append(np.linalg.norm(env.data.xpos[bag] - before))

@@ -112,7 +112,7 @@ def test_existing_output_needs_resume_and_resume_extends(recording, tmp_path):
     first, last = summary["episode_records"][0], summary["episode_records"][2]
     assert first == json.loads((root / "summary.json").read_text())["episode_records"][0]
     assert not last["success"] and len(last["suboptimal"]) == 1 and last["suboptimal"][0] in FAILING_MODES
-    assert last["frames"] < Ag2ManipEnv("PickBag", obs_type="agent_pos").spec_task.episode_steps
+    assert last["frames"] < Ag2ManipEnv("PickBag", obs_type="agent_pos").task_spec.episode_steps
     assert summary["successes"] == 2
     assert LeRobotDataset("local/ag2manip_PickBag", root=copy).num_episodes == 3
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())

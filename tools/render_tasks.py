@@ -33,7 +33,7 @@ def main(embodiment: str = "fr3") -> None:
         if embodiment == "fr3":
             env.reset(seed=0)
         else:  # the hand starts out of the way: show it halfway through the task instead
-            run_expert_episode(env, agent, seed=0, max_steps=env.spec_task.episode_steps // 3)
+            run_expert_episode(env, agent, seed=0, max_steps=env.task_spec.episode_steps // 3)
         start = [env.renderer.rgb(env.data, cam) for cam in env.cameras]
         assert run_expert_episode(env, agent, seed=0)["success"]
         solved = [env.renderer.rgb(env.data, "left"), env.renderer.rgb(env.data, "left", hide_agent=True)]

@@ -151,7 +151,7 @@ def save_goal_images(env: Ag2ManipEnv, output_dir: Path) -> list[Path]:
     visible and ``<camera>_agent_hidden.png`` without it."""
     output_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    for cam in env.spec_task.cameras:
+    for cam in env.task_spec.cameras:
         for hide, suffix in ((False, "agent"), (True, "agent_hidden")):
             path = output_dir / f"{cam}_{suffix}.png"
             Image.fromarray(env.renderer.rgb(env.data, cam, hide_agent=hide)).save(path)
@@ -253,7 +253,7 @@ def record(
             output_dir if previous else None,
         )
         expert = scripted_agent(env, suboptimal=modes)
-        applicable = applicable_modes(env.spec_task, modes)
+        applicable = applicable_modes(env.task_spec, modes)
         if modes and not applicable:
             raise ValueError(f"suboptimal={','.join(modes)}: none of these modes applies to {task}")
         start = time.perf_counter()
@@ -339,7 +339,7 @@ def record_episode(
     hidden: dict[str, list[np.ndarray]] = {cam: [] for cam in env.cameras}
     success, frames = False, 0
     gives_up = any(m in FAILING_MODES for m in expert.suboptimal)  # the operator stops once the plan ends
-    for _ in range(env.spec_task.episode_steps):
+    for _ in range(env.task_spec.episode_steps):
         action = expert.act()
         frame = {"observation.state": obs["agent_pos"], "action": action, "task": env.task_description}
         if OBS_ENV_STATE in dataset.features:

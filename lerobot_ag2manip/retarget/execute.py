@@ -87,7 +87,7 @@ class ExecutionCheck:
         object_path, tcp_path = [d.xpos[held].copy()], [d.site_xpos[self.robot.tcp_site].copy()]
         previous = d.qpos[self.robot.arm_qpos].copy()
         max_step, reference, steps = 0.0, None, 0
-        for t in range(env.spec_task.episode_steps):
+        for t in range(env.task_spec.episode_steps):
             action = player.act()
             clamped += int(np.count_nonzero((action < low - 1e-6) | (action > high + 1e-6)))
             action = np.clip(action, low, high)

@@ -47,7 +47,7 @@ def fr3_episode(
         held = env.model.body(body).id
         frames, path = [obs["pixels"][camera]], [env.data.xpos[held].copy()]
         player = JointTrajectoryPlayer(plan.actions)
-        for _ in range(env.spec_task.episode_steps):
+        for _ in range(env.task_spec.episode_steps):
             obs, _, terminated, _, _ = env.step(player.act())
             frames.append(obs["pixels"][camera])
             path.append(env.data.xpos[held].copy())

@@ -228,7 +228,7 @@ class Retargeter:
         self.robot = env.embodiment.robot
         self.ik = ArmIK(env.model, self.robot, self.settings.max_joint_speed, self.settings.collision_margin)
         self.dt = env.control_dt
-        self.release = env.spec_task.success.get("type") in RELEASE_PREDICATES
+        self.release = env.task_spec.success.get("type") in RELEASE_PREDICATES
         # (grasp, flipped, mode) most of a dataset's episodes hold the body with; set by whoever plans them
         self.preferred_hold: tuple[int, bool, str] | None = None
 

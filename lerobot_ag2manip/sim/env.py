@@ -79,10 +79,10 @@ class Ag2ManipEnv(gym.Env):
         embodiment: str = "fr3",
         diagnosis_dir: str | Path | None = None,
     ):
-        self.spec_task = get_task(task)
+        self.task_spec = get_task(task)
         self.cameras = parse_cameras(cameras)
         for cam in self.cameras:
-            self.spec_task.check_camera(cam)
+            self.task_spec.check_camera(cam)
         if action_bounds not in ("error", "clip"):
             raise ValueError(f"action_bounds={action_bounds!r}: expected 'error' or 'clip'")
         if obs_type not in ("pixels_agent_pos", "agent_pos"):
@@ -92,11 +92,11 @@ class Ag2ManipEnv(gym.Env):
             raise ValueError(f"render_mode={render_mode!r}: expected 'rgb_array' or None")
         self.render_mode = render_mode
         self.action_bounds = action_bounds
-        self.task = self.spec_task.name
-        self.task_description = self.spec_task.description
+        self.task = self.task_spec.name
+        self.task_description = self.task_spec.description
 
-        self.embodiment = make_embodiment(embodiment, self.spec_task)
-        scene = load_scene_spec(self.spec_task.scene)
+        self.embodiment = make_embodiment(embodiment, self.task_spec)
+        scene = load_scene_spec(self.task_spec.scene)
         object_joints = [j.name for j in scene.joints]  # before the agent is added to the spec
         self.model = self.embodiment.compile(scene)
         self.data = mujoco.MjData(self.model)
@@ -107,14 +107,14 @@ class Ag2ManipEnv(gym.Env):
         stray = np.setdiff1d(np.flatnonzero(self.model.geom_group == AGENT_GROUP), agent_geoms)
         if stray.size:
             raise ValueError(
-                f"scene {self.spec_task.scene}: geom group {AGENT_GROUP} is reserved for the agent"
+                f"scene {self.task_spec.scene}: geom group {AGENT_GROUP} is reserved for the agent"
             )
         control_dt = 1.0 / control_hz
         self.n_substeps = max(1, round(control_dt / self.model.opt.timestep))
         self.control_dt = self.n_substeps * self.model.opt.timestep
         self.metadata = {**self.metadata, "render_fps": control_hz}
-        self._nominal_object_pose = object_root_pose(self.model, self.spec_task)
-        self.success = make_success(self.model, self.spec_task.success)
+        self._nominal_object_pose = object_root_pose(self.model, self.task_spec)
+        self.success = make_success(self.model, self.task_spec.success)
         self.renderer = CameraRenderer(
             self.model,
             self.cameras,
@@ -140,7 +140,7 @@ class Ag2ManipEnv(gym.Env):
         self.diagnosis_dir = None if diagnosis_dir is None else Path(diagnosis_dir)
         self.tracer = None
         if diagnosis_dir is not None:
-            self.tracer = EpisodeTracer(self.model, self.spec_task, self.objects, agent_geoms)
+            self.tracer = EpisodeTracer(self.model, self.task_spec, self.objects, agent_geoms)
 
     # -- gymnasium API -----------------------------------------------------------------------------------
 
@@ -148,7 +148,7 @@ class Ag2ManipEnv(gym.Env):
         super().reset(seed=seed)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        place_object(m, d, self.spec_task, self._nominal_object_pose, self.np_random)
+        place_object(m, d, self.task_spec, self._nominal_object_pose, self.np_random)
         self.embodiment.reset(m, d, self.np_random)
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, nstep=SETTLE_SUBSTEPS)
@@ -168,7 +168,7 @@ class Ag2ManipEnv(gym.Env):
         if self.tracer is not None:
             self.tracer.step(self.model, self.data, float(action[-1]), float(observation["agent_pos"][-1]))
             if "pixels" in observation:
-                self.tracer.keep_frame(observation["pixels"][self.cameras[0]], self.spec_task.episode_steps)
+                self.tracer.keep_frame(observation["pixels"][self.cameras[0]], self.task_spec.episode_steps)
         return observation, reward, self._is_success, False, {"is_success": self._is_success}
 
     def render(self) -> np.ndarray:
@@ -204,7 +204,7 @@ class Ag2ManipEnv(gym.Env):
 
     def set_solved_state(self) -> None:
         """Put the objects in the task's solved state (the robot stays where it is)."""
-        apply_solved_state(self.model, self.data, self.spec_task)
+        apply_solved_state(self.model, self.data, self.task_spec)
 
     # -- internals --------------------------------------------------------------------------------------
 

@@ -30,7 +30,7 @@ class HandScript(PlanFollower):
 
     def __init__(self, env: Ag2ManipEnv, suboptimal: str | Sequence[str] | None = None, seed: int = 0):
         super().__init__(env, suboptimal, seed)
-        placement = env.spec_task.hand
+        placement = env.task_spec.hand
         self._offset = np.asarray(placement.get("offset", [0.0, 0.0, 0.0]), dtype=float)
         self._yaw = float(np.deg2rad(placement.get("yaw_deg", 0.0)))
         self.style = np.random.default_rng([seed, 1])
@@ -44,7 +44,7 @@ class HandScript(PlanFollower):
         tool_quat = quat_mul(state[3:7], quat_inverse(self._hand_yaw))
         tool_pos = state[:3] - quat_rotate(tool_quat, self._offset)
         width = GRIPPER_MAX_WIDTH * (1.0 - state[7])
-        self.plan.reset((tool_pos, tool_quat), width, stages=self._humanized(env.spec_task.expert), seed=seed)
+        self.plan.reset((tool_pos, tool_quat), width, stages=self._humanized(env.task_spec.expert), seed=seed)
         tremor_scale = 3.0 if "noise" in self.suboptimal else 1.0
         self._tremor = (
             rng.uniform(0.4, 2.0, (2, 3)),  # Hz

@@ -110,7 +110,7 @@ class StagePlan:
         task's expert plan; ``seed`` re-seeds the suboptimal variants' randomness."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        plan = self.env.spec_task.expert if stages is None else stages
+        plan = self.env.task_spec.expert if stages is None else stages
         self._stages = self._with_variants([dict(s) for s in plan])
         self._index, self._step_in_stage = -1, 0
         self.pose = (np.array(start_pose[0], dtype=float), np.array(start_pose[1], dtype=float))
@@ -316,7 +316,7 @@ def run_expert_episode(
     """Roll the expert out once without rendering; returns success and the number of steps."""
     env.reset(seed=seed)
     expert.reset(seed)
-    steps = max_steps or env.spec_task.episode_steps
+    steps = max_steps or env.task_spec.episode_steps
     for t in range(steps):
         _, _, terminated, _, info = env.step(expert.act())
         if terminated:
