@@ -303,12 +303,8 @@ def weight_diagnostics(layout: Layout, data: str, task: str, variants: str, args
     mean progress at the last frame of the successful and of the failing demonstrations (how well the
     progress tells them apart)."""
     from lerobot_ag2manip.policies.ag2manip_awr import Ag2ManipAWRConfig
-    from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import (
-        advantage_table,
-        awr_weights,
-        effective_sample_size,
-    )
     from lerobot_ag2manip.progress.annotation import cached_progress
+    from lerobot_ag2manip.progress.weights import advantage_table, awr_weights, effective_sample_size
 
     summary = json.loads((layout.demos(data, task) / "summary.json").read_text())
     failed = [r["episode"] for r in summary["episode_records"] if not r["success"]]
@@ -453,8 +449,8 @@ def plot_weights(layout: Layout, data: str, task: str, args, path: Path) -> None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import advantage_table, awr_weights
     from lerobot_ag2manip.progress.annotation import cached_progress
+    from lerobot_ag2manip.progress.weights import advantage_table, awr_weights
 
     summary = json.loads((layout.demos(data, task) / "summary.json").read_text())
     records = summary["episode_records"]

@@ -21,14 +21,10 @@ from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction
 from lerobot_ag2manip.policies.ag2manip_act import Ag2ManipACTConfig
 from lerobot_ag2manip.policies.ag2manip_awr import Ag2ManipAWRConfig
-from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import (
-    advantage_table,
-    awr_weights,
-    effective_sample_size,
-    random_shift,
-)
+from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import random_shift
 from lerobot_ag2manip.policies.ag2manip_awr.processor_ag2manip_awr import fr3_action_limits
 from lerobot_ag2manip.progress.annotation import RABC_FILE, annotate_progress, cached_progress, write_parquet
+from lerobot_ag2manip.progress.weights import advantage_table, awr_weights, effective_sample_size
 
 CHUNK = 8
 

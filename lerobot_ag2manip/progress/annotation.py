@@ -102,23 +102,6 @@ def annotate_progress(
     return table[COLUMNS]
 
 
-def progress_advantage(table: pd.DataFrame, horizon: int) -> pd.DataFrame:
-    """Adds ``advantage`` = progress[t + horizon] - progress[t] within each episode (the future index is
-    clamped to the episode's last frame, as LeRobot's RA-BC does). Refuses episodes shorter than
-    ``horizon`` frames, whose every advantage would be truncated."""
-    out = []
-    for episode, frames in table.sort_values("index").groupby("episode_index", sort=True):
-        if len(frames) < horizon:
-            raise ValueError(
-                f"episode {episode} has {len(frames)} frames: shorter than the advantage horizon "
-                f"k = {horizon} (the policy's chunk_size); drop it or use a shorter chunk"
-            )
-        p = frames["progress"].to_numpy()
-        future = np.minimum(np.arange(len(p)) + horizon, len(p) - 1)
-        out.append(frames.assign(advantage=p[future] - p))
-    return pd.concat(out, ignore_index=True)
-
-
 def write_parquet(table: pd.DataFrame, path: str | Path) -> Path:
     """Atomic: a reader never sees a half-written file."""
     path = Path(path)

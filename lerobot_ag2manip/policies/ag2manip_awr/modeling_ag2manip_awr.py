@@ -23,6 +23,7 @@ from torch import Tensor, nn
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import IMAGENET_MEAN, IMAGENET_STD, AgentAgnosticEncoder
 from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import Ag2ManipAWRConfig
+from lerobot_ag2manip.progress.weights import advantage_table, awr_weights, effective_sample_size
 
 logger = logging.getLogger(__name__)
 
@@ -168,35 +169,6 @@ def load_saved_encoder(path: str, flag: str) -> AgentAgnosticEncoder:
         return AgentAgnosticEncoder.from_pretrained(path)
     except (OSError, ValueError) as error:
         raise ValueError(f"policy.{flag}={path!r} does not load as an encoder: {error}") from None
-
-
-def awr_weights(
-    advantage: np.ndarray, temperature: float, max_weight: float, mask_regressing: bool = False
-) -> np.ndarray:
-    """w = min(exp(tau * A), w_max); 0 where A < 0 with ``mask_regressing``."""
-    weights = np.minimum(np.exp(temperature * advantage), max_weight).astype(np.float32)
-    return np.where(advantage < 0, 0.0, weights).astype(np.float32) if mask_regressing else weights
-
-
-def advantage_table(table, horizon: int, normalization: str = "episode"):
-    """A progress table (``progress.annotation.COLUMNS``) with ``advantage`` = p_{t+k} - p_t, where p is
-    the per-episode progress (``episode``) or the similarity gain over the mean start distance of all
-    episodes (``dataset``)."""
-    from lerobot_ag2manip.progress.annotation import progress_advantage
-
-    if normalization == "dataset":
-        table = table.sort_values("index")
-        start = table.groupby("episode_index")["similarity"].transform("first")
-        scale = table.groupby("episode_index")["similarity"].first().abs().mean()
-        table = table.assign(progress=(table["similarity"] - start) / scale)
-    elif normalization != "episode":
-        raise ValueError(f"advantage_normalization={normalization!r}: expected 'episode' or 'dataset'")
-    return progress_advantage(table, horizon)
-
-
-def effective_sample_size(weights: np.ndarray) -> float:
-    """(sum w)^2 / (N sum w^2): the share of the frames the weights leave (1 for uniform weights)."""
-    return float(weights.sum() ** 2 / max((weights**2).sum(), 1e-12) / len(weights))
 
 
 class Ag2ManipAWRPolicy(PreTrainedPolicy):
