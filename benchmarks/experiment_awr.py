@@ -37,7 +37,6 @@ import json
 import os
 import re
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -45,6 +44,9 @@ from pathlib import Path
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+from lerobot_ag2manip.fileio import write_file  # noqa: E402
+from lerobot_ag2manip.learn.lerobot_jobs import child_env, run_command  # noqa: E402
+
 BIN = Path(sys.executable).parent
 VARIANTS = {
     "a": "ag2manip_awr, our agent-agnostic weights",
@@ -80,14 +82,14 @@ DATA = {
 
 
 def run(cmd: list[str], log: Path, threads: int | None = None) -> float:
+    """A console script (``cmd[0]``) of this environment, logged; ``threads`` sets torch's intra-op threads
+    (LeRobot's data workers share the cores)."""
     start = time.perf_counter()
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
-    if threads is not None:  # torch's intra-op threads; LeRobot's data workers share the cores
-        env["OMP_NUM_THREADS"] = str(threads)
-    with open(log, "w") as out:
-        proc = subprocess.run([str(BIN / cmd[0]), *cmd[1:]], stdout=out, stderr=subprocess.STDOUT, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{cmd[0]} failed (exit {proc.returncode}); see {log}")
+    run_command(
+        [str(BIN / cmd[0]), *cmd[1:]],
+        log,
+        env=child_env(None if threads is None else {"OMP_NUM_THREADS": str(threads)}),
+    )
     return time.perf_counter() - start
 
 
@@ -292,9 +294,7 @@ def save(results: dict, path: Path) -> None:
         results["runs"] = {**on_disk.get("runs", {}), **results["runs"]}
         results["diagnostics"] = {**on_disk.get("diagnostics", {}), **results["diagnostics"]}
     results["summary"] = summarize(results["runs"])
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(results, indent=2))
-    os.replace(tmp, path)
+    write_file(path, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
 
 
 def weight_diagnostics(layout: Layout, data: str, task: str, variants: str, args) -> dict:

@@ -25,7 +25,6 @@ import argparse
 import json
 import os
 import shutil
-import subprocess
 import sys
 import time
 from collections import Counter
@@ -39,8 +38,15 @@ os.environ.setdefault("SVT_LOG", "1")  # the video encoder's banner, at every su
 BIN = Path(sys.executable).parent
 
 from lerobot_ag2manip.datasets.edit import without_environment_state  # noqa: E402
+from lerobot_ag2manip.fileio import write_file  # noqa: E402
 from lerobot_ag2manip.learn.config import EvalStage, PolicyStage  # noqa: E402
-from lerobot_ag2manip.learn.lerobot_jobs import EVAL_MODULE, TRAIN_MODULE, child_env, run_module  # noqa: E402
+from lerobot_ag2manip.learn.lerobot_jobs import (  # noqa: E402
+    EVAL_MODULE,
+    TRAIN_MODULE,
+    child_env,
+    run_command,
+    run_module,
+)
 from lerobot_ag2manip.learn.pipeline import (  # noqa: E402
     EPISODES_DIR,
     failure_causes,
@@ -104,7 +110,7 @@ def lever(name: str) -> dict:
 def run(module: str, args: list[str], log: Path, threads: int | None = None) -> float:
     start = time.perf_counter()
     env = child_env(None if threads is None else {"OMP_NUM_THREADS": str(threads)})
-    run_module(module, args, log, lambda line: None, env)
+    run_module(module, args, log, env=env)
     return time.perf_counter() - start
 
 
@@ -119,9 +125,7 @@ def prepare(work: Path, task: str, episodes: int, logs: Path, flags: list[str]) 
             str(BIN / "ag2manip-learn"), f"--task={task}", f"--episodes={episodes}",
             f"--max_attempts={2 * episodes}", "--stop_after=mask", f"--output_dir={out}", *flags,
         ]  # fmt: skip
-        with open(logs / f"learn_{task}.log", "w") as sink:
-            if subprocess.run(command, stdout=sink, stderr=subprocess.STDOUT, env=child_env()).returncode:
-                raise RuntimeError(f"ag2manip-learn {task} failed: see {logs / f'learn_{task}.log'}")
+        run_command(command, logs / f"learn_{task}.log")
     return out
 
 
@@ -331,9 +335,7 @@ def save(results: dict, path: Path) -> None:
     if path.is_file():
         results["runs"] = {**json.loads(path.read_text()).get("runs", {}), **results["runs"]}
     results["summary"] = summarize(results["runs"])
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(results, indent=2))
-    os.replace(tmp, path)
+    write_file(path, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
     path.with_suffix(".md").write_text(format_table(results["summary"]) + "\n")
 
 

@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 from demo_modes import dataset_frames
 
+from lerobot_ag2manip.fileio import write_file
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.tasks import get_task
 
@@ -137,9 +138,7 @@ def main() -> None:
         print(dataset, out["datasets"][dataset], flush=True)
     previous = json.loads(args.output.read_text()) if args.output.is_file() else {}
     previous[args.task] = out
-    tmp = args.output.with_suffix(".tmp")
-    tmp.write_text(json.dumps(previous, indent=2))
-    tmp.replace(args.output)
+    write_file(args.output, lambda tmp: tmp.write_text(json.dumps(previous, indent=2)))
 
 
 if __name__ == "__main__":

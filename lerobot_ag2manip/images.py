@@ -79,15 +79,17 @@ def write_video(frames: list[np.ndarray], path: Path, fps: int) -> Path:
     import av
 
     fileio.quiet_dataset_writes()  # libx264 prints its statistics per file otherwise
-    tmp = path.with_name(f".{path.name}.partial.mp4")
-    with av.open(str(tmp), "w") as container:
-        stream = container.add_stream("libx264", rate=fps)
-        stream.height, stream.width = frames[0].shape[:2]
-        stream.pix_fmt = "yuv420p"
-        for frame in frames:
-            container.mux(
-                stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24"))
-            )
-        container.mux(stream.encode())
-    tmp.replace(path)
+
+    def encode(tmp: Path) -> None:
+        with av.open(str(tmp), "w", format="mp4") as container:
+            stream = container.add_stream("libx264", rate=fps)
+            stream.height, stream.width = frames[0].shape[:2]
+            stream.pix_fmt = "yuv420p"
+            for frame in frames:
+                container.mux(
+                    stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24"))
+                )
+            container.mux(stream.encode())
+
+    fileio.write_file(path, encode)
     return path

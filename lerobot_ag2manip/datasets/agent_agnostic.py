@@ -28,7 +28,14 @@ from lerobot_ag2manip.datasets.frames import decode_episode
 from lerobot_ag2manip.datasets.inpaint import CLASSICAL_INPAINTERS, dilate_masks, load_inpainter
 from lerobot_ag2manip.datasets.recorder import load_agent_masks
 from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
-from lerobot_ag2manip.fileio import file_sha256, finalize, quiet_dataset_writes, save_episode
+from lerobot_ag2manip.fileio import (
+    file_sha256,
+    finalize,
+    quiet_dataset_writes,
+    save_episode,
+    swap_into_place,
+    write_file,
+)
 
 METADATA = "ag2manip_mask.json"
 PREVIEWS_DIR = "previews"
@@ -223,7 +230,7 @@ def make_agent_agnostic(
     }
     (work / METADATA).write_text(json.dumps(summary, indent=2))
     (work / "summary.json").write_text(json.dumps(summary, indent=2))
-    work.rename(output_dir)
+    swap_into_place(work, output_dir)
     done.remove()
     return summary
 
@@ -257,14 +264,15 @@ class _EpisodeCache:
         return filled, grown
 
     def save(self, episode: int, filled: dict, grown: dict) -> None:
-        tmp = self.folder / f".episode_{episode:06d}.npz"
-        with open(tmp, "wb") as f:  # np.savez would append .npz to a name without it
-            np.savez_compressed(
-                f,
-                **{f"filled/{k}": v for k, v in filled.items()},
-                **{f"mask/{k}": v for k, v in grown.items()},
-            )
-        tmp.rename(self._path(episode))  # an episode is either complete in the cache or absent
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as f:  # np.savez would append .npz to a name without it
+                np.savez_compressed(
+                    f,
+                    **{f"filled/{k}": v for k, v in filled.items()},
+                    **{f"mask/{k}": v for k, v in grown.items()},
+                )
+
+        write_file(self._path(episode), write)  # an episode is either complete in the cache or absent
 
     def remove(self, only_if_empty: bool = False) -> None:
         """Delete the cache (``only_if_empty``: only when no episode finished, so nothing is lost)."""

@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from lerobot_ag2manip.datasets.recorder import MASKS_DIR, save_agent_masks
-from lerobot_ag2manip.fileio import finalize, save_episode
+from lerobot_ag2manip.fileio import finalize, save_episode, swap_into_place
 from lerobot_ag2manip.images import fit
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".webm", ".mov", ".mkv")
@@ -255,5 +255,5 @@ def write_dataset(
         "episode_records": written,
     }
     (work / "summary.json").write_text(json.dumps(summary, indent=2))
-    work.rename(output_dir)
+    swap_into_place(work, output_dir)
     return summary

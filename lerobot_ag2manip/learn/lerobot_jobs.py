@@ -29,17 +29,15 @@ def child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
-def run_module(
-    module: str,
-    args: list[str],
+def run_command(
+    command: list[str],
     log: Path,
-    on_output: Callable[[str], None],
+    on_output: Callable[[str], None] = lambda line: None,
     env: dict[str, str] | None = None,
 ) -> None:
-    """``python -m module args`` with stdout and stderr into ``log``; ``on_output`` sees every line (and
-    every tqdm redraw). Raises with the log's last lines when the process fails."""
+    """``command`` with stdout and stderr into ``log``; ``on_output`` sees every line (and every tqdm
+    redraw). Raises with the log's last lines when the process fails."""
     log.parent.mkdir(parents=True, exist_ok=True)
-    command = [sys.executable, "-m", module, *args]
     with open(log, "wb") as sink:
         sink.write(("$ " + " ".join(command) + "\n").encode())
         normal_scheduling()  # the child inherits this thread's policy: never a video encoder's real-time one
@@ -60,8 +58,20 @@ def run_module(
         finally:
             process.wait()
     if process.returncode != 0:
+        name = Path(command[0]).name if command[1:2] != ["-m"] else command[2]
         tail = " | ".join(line.strip() for line in log.read_text(errors="replace").splitlines()[-5:])
-        raise RuntimeError(f"{module} failed (exit {process.returncode}): {tail[-600:]} (full log: {log})")
+        raise RuntimeError(f"{name} failed (exit {process.returncode}): {tail[-600:]} (full log: {log})")
+
+
+def run_module(
+    module: str,
+    args: list[str],
+    log: Path,
+    on_output: Callable[[str], None] = lambda line: None,
+    env: dict[str, str] | None = None,
+) -> None:
+    """``python -m module args`` through ``run_command``."""
+    run_command([sys.executable, "-m", module, *args], log, on_output, env)
 
 
 def lerobot_train(
