@@ -7,10 +7,10 @@ import shlex
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import LR_SCHEDULES
+from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import LR_SCHEDULES, Ag2ManipAWRConfig
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import PROXY_REWARDS
-from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
+from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs, TrainProxyConfig
 from lerobot_ag2manip.retarget.planner import RetargetSettings
 
 STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
@@ -18,7 +18,9 @@ STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
 
 @dataclass
 class ProxyStage:
-    """Stage 2, the proxy skill (``ag2manip-train-proxy``'s code).
+    """Stage 2, the proxy skill (``ag2manip-train-proxy``'s code). Defaults are ``TrainProxyConfig``'s, but
+    for the budget (``max_minutes``, ``total_steps``, ``learning_factor``), which the learn command sets
+    for its tasks.
 
     Attributes:
         reward: ``shaped`` (the paper's Eq. 4), ``similarity``, ``authors`` or ``oracle`` (a state-based
@@ -43,14 +45,14 @@ class ProxyStage:
         ppo: PPO hyper-parameters (``--proxy.ppo.n_envs``, ...).
     """
 
-    reward: str = "shaped"
+    reward: str = TrainProxyConfig.reward
     max_minutes: float = 20.0
     total_steps: int = 54_000
     learning_factor: float = 2.0
-    stop_success_rate: float = 0.95
-    confirm_success_rate: float = 0.8
-    check_every: int = 6
-    eval_episodes: int = 10
+    stop_success_rate: float = TrainProxyConfig.stop_success_rate
+    confirm_success_rate: float = TrainProxyConfig.confirm_success_rate
+    check_every: int = TrainProxyConfig.check_every
+    eval_episodes: int = TrainProxyConfig.eval_episodes
     agent: ProxySettings = field(default_factory=ProxySettings)
     ppo: PPOArgs = field(default_factory=PPOArgs)
 
@@ -73,6 +75,8 @@ class ProxyStage:
 @dataclass
 class PolicyStage:
     """Stage 5, ``ag2manip_awr`` trained by LeRobot's ``lerobot-train`` (a normal LeRobot checkpoint).
+    Defaults are ``Ag2ManipAWRConfig``'s, but for ``learning_rate`` and ``state_noise``, which the learn
+    command sets for few demonstrations (BENCHMARKS.md).
 
     Attributes:
         steps: optimisation steps.
@@ -98,12 +102,12 @@ class PolicyStage:
 
     steps: int = 3000
     batch_size: int = 32
-    weighting: str = "awr"
-    awr_temperature: float = 30.0
+    weighting: str = Ag2ManipAWRConfig.weighting
+    awr_temperature: float = Ag2ManipAWRConfig.awr_temperature
     learning_rate: float = 1e-3
-    lr_schedule: str = "constant"
-    chunk_size: int = 10
-    n_action_steps: int = 5
+    lr_schedule: str = Ag2ManipAWRConfig.lr_schedule
+    chunk_size: int = Ag2ManipAWRConfig.chunk_size
+    n_action_steps: int = Ag2ManipAWRConfig.n_action_steps
     state_noise: float = 0.2
     save_freq: int = 1000
     num_workers: int = 2
