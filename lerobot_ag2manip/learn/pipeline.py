@@ -152,11 +152,18 @@ def learn(cfg: LearnConfig) -> dict:
 def _learn(run: LearnRun, started: float) -> dict:
     cfg = run.cfg
     _print_plan(run)
-    steps = [_goal, _proxy, _retarget, _mask, _train, _eval][: STAGES.index(cfg.stop_after) + 1]
+    by_name = {
+        "goal": _goal,
+        "proxy": _proxy,
+        "retarget": _retarget,
+        "mask": _mask,
+        "train": _train,
+        "eval": _eval,
+    }  # STAGES gives the order
     failure = None
     try:
-        for number, step in enumerate(steps, start=1):
-            step(run, number)
+        for number, name in enumerate(STAGES[: STAGES.index(cfg.stop_after) + 1], start=1):
+            by_name[name](run, number)
     except StageError as err:
         failure = str(err)
     finally:
