@@ -79,7 +79,8 @@ LEVERS = {
     "statenoise": {"flags": {"state_noise": 0.2}},  # ag2manip-learn's default since 2026-12-17
     "nonoise": {"flags": {"state_noise": 0.0}},  # the default before (the "default" cells of earlier rounds)
     "statenoise5": {"flags": {"state_noise": 0.5}},
-    "cosine": {"policy": {"lr_schedule": "cosine"}},
+    "cosine": {"policy": {"lr_schedule": "cosine"}},  # ag2manip-learn's default since 2026-12-20
+    "constant": {"policy": {"lr_schedule": "constant"}},  # the default before (earlier "default" cells)
     # The ceiling: the objects' true state beside the images (perfect perception on the same data)
     "object_state": {"flags": {"use_object_state": "true"}},
     "chunk20": {"policy": {"chunk_size": 20, "n_action_steps": 10}},

@@ -402,7 +402,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     policy = json.loads((Path(summary["checkpoint"]) / "config.json").read_text())
     assert policy["type"] == "ag2manip_awr" and policy["encoder_config"]["image_size"] == 64
     assert policy["state_noise"] == PolicyStage().state_noise > 0  # the learn defaults reach the policy
-    assert policy["lr_schedule"] == PolicyStage().lr_schedule
+    assert policy["lr_schedule"] == PolicyStage().lr_schedule == "cosine"  # not the policy config's constant
     assert list((out / "eval" / "videos").rglob("*.mp4"))
     page = (out / "report.html").read_text()
     assert "lerobot-rollout" in page and "--robot.type=franka_fr3" in page and summary["checkpoint"] in page

@@ -75,8 +75,8 @@ class ProxyStage:
 @dataclass
 class PolicyStage:
     """Stage 5, ``ag2manip_awr`` trained by LeRobot's ``lerobot-train`` (a normal LeRobot checkpoint).
-    Defaults are ``Ag2ManipAWRConfig``'s, but for ``learning_rate`` and ``state_noise``, which the learn
-    command sets for few demonstrations (BENCHMARKS.md).
+    Defaults are ``Ag2ManipAWRConfig``'s, but for ``learning_rate``, ``lr_schedule`` and ``state_noise``,
+    which the learn command sets for few demonstrations (BENCHMARKS.md).
 
     Attributes:
         steps: optimisation steps.
@@ -85,8 +85,10 @@ class PolicyStage:
             (plain behaviour cloning).
         awr_temperature: tau of the advantage weights.
         learning_rate: AdamW's learning rate (the Table III runs used 1e-3).
-        lr_schedule: ``constant`` or ``cosine`` (``learning_rate`` annealed to 0 over ``steps``; the policy's
-            last weights are then those of a small step, not a noisy one).
+        lr_schedule: ``cosine`` (``learning_rate`` annealed to 0 over ``steps``: the policy's last weights
+            are those of a small step, not a noisy one) or ``constant``. Cosine gave 88.7-96.0 % on the
+            four tasks with a spread of at most 8.6 points over 3 seeds, where constant gave 74.0-97.3 % and
+            up to 25.9 (BENCHMARKS, "The learning-rate schedule").
         chunk_size: actions predicted per call (also the advantage horizon).
         n_action_steps: actions executed per predicted chunk.
         state_noise: noise on the arm state the policy reads while training, in units of each state
@@ -105,7 +107,7 @@ class PolicyStage:
     weighting: str = Ag2ManipAWRConfig.weighting
     awr_temperature: float = Ag2ManipAWRConfig.awr_temperature
     learning_rate: float = 1e-3
-    lr_schedule: str = Ag2ManipAWRConfig.lr_schedule
+    lr_schedule: str = "cosine"
     chunk_size: int = Ag2ManipAWRConfig.chunk_size
     n_action_steps: int = Ag2ManipAWRConfig.n_action_steps
     state_noise: float = 0.2
