@@ -95,7 +95,7 @@ def machine_alone():
     if _LOCKS is None:
         yield
         return
-    with _flock("turnstile", fcntl.LOCK_EX), _flock("machine", fcntl.LOCK_EX):
+    with _flock("turnstile", fcntl.LOCK_EX), _flock("machine", fcntl.LOCK_EX), _holding():
         yield
 
 
@@ -108,7 +108,38 @@ def _share_the_machine(request):
         with machine_alone():
             yield
         return
+    with _sharing_the_machine():
+        yield
+
+
+@contextmanager
+def _sharing_the_machine():
     with _flock("turnstile", fcntl.LOCK_EX):
         pass  # an `alone` test waiting or running holds it
-    with _flock("machine", fcntl.LOCK_SH):
+    with _flock("machine", fcntl.LOCK_SH), _holding():
+        yield
+
+
+_held = False  # this worker holds the machine lock (a second flock of it here would wait on this one)
+
+
+@contextmanager
+def _holding():
+    global _held
+    _held = True
+    try:
+        yield
+    finally:
+        _held = False
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_fixture_setup(fixturedef, request):
+    """A module or session fixture is set up before a test's lock is taken, and some are the heaviest work
+    of a run (a recording, whose AV1 encoder thread runs at real-time priority): they share the machine
+    like a test, so that none runs beside an `alone` test."""
+    if _LOCKS is None or fixturedef.scope == "function" or _held:
+        yield
+        return
+    with _sharing_the_machine():
         yield

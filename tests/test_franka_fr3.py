@@ -93,19 +93,26 @@ def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
     assert set(obs) == set(STATE_NAMES)
     assert all(np.isfinite(v) for v in obs.values())
     start = np.array([obs[n] for n in ACTION_NAMES[:7]])
+    joints = [n[:-4] for n in ACTION_NAMES[:7]]
+    # Paced on the arm's clock: franky-sim's runs slow when its loop does not get a core (0.83-0.88 of wall
+    # time on a 2-core machine), and a path timed on the wall clock would be judged against a slower arm.
+    clock_start, wall_start = robot.controller_time_s, time.monotonic()
     errors = []
-    for k in range(60):  # 3 s at 20 Hz: joint 1 and joint 4 ramp by 0.3 rad (0.1 rad/s)
-        target = start + np.r_[0.3, 0, 0, -0.3, 0, 0, 0] * min(1.0, k / 40)
-        _tick(robot, _action(obs, **dict(zip([n[:-4] for n in ACTION_NAMES[:7]], target, strict=True))))
+    while (elapsed := robot.controller_time_s - clock_start) < 3.0:  # joints 1 and 4 ramp 0.3 rad in 2 s
+        target = start + np.r_[0.3, 0, 0, -0.3, 0, 0, 0] * min(1.0, elapsed / 2.0)
+        _tick(robot, _action(obs, **dict(zip(joints, target, strict=True))))
         measured = robot.get_observation()
         errors.append(np.abs(np.array([measured[n] for n in ACTION_NAMES[:7]]) - target).max())
-    time.sleep(0.5)
+    rate = (robot.controller_time_s - clock_start) / (time.monotonic() - wall_start)
+    settled = robot.controller_time_s + 0.5
+    while robot.controller_time_s < settled:
+        time.sleep(0.02)
     final = robot.get_observation()
     final_error = np.abs(np.array([final[n] for n in ACTION_NAMES[:7]]) - target).max()
     median, worst = np.median(errors), np.max(errors)
-    print(f"tracking error: median {median:.4f} rad, max {worst:.4f}, final {final_error:.4f}")
+    print(f"error (rad): median {median:.4f}, max {worst:.4f}, final {final_error:.4f}; arm clock {rate:.2f}")
     assert final_error < 0.01
-    assert np.median(errors) < 0.05
+    assert median < 0.05
     assert robot.clamp_count == 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 import time
 from functools import cached_property
@@ -23,24 +24,17 @@ class FrankaFR3Error(RuntimeError):
     """The FR3 (or its connection) failed; the message says what and what was done about it."""
 
 
-def _with_timeout(fn, timeout_s: float, what: str):
-    """Run a blocking libfranka call with a bound: libfranka's own connect has none we can set."""
-    result: dict[str, Any] = {}
+ROBOT_PORT, GRIPPER_PORT = 1337, 1338  # libfranka's TCP command ports on the FR3 (and on franky-sim)
 
-    def target():
-        try:
-            result["value"] = fn()
-        except Exception as err:  # noqa: BLE001 - re-raised below in the caller's thread
-            result["error"] = err
 
-    thread = threading.Thread(target=target, daemon=True)
-    thread.start()
-    thread.join(timeout_s)
-    if thread.is_alive():
-        raise ConnectionError(f"{what}: no answer within {timeout_s:.1f} s")
-    if "error" in result:
-        raise ConnectionError(f"{what}: {result['error']}") from result["error"]
-    return result["value"]
+def _check_reachable(ip: str, port: int, timeout_s: float, what: str) -> None:
+    """Fail within ``timeout_s`` where libfranka's own connect would hang (its timeout cannot be set). The
+    connect itself must then run in the calling thread: a franky Robot made on another thread streams
+    motions that run away (franky-sim: the arm driven 2.5 rad past a replay's targets, to a joint limit)."""
+    try:
+        socket.create_connection((ip, port), timeout=timeout_s).close()
+    except OSError as err:
+        raise ConnectionError(f"{what}: no answer on port {port} within {timeout_s:.1f} s ({err})") from err
 
 
 class _GripperWorker:
@@ -156,8 +150,13 @@ class FrankaFR3(Robot):
 
         realtime = franky.RealtimeConfig.Enforce if self.config.realtime else franky.RealtimeConfig.Ignore
         ip, timeout = self.config.ip, self.config.connect_timeout_s
-        robot = _with_timeout(lambda: franky.Robot(ip, realtime_config=realtime), timeout, f"FR3 at {ip}")
-        gripper = _with_timeout(lambda: franky.Gripper(ip), timeout, f"FR3 gripper at {ip}")
+        _check_reachable(ip, ROBOT_PORT, timeout, f"FR3 at {ip}")
+        _check_reachable(ip, GRIPPER_PORT, timeout, f"FR3 gripper at {ip}")
+        try:
+            robot = franky.Robot(ip, realtime_config=realtime)
+            gripper = franky.Gripper(ip)
+        except Exception as err:
+            raise ConnectionError(f"FR3 at {ip}: {err}") from err
         if robot.has_errors:
             logger.warning("FR3 at %s reported errors on connect; running error recovery", ip)
             robot.recover_from_errors()
@@ -225,6 +224,13 @@ class FrankaFR3(Robot):
                 "(connection lost?)"
             )
         return np.asarray(state.q, dtype=np.float64)
+
+    @property
+    def controller_time_s(self) -> float:
+        """The arm controller's clock at the last state (s). The FR3's keeps wall time; franky-sim's advances
+        one 1 ms step per loop turn, so it runs slow on a machine too busy for its loop."""
+        self._joint_positions()  # the same link check as an observation
+        return self._last_state_time
 
     def get_observation(self) -> dict[str, Any]:
         q = self._joint_positions()
