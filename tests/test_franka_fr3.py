@@ -64,6 +64,13 @@ def _tick(robot, action, hz=20.0):
     return sent
 
 
+def _settle(robot, seconds: float = 0.5):
+    """Wait ``seconds`` of the arm's clock."""
+    until = robot.controller_time_s + seconds
+    while robot.controller_time_s < until:
+        time.sleep(0.02)
+
+
 def test_features_have_the_simulated_world_layout(tmp_path):
     video = tmp_path / "cam.mp4"
     _write_video(video, 10)
@@ -104,9 +111,7 @@ def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
         measured = robot.get_observation()
         errors.append(np.abs(np.array([measured[n] for n in ACTION_NAMES[:7]]) - target).max())
     rate = (robot.controller_time_s - clock_start) / (time.monotonic() - wall_start)
-    settled = robot.controller_time_s + 0.5
-    while robot.controller_time_s < settled:
-        time.sleep(0.02)
+    _settle(robot)
     final = robot.get_observation()
     final_error = np.abs(np.array([final[n] for n in ACTION_NAMES[:7]]) - target).max()
     median, worst = np.median(errors), np.max(errors)
@@ -116,12 +121,39 @@ def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
     assert robot.clamp_count == 0
 
 
+@pytest.mark.alone
+def test_a_fast_stream_read_between_ticks_ends_at_its_target(robot):
+    """LeRobot's loops read an observation before each action. At an expert's speed (1 rad/s) the arm must
+    still end where the stream ends and not beyond it (a franky Robot made on another thread than the one
+    streaming ran 1.4-1.9 rad past the goal here). It passes the goal by 0.04 rad before it settles: each
+    tick's JointMotion is re-planned from a moving start (issue 29's overshoot, not bounded here yet)."""
+    obs = robot.get_observation()
+    start = np.array([obs[n] for n in ACTION_NAMES[:7]])
+    step = np.r_[0.05, 0, 0, -0.05, 0, 0, 0]  # per 20 Hz tick: 1 rad/s on joints 1 and 4, for 0.5 s
+    goal = start + 10 * step
+    beyond = 0.0
+    for k in range(30):
+        observed = robot.get_observation()
+        target = start + min(k, 10) * step
+        _tick(robot, _action(observed, **dict(zip([n[:-4] for n in ACTION_NAMES[:7]], target, strict=True))))
+        q = np.array([robot.get_observation()[n] for n in ACTION_NAMES[:7]])
+        beyond = max(beyond, float(np.max((q - goal) * np.sign(step), where=step != 0, initial=0.0)))
+    _settle(robot)
+    final = np.array([robot.get_observation()[n] for n in ACTION_NAMES[:7]])
+    print(f"fast stream: at most {beyond:.4f} rad beyond the goal, final {np.abs(final - goal).max():.4f}")
+    assert np.abs(final - goal).max() < 0.01
+    assert beyond < 0.1
+    robot.move_to(start)
+    _settle(robot)  # the next test reads the arm as still
+
+
 def test_out_of_limit_and_too_large_commands_are_clamped(robot):
     obs = robot.get_observation()
     sent = robot.send_action(_action(obs, fr3_joint4=0.5))  # FR3 joint 4 range is [-3.04, -0.15]
     assert "fr3_joint4.pos" in robot.last_clamp
     assert sent["fr3_joint4.pos"] <= robot.joint_upper[3] + 1e-9
-    assert sent["fr3_joint4.pos"] - obs["fr3_joint4.pos"] <= robot.config.max_joint_step + 1e-9
+    # from the joints measured at the send, which differ from obs by the resting arm's jitter (1e-7 rad)
+    assert sent["fr3_joint4.pos"] - obs["fr3_joint4.pos"] <= robot.config.max_joint_step + 1e-6
     before = robot.clamp_count
     sent = robot.send_action(_action(obs, fr3_joint1=obs["fr3_joint1.pos"] + 1.0))
     assert robot.clamp_count == before + 1
