@@ -64,6 +64,15 @@ def _tick(robot, action, hz=20.0):
     return sent
 
 
+def _arm(obs: dict) -> np.ndarray:
+    return np.array([obs[name] for name in ACTION_NAMES[:7]])
+
+
+def _arm_action(obs: dict, q: np.ndarray) -> dict:
+    """``obs``'s action with the arm's 7 joint targets set to ``q``."""
+    return _action(obs, **{name[: -len(".pos")]: v for name, v in zip(ACTION_NAMES[:7], q, strict=True)})
+
+
 def _settle(robot, seconds: float = 0.5):
     """Wait ``seconds`` of the arm's clock."""
     until = robot.controller_time_s + seconds
@@ -99,21 +108,18 @@ def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
     obs = robot.get_observation()
     assert set(obs) == set(STATE_NAMES)
     assert all(np.isfinite(v) for v in obs.values())
-    start = np.array([obs[n] for n in ACTION_NAMES[:7]])
-    joints = [n[:-4] for n in ACTION_NAMES[:7]]
+    start = _arm(obs)
     # Paced on the arm's clock: franky-sim's runs slow when its loop does not get a core (0.83-0.88 of wall
     # time on a 2-core machine), and a path timed on the wall clock would be judged against a slower arm.
     clock_start, wall_start = robot.controller_time_s, time.monotonic()
     errors = []
     while (elapsed := robot.controller_time_s - clock_start) < 3.0:  # joints 1 and 4 ramp 0.3 rad in 2 s
         target = start + np.r_[0.3, 0, 0, -0.3, 0, 0, 0] * min(1.0, elapsed / 2.0)
-        _tick(robot, _action(obs, **dict(zip(joints, target, strict=True))))
-        measured = robot.get_observation()
-        errors.append(np.abs(np.array([measured[n] for n in ACTION_NAMES[:7]]) - target).max())
+        _tick(robot, _arm_action(obs, target))
+        errors.append(np.abs(_arm(robot.get_observation()) - target).max())
     rate = (robot.controller_time_s - clock_start) / (time.monotonic() - wall_start)
     _settle(robot)
-    final = robot.get_observation()
-    final_error = np.abs(np.array([final[n] for n in ACTION_NAMES[:7]]) - target).max()
+    final_error = np.abs(_arm(robot.get_observation()) - target).max()
     median, worst = np.median(errors), np.max(errors)
     print(f"error (rad): median {median:.4f}, max {worst:.4f}, final {final_error:.4f}; arm clock {rate:.2f}")
     assert final_error < 0.01
@@ -127,19 +133,17 @@ def test_a_fast_stream_read_between_ticks_ends_at_its_target(robot):
     still end where the stream ends and not beyond it (a franky Robot made on another thread than the one
     streaming ran 1.4-1.9 rad past the goal here). It passes the goal by 0.04 rad before it settles: each
     tick's JointMotion is re-planned from a moving start (issue 29's overshoot, not bounded here yet)."""
-    obs = robot.get_observation()
-    start = np.array([obs[n] for n in ACTION_NAMES[:7]])
+    start = _arm(robot.get_observation())
     step = np.r_[0.05, 0, 0, -0.05, 0, 0, 0]  # per 20 Hz tick: 1 rad/s on joints 1 and 4, for 0.5 s
     goal = start + 10 * step
     beyond = 0.0
     for k in range(30):
-        observed = robot.get_observation()
         target = start + min(k, 10) * step
-        _tick(robot, _action(observed, **dict(zip([n[:-4] for n in ACTION_NAMES[:7]], target, strict=True))))
-        q = np.array([robot.get_observation()[n] for n in ACTION_NAMES[:7]])
+        _tick(robot, _arm_action(robot.get_observation(), target))
+        q = _arm(robot.get_observation())
         beyond = max(beyond, float(np.max((q - goal) * np.sign(step), where=step != 0, initial=0.0)))
     _settle(robot)
-    final = np.array([robot.get_observation()[n] for n in ACTION_NAMES[:7]])
+    final = _arm(robot.get_observation())
     print(f"fast stream: at most {beyond:.4f} rad beyond the goal, final {np.abs(final - goal).max():.4f}")
     assert np.abs(final - goal).max() < 0.01
     assert beyond < 0.1
@@ -165,7 +169,7 @@ def test_out_of_limit_and_too_large_commands_are_clamped(robot):
         robot.send_action(_action(obs, fr3_joint2=float("nan")))
     with pytest.raises(ValueError, match="missing"):
         robot.send_action({"fr3_joint1.pos": 0.0})
-    robot.move_to([obs[n] for n in ACTION_NAMES[:7]])
+    robot.move_to(_arm(obs))
 
 
 @pytest.mark.alone  # its 5 s deadline
@@ -294,7 +298,7 @@ def _joints(server_ip: str) -> np.ndarray:
         obs = robot.get_observation()
     finally:
         robot.disconnect()
-    return np.array([obs[name] for name in ACTION_NAMES[:7]])
+    return _arm(obs)
 
 
 @pytest.mark.slow
