@@ -42,6 +42,7 @@ from lerobot_ag2manip.learn.pipeline import (
 )
 from lerobot_ag2manip.learn.stages import StageBook, StageError
 from lerobot_ag2manip.proxy.env import ProxyEnv
+from lerobot_ag2manip.proxy.reward import resolve_precision
 from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
 from lerobot_ag2manip.sim import tasks
 from lerobot_ag2manip.sim.diagnosis import CAUSES
@@ -132,6 +133,8 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
             LearnConfig(min_episodes=wrong)
     with pytest.raises(ValueError, match="proxy.check_every=-1: expected >= 0"):
         ProxyStage(check_every=-1)
+    with pytest.raises(ValueError, match="proxy.reward_precision='fp16': expected one of"):
+        ProxyStage(reward_precision="fp16")
     with pytest.raises(ValueError, match="policy.state_noise=2.0: expected 0"):
         PolicyStage(state_noise=2.0)
     with pytest.raises(ValueError, match="policy.lr_schedule='linear': expected one of"):
@@ -192,7 +195,7 @@ def test_too_few_retargeted_episodes_stop_before_the_policy_with_the_commands_th
 
 
 def test_the_command_of_a_config_parses_back_to_it(tmp_path):
-    proxy = ProxyStage(reward="oracle", max_minutes=7.5, ppo=PPOArgs(n_envs=4))
+    proxy = ProxyStage(reward="oracle", max_minutes=7.5, reward_precision="fp32", ppo=PPOArgs(n_envs=4))
     cfg = LearnConfig(
         task_file=tmp_path / "my task.yaml",
         episodes=50,
@@ -239,8 +242,14 @@ def test_cli_names_a_bad_input_in_one_line(tmp_path):
 def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_report(tmp_path, monkeypatch):
     monkeypatch.setenv("AG2MANIP_CACHE", str(tmp_path / "cache"))
     # The gate, not the longer budget of a run still learning (an oracle iteration may succeed).
+    not_auto = "fp32" if resolve_precision("auto") == "bf16" else "bf16"  # the flag must reach PPO
     proxy = ProxyStage(
-        reward="oracle", total_steps=300, learning_factor=1.0, eval_episodes=1, ppo=PPOArgs(n_envs=4)
+        reward="oracle",
+        total_steps=300,
+        learning_factor=1.0,
+        eval_episodes=1,
+        reward_precision=not_auto,
+        ppo=PPOArgs(n_envs=4),
     )
     out = tmp_path / "run"
     with pytest.raises(
@@ -260,6 +269,7 @@ def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_r
         learn(LearnConfig(task="PickBag", output_dir=out, proxy=proxy))
     stages = json.loads((out / "summary.json").read_text())["stages"]
     assert stages["proxy"]["runs"] == 2 and stages["goal"]["runs"] == 1
+    assert stages["proxy"]["reward_precision"] == not_auto
     history = json.loads((out / "proxy" / "history.json").read_text())
     assert len(history) == 2  # one more PPO iteration
     reached = [row["iteration"] for row in history if row["reach_rate"] > 0]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import LR_SCHEDULES, Ag2ManipAWRConfig
 from lerobot_ag2manip.proxy.env import ProxySettings
-from lerobot_ag2manip.proxy.reward import PROXY_REWARDS
+from lerobot_ag2manip.proxy.reward import PRECISIONS, PROXY_REWARDS
 from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs, TrainProxyConfig
 from lerobot_ag2manip.retarget.planner import RetargetSettings
 
@@ -36,6 +36,8 @@ class ProxyStage:
             ``total_steps``; 1 stops every run there. The built-in tasks' runs stopped by 50,400 steps, so
             it changes none of them; the novel PullTray's were still learning at 54,000 (training 69-81 %,
             evaluation 10-40 %).
+        reward_precision: the encoder's during PPO: ``auto`` (bf16 where the CPU computes it natively),
+            ``bf16`` or ``fp32``; the two take PPO on different courses (see ``TrainProxyConfig``).
         stop_success_rate: see ``max_minutes``.
         confirm_success_rate: see ``max_minutes``; below it PPO goes on.
         check_every: PPO iterations between deterministic evaluations once a training episode succeeded,
@@ -49,6 +51,7 @@ class ProxyStage:
     max_minutes: float = 20.0
     total_steps: int = 54_000
     learning_factor: float = 2.0
+    reward_precision: str = TrainProxyConfig.reward_precision
     stop_success_rate: float = TrainProxyConfig.stop_success_rate
     confirm_success_rate: float = TrainProxyConfig.confirm_success_rate
     check_every: int = TrainProxyConfig.check_every
@@ -59,6 +62,10 @@ class ProxyStage:
     def __post_init__(self):
         if self.reward not in PROXY_REWARDS:
             raise ValueError(f"proxy.reward={self.reward!r}: expected one of {PROXY_REWARDS}")
+        if self.reward_precision not in PRECISIONS:
+            raise ValueError(
+                f"proxy.reward_precision={self.reward_precision!r}: expected one of {PRECISIONS}"
+            )
         if self.max_minutes <= 0 or self.total_steps <= 0 or self.eval_episodes <= 0:
             raise ValueError(
                 f"proxy.max_minutes={self.max_minutes}, proxy.total_steps={self.total_steps}, "

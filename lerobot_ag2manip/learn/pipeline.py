@@ -250,6 +250,7 @@ def _proxy(run: LearnRun, number: int) -> None:
                 output_dir=run.dirs["proxy"],
                 total_steps=cfg.proxy.total_steps,
                 learning_factor=cfg.proxy.learning_factor,
+                reward_precision=cfg.proxy.reward_precision,
                 max_minutes=cfg.proxy.max_minutes,
                 stop_success_rate=cfg.proxy.stop_success_rate,
                 confirm_success_rate=cfg.proxy.confirm_success_rate,
