@@ -31,12 +31,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mink  # noqa: E402
 import numpy as np  # noqa: E402
 
+from lerobot_ag2manip.geometry import Pose  # noqa: E402
 from lerobot_ag2manip.proxy.env import ProxyEnv  # noqa: E402
 from lerobot_ag2manip.proxy.scripted import scripted_trajectory  # noqa: E402
 from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy  # noqa: E402
-from lerobot_ag2manip.retarget.ik import IK_DAMPING, IK_SOLVER, ArmIK, Pose  # noqa: E402
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget  # noqa: E402
 from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
+from lerobot_ag2manip.sim.ik import IK_DAMPING, IK_SOLVER, ArmIK  # noqa: E402
 from lerobot_ag2manip.sim.scene import ARM_JOINTS, TCP_SITE, fr3_model  # noqa: E402
 from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED  # noqa: E402
 

@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.retarget.ik import Pose, robot_contacts
+from lerobot_ag2manip.geometry import Pose
 from lerobot_ag2manip.retarget.planner import RetargetPlan
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.ik import robot_contacts
 
 FAILURE_REASONS = ("unreachable", "collision", "grasp slipped", "timeout")
 

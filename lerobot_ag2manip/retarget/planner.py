@@ -23,11 +23,11 @@ from dataclasses import asdict, dataclass, field
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.geometry import min_jerk
+from lerobot_ag2manip.geometry import Pose, interpolate_pose, min_jerk, pose_error
 from lerobot_ag2manip.proxy.grasps import Grasp
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
-from lerobot_ag2manip.retarget.ik import ArmIK, Pose, interpolate_pose, pose_error
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.ik import ArmIK
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, HOME_ARM_QPOS
 from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED
 

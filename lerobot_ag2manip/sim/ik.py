@@ -1,75 +1,38 @@
-"""Differential IK for the FR3 inside a task's scene, with mink: one TCP ``FrameTask`` and a ``PostureTask``
-toward the home pose, under ``ConfigurationLimit``, ``VelocityLimit`` (the recorder's joint-speed cap) and
-``CollisionAvoidanceLimit`` (arm and hand against the table, the scene and the objects).
+"""The FR3's differential IK, with mink, for the scripted expert and the retargeter: one TCP ``FrameTask``
+and a ``PostureTask`` toward the home pose, under ``ConfigurationLimit``, ``VelocityLimit`` (a joint-speed
+cap) and, inside a task's scene, ``CollisionAvoidanceLimit`` (arm and hand against the table, the scene and
+the objects).
 
-The configuration is the whole scene model, so the collision limit sees the objects where they are; every
-degree of freedom that is not an arm joint (fingers, drawers, doors, free objects) is frozen exactly with a
+The configuration is the whole model, so the collision limit sees the objects where they are; every degree
+of freedom that is not an arm joint (fingers, drawers, doors, free objects) is frozen exactly with a
 ``DofFreezingTask`` constraint and set from outside (``set_scene_qpos``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mink
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.sim.scene import ARM_JOINTS, HOME_ARM_QPOS, RobotIndex, movable_bodies
+from lerobot_ag2manip.geometry import Pose, interpolate_pose, pose_error
+from lerobot_ag2manip.sim.scene import ARM_JOINTS, HOME_ARM_QPOS, TCP_SITE, RobotIndex, movable_bodies
 
 IK_SOLVER = "daqp"
 IK_DAMPING = 1e-3
 SOLVE_STRIDE = 0.02  # m between the intermediate targets of ArmIK.solve
 
 
-@dataclass(frozen=True)
-class Pose:
-    """A rigid pose: position (3,) m and rotation matrix (3, 3)."""
-
-    pos: np.ndarray
-    rot: np.ndarray
-
-    def __matmul__(self, other: Pose) -> Pose:
-        return Pose(self.pos + self.rot @ other.pos, self.rot @ other.rot)
-
-    def inverse(self) -> Pose:
-        return Pose(-self.rot.T @ self.pos, self.rot.T)
-
-    def se3(self) -> mink.SE3:
-        return mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(self.rot), self.pos)
-
-    @classmethod
-    def from_quat(cls, pos, quat) -> Pose:
-        rot = np.empty(9)
-        mujoco.mju_quat2Mat(rot, np.asarray(quat, dtype=float))
-        return cls(np.asarray(pos, dtype=float).copy(), rot.reshape(3, 3))
-
-    def translated(self, offset_local: np.ndarray) -> Pose:
-        """The pose moved by ``offset_local`` expressed in its own frame."""
-        return Pose(self.pos + self.rot @ offset_local, self.rot)
-
-
-def pose_error(a: Pose, b: Pose) -> tuple[float, float]:
-    """(position distance m, rotation angle rad) between two poses."""
-    cos = (np.trace(a.rot.T @ b.rot) - 1.0) / 2.0
-    return float(np.linalg.norm(a.pos - b.pos)), float(np.arccos(np.clip(cos, -1.0, 1.0)))
-
-
-def interpolate_pose(a: Pose, b: Pose, s: float) -> Pose:
-    """Straight line in position, geodesic in rotation."""
-    rel = mink.SO3.from_matrix(a.rot.T @ b.rot).log()
-    rot = a.rot @ mink.SO3.exp(s * rel).as_matrix()
-    return Pose(a.pos + s * (b.pos - a.pos), rot)
-
-
 class ArmIK:
-    """IK for the FR3 of a compiled scene (``model`` holds the robot, ``robot`` indexes it).
+    """IK for the FR3 of a compiled model (``model`` holds the robot, ``robot`` indexes it).
 
     Args:
-        model: the scene model with the FR3 (an ``Ag2ManipEnv``'s model).
+        model: a model with the FR3: a task's scene (an ``Ag2ManipEnv``'s model) or the FR3 alone
+            (``fr3_model``).
         robot: where the FR3 lives in it.
         max_joint_speed: joint speed cap (rad/s) of the ``VelocityLimit``.
-        collision_margin: distance (m) the collision limit keeps between the paired geoms.
+        collision_margin: distance (m) the collision limit keeps between the paired geoms; ``None``: no
+            collision limit (the scripted expert, whose plan keeps clear by construction).
+        orientation_cost: the TCP task's orientation cost (its position cost is 1).
         iterations: IK iterations per control step (each integrates ``dt / iterations``).
     """
 
@@ -78,12 +41,15 @@ class ArmIK:
         model: mujoco.MjModel,
         robot: RobotIndex,
         max_joint_speed: float,
-        collision_margin: float = 0.005,
+        collision_margin: float | None = 0.005,
+        orientation_cost: float = 1.0,
         iterations: int = 3,
     ):
         self.model, self.robot, self.iterations = model, robot, iterations
         self.configuration = mink.Configuration(model)
-        self.tcp_task = mink.FrameTask("tcp", "site", position_cost=1.0, orientation_cost=1.0, lm_damping=1.0)
+        self.tcp_task = mink.FrameTask(
+            TCP_SITE, "site", position_cost=1.0, orientation_cost=orientation_cost, lm_damping=1.0
+        )
         self.posture_task = mink.PostureTask(model, cost=1e-2)
         frozen = [dof for dof in range(model.nv) if dof not in set(robot.arm_dof.tolist())]
         self._frozen_qpos = np.setdiff1d(np.arange(model.nq), robot.arm_qpos)
@@ -115,6 +81,8 @@ class ArmIK:
         self.hand_avoids_objects = True
 
     def _make_limits(self, hand_vs_objects: bool) -> list:
+        if self._collision_margin is None:
+            return self.base_limits
         pairs = [(self.arm_geoms + self.hand_geoms, self.static_geoms)]
         if self.object_geoms:
             pairs.append((self.arm_geoms + (self.hand_geoms if hand_vs_objects else []), self.object_geoms))
