@@ -42,7 +42,6 @@ from lerobot_ag2manip.learn.pipeline import (
 )
 from lerobot_ag2manip.learn.stages import StageBook, StageError
 from lerobot_ag2manip.proxy.env import ProxyEnv
-from lerobot_ag2manip.proxy.reward import resolve_precision
 from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
 from lerobot_ag2manip.sim import tasks
 from lerobot_ag2manip.sim.diagnosis import CAUSES
@@ -242,13 +241,12 @@ def test_cli_names_a_bad_input_in_one_line(tmp_path):
 def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_report(tmp_path, monkeypatch):
     monkeypatch.setenv("AG2MANIP_CACHE", str(tmp_path / "cache"))
     # The gate, not the longer budget of a run still learning (an oracle iteration may succeed).
-    not_auto = "fp32" if resolve_precision("auto") == "bf16" else "bf16"  # the flag must reach PPO
     proxy = ProxyStage(
         reward="oracle",
         total_steps=300,
         learning_factor=1.0,
         eval_episodes=1,
-        reward_precision=not_auto,
+        reward_precision="bf16",  # not the default: the flag must reach PPO
         ppo=PPOArgs(n_envs=4),
     )
     out = tmp_path / "run"
@@ -269,7 +267,7 @@ def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_r
         learn(LearnConfig(task="PickBag", output_dir=out, proxy=proxy))
     stages = json.loads((out / "summary.json").read_text())["stages"]
     assert stages["proxy"]["runs"] == 2 and stages["goal"]["runs"] == 1
-    assert stages["proxy"]["reward_precision"] == not_auto
+    assert stages["proxy"]["reward_precision"] == "bf16"
     history = json.loads((out / "proxy" / "history.json").read_text())
     assert len(history) == 2  # one more PPO iteration
     reached = [row["iteration"] for row in history if row["reach_rate"] > 0]

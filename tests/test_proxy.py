@@ -18,7 +18,7 @@ from lerobot_ag2manip.encoder.objectives import visual_reward
 from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
-from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs, resolve_precision
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
 from lerobot_ag2manip.proxy.train import (
     CONFIRM_GAP,
@@ -378,7 +378,7 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 7200 and summary["reward"] == "shaped" and summary["frames_encoded"] > 16
     assert summary["stopped_by"] == "steps" and summary["torch_threads"] == 1
-    assert summary["reward_precision"] == resolve_precision("auto")  # fp32 where the CPU has no native bf16
+    assert summary["reward_precision"] == "fp32"  # the default, on every CPU
     assert json.loads(proc.stdout.strip().splitlines()[-1])["task"] == "PushDrawer"
     assert not list(scratch.glob("SB3-*")), "stable-baselines3's default logger left its folders"
     history = json.loads((out / "history.json").read_text())

@@ -36,8 +36,9 @@ class ProxyStage:
             ``total_steps``; 1 stops every run there. The built-in tasks' runs stopped by 50,400 steps, so
             it changes none of them; the novel PullTray's were still learning at 54,000 (training 69-81 %,
             evaluation 10-40 %).
-        reward_precision: the encoder's during PPO: ``auto`` (bf16 where the CPU computes it natively),
-            ``bf16`` or ``fp32``; the two take PPO on different courses (see ``TrainProxyConfig``).
+        reward_precision: the encoder's during PPO: ``fp32`` (default: the same course of PPO on every CPU
+            kind measured), ``bf16`` (about 1.3x the loop's rate where the CPU has it natively) or ``auto``
+            (bf16 where native); see ``TrainProxyConfig``.
         stop_success_rate: see ``max_minutes``.
         confirm_success_rate: see ``max_minutes``; below it PPO goes on.
         check_every: PPO iterations between deterministic evaluations once a training episode succeeded,

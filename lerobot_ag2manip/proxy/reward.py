@@ -33,7 +33,7 @@ def resolve_precision(precision: str) -> str:
     return precision
 
 
-def embed(encoder: AgentAgnosticEncoder, images: np.ndarray, precision: str = "auto") -> torch.Tensor:
+def embed(encoder: AgentAgnosticEncoder, images: np.ndarray, precision: str = "fp32") -> torch.Tensor:
     """(N, K) float32 embeddings of uint8 images (N, S, S, 3), under bf16 autocast where ``precision``
     resolves to it (``resolve_precision``)."""
     bf16 = resolve_precision(precision) == "bf16"
@@ -51,9 +51,9 @@ class VisualRewardVecEnv(VecEnvWrapper):
         goal_image: (S, S, 3) uint8 at the encoder's input size.
         reward: ``shaped`` (Eq. 4), ``similarity``, ``authors`` or the ``oracle`` diagnostic.
         alpha: Eq. 4's bonus factor for progress past the start.
-        precision: ``auto`` (bf16 where the CPU has it natively, see ``resolve_precision``), ``bf16``
-            (autocast; 1.35-2.15x the fp32 encoder rate on an AVX-512 BF16 CPU, BENCHMARKS.md "Speed" of the
-            proxy agent) or ``fp32``.
+        precision: ``fp32`` (default), ``bf16`` (autocast; 1.35-2.15x the fp32 encoder rate on an AVX-512
+            BF16 CPU, BENCHMARKS.md "Speed" of the proxy agent) or ``auto`` (bf16 where the CPU has it
+            natively, see ``resolve_precision``).
     """
 
     def __init__(
@@ -63,7 +63,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
         goal_image: np.ndarray | None,
         reward: str = "shaped",
         alpha: float = 3.0,
-        precision: str = "auto",
+        precision: str = "fp32",
     ):
         super().__init__(venv)
         if reward not in PROXY_REWARDS:

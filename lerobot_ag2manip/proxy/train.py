@@ -93,9 +93,12 @@ class TrainProxyConfig:
         reward: ``shaped`` (the paper's Eq. 4, default), ``similarity`` (the ablation), ``authors`` (the
             public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
         alpha: Eq. 4's bonus factor.
-        reward_precision: the encoder's: ``auto`` (bf16 autocast where the CPU computes bf16 natively, fp32
-            elsewhere: emulated bf16 is about 6.6x slower), ``bf16`` or ``fp32``. The two give slightly
-            different rewards, so PPO takes another course on a CPU that resolves ``auto`` otherwise.
+        reward_precision: the encoder's: ``fp32`` (default), ``bf16`` autocast or ``auto`` (bf16 where the
+            CPU computes it natively, fp32 elsewhere: emulated bf16 is about 6.6x slower). The two give
+            slightly different rewards, so PPO takes another course: fp32 is the default because it takes
+            the same one on the CPU kinds measured (MoveBasket stopped at 50,400 steps on AVX2 and AVX-512
+            BF16 AMD machines; in bf16 on the latter no training episode succeeded by 54,000), at about
+            1/1.3 of the native-bf16 loop's rate there.
         goal_image: the goal image (RGB, square; another size is resized to the encoder's input). Default: the
             reward camera's agent-free render of the task's solved state from the ``seed`` scene.
         output_dir: where the policy, the trajectory, the video, the curves and summary.json go.
@@ -136,7 +139,7 @@ class TrainProxyConfig:
     encoder: EncoderArgs = field(default_factory=EncoderArgs)
     reward: str = "shaped"
     alpha: float = 3.0
-    reward_precision: str = "auto"
+    reward_precision: str = "fp32"
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/proxy")
     total_steps: int = 150_000
