@@ -30,14 +30,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+import lerobot_ag2manip  # noqa: F401  first: it sets MUJOCO_GL=egl before anything imports mujoco
+
+# isort: split
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata  # noqa: E402
 from lerobot.policies.act.configuration_act import ACTConfig  # noqa: E402
 from lerobot.policies.factory import make_policy, make_pre_post_processors  # noqa: E402
 
-import lerobot_ag2manip  # noqa: E402, F401
 from lerobot_ag2manip.policies.ag2manip_awr import Ag2ManipAWRConfig  # noqa: E402
 
 BIN = Path(sys.executable).parent

@@ -9,17 +9,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert  # noqa: E402
-from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert
+from lerobot_ag2manip.sim.tasks import task_names
 
 
 def episode_rate(env: Ag2ManipEnv, seed: int) -> tuple[float, int]:

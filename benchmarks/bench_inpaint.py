@@ -14,19 +14,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import cv2
+import numpy as np
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-
-from lerobot_ag2manip.datasets.agent_agnostic import episode_frames  # noqa: E402
-from lerobot_ag2manip.datasets.inpaint import (  # noqa: E402
+from lerobot_ag2manip.datasets.agent_agnostic import episode_frames
+from lerobot_ag2manip.datasets.inpaint import (
     dilate_masks,
     inpaint_spatial,
     inpaint_temporal,
@@ -34,7 +31,7 @@ from lerobot_ag2manip.datasets.inpaint import (  # noqa: E402
     psnr_in_mask,
     ssim_in_mask,
 )
-from lerobot_ag2manip.datasets.recorder import load_agent_hidden, load_agent_masks, record  # noqa: E402
+from lerobot_ag2manip.datasets.recorder import load_agent_hidden, load_agent_masks, record
 
 
 def decoded_clips(root: Path, repo_id: str, cameras: list[str]):

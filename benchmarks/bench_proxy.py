@@ -25,17 +25,18 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import lerobot_ag2manip  # noqa: F401  first: it sets MUJOCO_GL=egl before anything imports mujoco
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
+# isort: split
+import mujoco
+import numpy as np
+import torch
+from stable_baselines3.common.vec_env import DummyVecEnv
 
-from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig  # noqa: E402
-from lerobot_ag2manip.encoder.modeling_encoder import load_encoder, random_encoder  # noqa: E402
-from lerobot_ag2manip.proxy.env import ProxyEnv  # noqa: E402
-from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv  # noqa: E402
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+from lerobot_ag2manip.encoder.modeling_encoder import load_encoder, random_encoder
+from lerobot_ag2manip.proxy.env import ProxyEnv
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv
 
 TASKS = ("PushDrawer", "CloseCabinet", "PickBag", "MoveBasket")
 

@@ -26,20 +26,21 @@ import time
 from collections import Counter
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import lerobot_ag2manip  # noqa: F401  first: it sets MUJOCO_GL=egl before anything imports mujoco
 
-import mink  # noqa: E402
-import numpy as np  # noqa: E402
+# isort: split
+import mink
+import numpy as np
 
-from lerobot_ag2manip.geometry import Pose  # noqa: E402
-from lerobot_ag2manip.proxy.env import ProxyEnv  # noqa: E402
-from lerobot_ag2manip.proxy.scripted import scripted_trajectory  # noqa: E402
-from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy  # noqa: E402
-from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget  # noqa: E402
-from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.ik import IK_DAMPING, IK_SOLVER, ArmIK  # noqa: E402
-from lerobot_ag2manip.sim.scene import ARM_JOINTS, TCP_SITE, fr3_model  # noqa: E402
-from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED  # noqa: E402
+from lerobot_ag2manip.geometry import Pose
+from lerobot_ag2manip.proxy.env import ProxyEnv
+from lerobot_ag2manip.proxy.scripted import scripted_trajectory
+from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy
+from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.ik import IK_DAMPING, IK_SOLVER, ArmIK
+from lerobot_ag2manip.sim.scene import ARM_JOINTS, TCP_SITE, fr3_model
+from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED
 
 TASKS = ("PushDrawer", "CloseCabinet", "PickBag", "MoveBasket")
 

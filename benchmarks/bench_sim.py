@@ -26,17 +26,17 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("SVT_LOG", "1")
+import lerobot_ag2manip  # noqa: F401  first: it sets MUJOCO_GL=egl before anything imports mujoco
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+# isort: split
+import mujoco
+import numpy as np
 
-from lerobot_ag2manip.datasets.recorder import record  # noqa: E402
-from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.scripted import scripted_agent  # noqa: E402
-from lerobot_ag2manip.sim.scripted.plan import run_expert_episode  # noqa: E402
-from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
+from lerobot_ag2manip.datasets.recorder import record
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.scripted import scripted_agent
+from lerobot_ag2manip.sim.scripted.plan import run_expert_episode
+from lerobot_ag2manip.sim.tasks import task_names
 
 
 def _rate(fn, n: int, repeats: int) -> float:

@@ -25,13 +25,14 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import lerobot_ag2manip  # noqa: F401  first: it sets MUJOCO_GL=egl before anything imports mujoco
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+# isort: split
+import mujoco
+import numpy as np
 
-from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.render import geom_ids  # noqa: E402
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.render import geom_ids
 
 BUILD = (
     "import time\n"

@@ -10,22 +10,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-import torch  # noqa: E402
-from stable_baselines3 import PPO  # noqa: E402
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
-
-from lerobot_ag2manip.encoder.modeling_encoder import load_encoder  # noqa: E402
-from lerobot_ag2manip.proxy.env import ProxyEnv  # noqa: E402
-from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv  # noqa: E402
+from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
+from lerobot_ag2manip.proxy.env import ProxyEnv
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv
 
 BUSY = "import torch\ntorch.set_num_threads(2)\na = torch.randn(768, 768)\nwhile True:\n    a @ a\n"
 

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import shutil
 import sys
@@ -43,9 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-from lerobot_ag2manip.fileio import write_file  # noqa: E402
-from lerobot_ag2manip.learn.lerobot_jobs import child_env, run_command  # noqa: E402
+from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.learn.lerobot_jobs import child_env, run_command
 
 BIN = Path(sys.executable).parent
 VARIANTS = {

@@ -33,29 +33,26 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("SVT_LOG", "1")  # the video encoder's banner, at every subset's re-encoding
-BIN = Path(sys.executable).parent
-
-from lerobot_ag2manip.datasets.edit import without_environment_state  # noqa: E402
-from lerobot_ag2manip.fileio import write_file  # noqa: E402
-from lerobot_ag2manip.learn.config import EvalStage, PolicyStage  # noqa: E402
-from lerobot_ag2manip.learn.lerobot_jobs import (  # noqa: E402
+from lerobot_ag2manip.datasets.edit import without_environment_state
+from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.learn.config import EvalStage, PolicyStage
+from lerobot_ag2manip.learn.lerobot_jobs import (
     EVAL_MODULE,
     TRAIN_MODULE,
     child_env,
     run_command,
     run_module,
 )
-from lerobot_ag2manip.learn.pipeline import (  # noqa: E402
+from lerobot_ag2manip.learn.pipeline import (
     EPISODES_DIR,
     failure_causes,
     policy_eval_args,
     policy_torch_threads,
     policy_train_args,
 )
-from lerobot_ag2manip.sim.diagnosis import CAUSES, describe_drops  # noqa: E402
+from lerobot_ag2manip.sim.diagnosis import CAUSES, describe_drops
 
+BIN = Path(sys.executable).parent
 DEFAULT_EPISODES = 20  # ag2manip-learn's --episodes
 DEMO_LEVERS = ("default", "demos50", "demos100", "demos200")  # the levers of the demonstrations picture
 # name -> {"episodes": N, "policy": PolicyStage fields, "flags": --policy.* flags}

@@ -23,29 +23,26 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import time
 from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic  # noqa: E402
-from lerobot_ag2manip.datasets.recorder import (  # noqa: E402
+from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic
+from lerobot_ag2manip.datasets.recorder import (
     dataset_features,
     finalize_recording,
     open_recording,
     record,
 )
-from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig  # noqa: E402
-from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain  # noqa: E402
-from lerobot_ag2manip.fileio import quiet_dataset_writes, save_episode, swap_into_place  # noqa: E402
-from lerobot_ag2manip.progress.consistency import GROUND_TRUTH_METRICS, plot_curves  # noqa: E402
-from lerobot_ag2manip.scripts.progress import ProgressConfig  # noqa: E402
-from lerobot_ag2manip.scripts.progress import run as run_progress  # noqa: E402
-from lerobot_ag2manip.sim.tasks import get_task, task_names  # noqa: E402
+from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
+from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain
+from lerobot_ag2manip.fileio import quiet_dataset_writes, save_episode, swap_into_place
+from lerobot_ag2manip.progress.consistency import GROUND_TRUTH_METRICS, plot_curves
+from lerobot_ag2manip.scripts.progress import ProgressConfig
+from lerobot_ag2manip.scripts.progress import run as run_progress
+from lerobot_ag2manip.sim.tasks import get_task, task_names
 
 NAMES = {
     "tcn": "Ag2Manip (ours: agent-agnostic TCN)",

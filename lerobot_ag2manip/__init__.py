@@ -9,8 +9,9 @@ distribution.
 import os
 
 # Offscreen rendering with no display: MuJoCo picks its GL backend when it is first imported, so this must
-# come before any submodule imports mujoco.
+# come before any submodule imports mujoco (scripts import this package first for it).
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config for every video it encodes otherwise
 
 from lerobot_ag2manip import (
     policies,  # noqa: E402, F401

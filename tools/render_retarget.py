@@ -5,19 +5,16 @@ into.
     MUJOCO_GL=egl .venv/bin/python tools/render_retarget.py
 """
 
-import os
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
+from PIL import Image, ImageDraw
 
-import numpy as np  # noqa: E402
-from PIL import Image, ImageDraw  # noqa: E402
-
-from lerobot_ag2manip.proxy.env import ProxyEnv  # noqa: E402
-from lerobot_ag2manip.proxy.scripted import scripted_trajectory  # noqa: E402
-from lerobot_ag2manip.retarget.pictures import fr3_episode, proxy_frames  # noqa: E402
-from lerobot_ag2manip.retarget.pipeline import plan_for  # noqa: E402
-from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
+from lerobot_ag2manip.proxy.env import ProxyEnv
+from lerobot_ag2manip.proxy.scripted import scripted_trajectory
+from lerobot_ag2manip.retarget.pictures import fr3_episode, proxy_frames
+from lerobot_ag2manip.retarget.pipeline import plan_for
+from lerobot_ag2manip.sim.tasks import task_names
 
 SIZE, CAMERA, SEED = 192, "right", 3
 

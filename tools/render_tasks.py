@@ -5,19 +5,16 @@ mid-task, to docs/tasks_hand.png.
     MUJOCO_GL=egl .venv/bin/python tools/render_tasks.py [hand]
 """
 
-import os
 import sys
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
+from PIL import Image, ImageDraw
 
-import numpy as np  # noqa: E402
-from PIL import Image, ImageDraw  # noqa: E402
-
-from lerobot_ag2manip.sim.env import Ag2ManipEnv  # noqa: E402
-from lerobot_ag2manip.sim.scripted import scripted_agent  # noqa: E402
-from lerobot_ag2manip.sim.scripted.plan import run_expert_episode  # noqa: E402
-from lerobot_ag2manip.sim.tasks import task_names  # noqa: E402
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.scripted import scripted_agent
+from lerobot_ag2manip.sim.scripted.plan import run_expert_episode
+from lerobot_ag2manip.sim.tasks import task_names
 
 SIZE = 160
 

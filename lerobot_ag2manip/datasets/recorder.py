@@ -23,7 +23,6 @@ an uninterrupted one.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import time
 from collections.abc import Sequence
@@ -34,8 +33,6 @@ import numpy as np
 from lerobot.utils.constants import OBS_ENV_STATE
 from PIL import Image
 from tqdm import tqdm
-
-os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per video otherwise
 
 from lerobot_ag2manip.fileio import (
     finalize,
