@@ -8,7 +8,7 @@ cell with N demonstrations trains on the first N episodes (a copy made once with
 ``delete_episodes``), which are the episodes ``ag2manip-learn --episodes=N`` keeps: retargeting attempt i
 always uses the same reset seed.
 
-A lever is a name in ``LEVERS`` (``PolicyStage`` fields, ``--policy.*`` flags and the number of
+A lever is a name in ``LEVERS`` (``PolicyStageSettings`` fields, ``--policy.*`` flags and the number of
 demonstrations on top of ``ag2manip-learn``'s defaults); ``a+b`` combines levers (later ones win). Every cell
 (task / lever / training seed) writes ``runs/<task>/<lever>/<seed>/cell.json`` and is skipped when that
 exists; a cell is claimed (``<cell>.claim``) before it starts, so several runs may share a work directory
@@ -35,7 +35,7 @@ import numpy as np
 
 from lerobot_ag2manip.datasets.edit import without_environment_state
 from lerobot_ag2manip.fileio import write_file
-from lerobot_ag2manip.learn.config import EvalStage, PolicyStage
+from lerobot_ag2manip.learn.config import EvalStageSettings, PolicyStageSettings
 from lerobot_ag2manip.learn.lerobot_jobs import (
     EVAL_MODULE,
     TRAIN_MODULE,
@@ -55,7 +55,7 @@ from lerobot_ag2manip.sim.diagnosis import CAUSES, describe_drops
 BIN = Path(sys.executable).parent
 DEFAULT_EPISODES = 20  # ag2manip-learn's --episodes
 DEMO_LEVERS = ("default", "demos50", "demos100", "demos200")  # the levers of the demonstrations picture
-# name -> {"episodes": N, "policy": PolicyStage fields, "flags": --policy.* flags}
+# name -> {"episodes": N, "policy": PolicyStageSettings fields, "flags": --policy.* flags}
 LEVERS = {
     "default": {},
     "demos50": {"episodes": 50},
@@ -148,7 +148,9 @@ def subset(learn: Path, work: Path, task: str, episodes: int) -> tuple[Path, Pat
     return out / "dataset", out / "dataset_agnostic", repo_id
 
 
-def peer_train_args(peer: str, dataset: Path, repo_id: str, policy: PolicyStage, out: Path) -> list[str]:
+def peer_train_args(
+    peer: str, dataset: Path, repo_id: str, policy: PolicyStageSettings, out: Path
+) -> list[str]:
     """``lerobot-train`` of LeRobot's own ACT or Diffusion Policy on the same demonstrations (a copy without
     the simulator's object state), from scratch (no network for ImageNet weights), sized for 2 CPU cores."""
     shapes = {
@@ -197,7 +199,7 @@ def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, log
     out = work / "runs" / task / name / str(seed)
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
-    policy = replace(PolicyStage(), seed=seed, **settings["policy"])
+    policy = replace(PolicyStageSettings(), seed=seed, **settings["policy"])
     flags = " ".join(f"--policy.{k}={v}" for k, v in settings["flags"].items())
     policy = replace(
         policy, extra_args=" ".join(filter(None, [policy.extra_args, flags])), save_freq=policy.steps
@@ -214,7 +216,7 @@ def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, log
     tag = f"{task}_{name}_{seed}"
     print(f"[run ] train {task}/{name}/{seed}", flush=True)
     train_s = run(TRAIN_MODULE, train_args, logs / f"train_{tag}.log", threads)
-    ev = EvalStage(episodes=args.eval_episodes, batch_size=args.eval_batch, seed=args.eval_seed)
+    ev = EvalStageSettings(episodes=args.eval_episodes, batch_size=args.eval_batch, seed=args.eval_seed)
     eval_args = policy_eval_args(
         out / "train" / "checkpoints" / "last" / "pretrained_model",
         task=task,

@@ -26,10 +26,10 @@ from lerobot_ag2manip.fileio import quiet_dataset_writes
 from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.learn.config import (
     STAGES,
-    EvalStage,
+    EvalStageSettings,
     LearnConfig,
-    PolicyStage,
-    ProxyStage,
+    PolicyStageSettings,
+    ProxyStageSettings,
     learn_command,
 )
 from lerobot_ag2manip.learn.lerobot_jobs import child_env
@@ -42,7 +42,7 @@ from lerobot_ag2manip.learn.pipeline import (
 )
 from lerobot_ag2manip.learn.stages import StageBook, StageError
 from lerobot_ag2manip.proxy.env import ProxyEnv
-from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs
+from lerobot_ag2manip.proxy.train import EncoderSettings, PPOSettings
 from lerobot_ag2manip.sim import tasks
 from lerobot_ag2manip.sim.diagnosis import CAUSES
 from lerobot_ag2manip.sim.lerobot_env import Ag2ManipEnvConfig
@@ -118,7 +118,9 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
     refused("text.png cannot be read as an image", goal_image=tmp_path / "text.png")
     (tmp_path / "enc").mkdir()
     (tmp_path / "enc" / "config.json").write_text("{}")
-    refused("--encoder.path=.*enc does not load as an encoder", encoder=EncoderArgs(str(tmp_path / "enc")))
+    refused(
+        "--encoder.path=.*enc does not load as an encoder", encoder=EncoderSettings(str(tmp_path / "enc"))
+    )
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "dataset").mkdir()  # somebody else's folder: never removed by a stage
     refused("output_dir=.*out exists and is not an ag2manip-learn run")
@@ -131,15 +133,15 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
         with pytest.raises(ValueError, match=f"min_episodes={wrong}: expected 1 to episodes=20"):
             LearnConfig(min_episodes=wrong)
     with pytest.raises(ValueError, match="proxy.check_every=-1: expected >= 0"):
-        ProxyStage(check_every=-1)
+        ProxyStageSettings(check_every=-1)
     with pytest.raises(ValueError, match="proxy.reward_precision='fp16': expected one of"):
-        ProxyStage(reward_precision="fp16")
+        ProxyStageSettings(reward_precision="fp16")
     with pytest.raises(ValueError, match="policy.state_noise=2.0: expected 0"):
-        PolicyStage(state_noise=2.0)
+        PolicyStageSettings(state_noise=2.0)
     with pytest.raises(ValueError, match="policy.lr_schedule='linear': expected one of"):
-        PolicyStage(lr_schedule="linear")
+        PolicyStageSettings(lr_schedule="linear")
     with pytest.raises(ValueError, match="eval.episode_length=0: expected a positive step count"):
-        EvalStage(episode_length=0)
+        EvalStageSettings(episode_length=0)
 
 
 def test_a_second_run_on_the_same_output_dir_is_refused_while_the_first_runs(tmp_path):
@@ -194,13 +196,15 @@ def test_too_few_retargeted_episodes_stop_before_the_policy_with_the_commands_th
 
 
 def test_the_command_of_a_config_parses_back_to_it(tmp_path):
-    proxy = ProxyStage(reward="oracle", max_minutes=7.5, reward_precision="fp32", ppo=PPOArgs(n_envs=4))
+    proxy = ProxyStageSettings(
+        reward="oracle", max_minutes=7.5, reward_precision="fp32", ppo=PPOSettings(n_envs=4)
+    )
     cfg = LearnConfig(
         task_file=tmp_path / "my task.yaml",
         episodes=50,
         max_attempts=80,
         proxy=proxy,
-        policy=PolicyStage(steps=100, extra_args="--policy.hidden_dim=64"),
+        policy=PolicyStageSettings(steps=100, extra_args="--policy.hidden_dim=64"),
     )
     command = learn_command(cfg)
     assert "--task=" not in command and "--episodes=50" in command and "--seed=" not in command
@@ -241,13 +245,13 @@ def test_cli_names_a_bad_input_in_one_line(tmp_path):
 def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_report(tmp_path, monkeypatch):
     monkeypatch.setenv("AG2MANIP_CACHE", str(tmp_path / "cache"))
     # The gate, not the longer budget of a run still learning (an oracle iteration may succeed).
-    proxy = ProxyStage(
+    proxy = ProxyStageSettings(
         reward="oracle",
         total_steps=300,
         learning_factor=1.0,
         eval_episodes=1,
         reward_precision="bf16",  # not the default: the flag must reach PPO
-        ppo=PPOArgs(n_envs=4),
+        ppo=PPOSettings(n_envs=4),
     )
     out = tmp_path / "run"
     with pytest.raises(
@@ -409,8 +413,12 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     assert json.loads((out / "dataset_agnostic" / "meta" / "info.json").read_text())["total_episodes"] == 2
     policy = json.loads((Path(summary["checkpoint"]) / "config.json").read_text())
     assert policy["type"] == "ag2manip_awr" and policy["encoder_config"]["image_size"] == 64
-    assert policy["state_noise"] == PolicyStage().state_noise > 0  # the learn defaults reach the policy
-    assert policy["lr_schedule"] == PolicyStage().lr_schedule == "cosine"  # not the policy config's constant
+    assert (
+        policy["state_noise"] == PolicyStageSettings().state_noise > 0
+    )  # the learn defaults reach the policy
+    assert (
+        policy["lr_schedule"] == PolicyStageSettings().lr_schedule == "cosine"
+    )  # not the policy config's constant
     assert list((out / "eval" / "videos").rglob("*.mp4"))
     page = (out / "report.html").read_text()
     assert "lerobot-rollout" in page and "--robot.type=franka_fr3" in page and summary["checkpoint"] in page

@@ -23,8 +23,8 @@ from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
 from lerobot_ag2manip.proxy.train import (
     CONFIRM_GAP,
     LEARNING_WINDOW,
-    EncoderArgs,
-    PPOArgs,
+    EncoderSettings,
+    PPOSettings,
     TrainingProgress,
     TrainProxyConfig,
     train_proxy,
@@ -321,7 +321,7 @@ def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, mo
         TrainProxyConfig(torch_threads=0)
     with pytest.raises(ValueError, match="does not load"):
         train_proxy(
-            TrainProxyConfig(encoder=EncoderArgs(str(tmp_path / "nowhere")), output_dir=tmp_path / "o")
+            TrainProxyConfig(encoder=EncoderSettings(str(tmp_path / "nowhere")), output_dir=tmp_path / "o")
         )
     # A goal image showing the start itself: refused with the beta explanation, before any PPO step.
     start = ProxyEnv("PushDrawer", cache_dir=cache)
@@ -330,7 +330,7 @@ def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, mo
     with pytest.raises(ValueError, match="beta"):
         train_proxy(
             TrainProxyConfig(
-                encoder=EncoderArgs(str(encoder_dir)),
+                encoder=EncoderSettings(str(encoder_dir)),
                 goal_image=tmp_path / "start.png",
                 output_dir=tmp_path / "o",
             )
@@ -347,7 +347,7 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
     monkeypatch.setenv("AG2MANIP_CACHE", str(cache.parent))
     out = tmp_path / "cli"
     common = dict(
-        task="PushDrawer", camera="left", seed=1, encoder=EncoderArgs("default"), output_dir=out,
+        task="PushDrawer", camera="left", seed=1, encoder=EncoderSettings("default"), output_dir=out,
         eval_episodes=4, stop_success_rate=1.01, checkpoint_every=1,
     )  # fmt: skip
     # Every iteration calls for the deterministic evaluation here, and only 100 % would confirm a stop: the
@@ -398,7 +398,7 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
     trajectory = ProxyTrajectory.load(out / "proxy_trajectory.npz")
     assert trajectory.success and trajectory.seed == summary["trajectory"]["seed"]
     goal = (out / "goal.png").read_bytes()
-    for change, named in (({"task": "CloseCabinet"}, "'task'"), ({"ppo": PPOArgs(n_envs=4)}, "'ppo'")):
+    for change, named in (({"task": "CloseCabinet"}, "'task'"), ({"ppo": PPOSettings(n_envs=4)}, "'ppo'")):
         with pytest.raises(
             ValueError, match=f"--resume: .*checkpoint is a run with .*this one changes \\[{named}"
         ):

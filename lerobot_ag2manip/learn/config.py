@@ -10,14 +10,14 @@ from pathlib import Path
 from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import LR_SCHEDULES, Ag2ManipAWRConfig
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import PRECISIONS, PROXY_REWARDS
-from lerobot_ag2manip.proxy.train import EncoderArgs, PPOArgs, TrainProxyConfig
+from lerobot_ag2manip.proxy.train import EncoderSettings, PPOSettings, TrainProxyConfig
 from lerobot_ag2manip.retarget.planner import RetargetSettings
 
 STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
 
 
 @dataclass
-class ProxyStage:
+class ProxyStageSettings:
     """Stage 2, the proxy skill (``ag2manip-train-proxy``'s code). Defaults are ``TrainProxyConfig``'s, but
     for the budget (``max_minutes``, ``total_steps``, ``learning_factor``), which the learn command sets
     for its tasks.
@@ -58,7 +58,7 @@ class ProxyStage:
     check_every: int = TrainProxyConfig.check_every
     eval_episodes: int = TrainProxyConfig.eval_episodes
     agent: ProxySettings = field(default_factory=ProxySettings)
-    ppo: PPOArgs = field(default_factory=PPOArgs)
+    ppo: PPOSettings = field(default_factory=PPOSettings)
 
     def __post_init__(self):
         if self.reward not in PROXY_REWARDS:
@@ -81,7 +81,7 @@ class ProxyStage:
 
 
 @dataclass
-class PolicyStage:
+class PolicyStageSettings:
     """Stage 5, ``ag2manip_awr`` trained by LeRobot's ``lerobot-train`` (a normal LeRobot checkpoint).
     Defaults are ``Ag2ManipAWRConfig``'s, but for ``learning_rate``, ``lr_schedule`` and ``state_noise``,
     which the learn command sets for few demonstrations (BENCHMARKS.md).
@@ -139,7 +139,7 @@ class PolicyStage:
 
 
 @dataclass
-class EvalStage:
+class EvalStageSettings:
     """Stage 6, ``lerobot-eval --env.type=ag2manip`` on seeds no earlier stage used.
 
     Attributes:
@@ -202,7 +202,7 @@ class LearnConfig:
     goal_image: Path | None = None
     camera: str = "left"
     image_size: int = 96
-    encoder: EncoderArgs = field(default_factory=EncoderArgs)
+    encoder: EncoderSettings = field(default_factory=EncoderSettings)
     output_dir: Path = Path("outputs/learn")
     seed: int = 0
     episodes: int = 20
@@ -210,10 +210,10 @@ class LearnConfig:
     min_episodes: int | None = None
     device: str = "cpu"
     stop_after: str = "eval"
-    proxy: ProxyStage = field(default_factory=ProxyStage)
+    proxy: ProxyStageSettings = field(default_factory=ProxyStageSettings)
     retarget: RetargetSettings = field(default_factory=RetargetSettings)
-    policy: PolicyStage = field(default_factory=PolicyStage)
-    eval: EvalStage = field(default_factory=EvalStage)
+    policy: PolicyStageSettings = field(default_factory=PolicyStageSettings)
+    eval: EvalStageSettings = field(default_factory=EvalStageSettings)
 
     def __post_init__(self):
         if not 32 <= self.image_size <= 512:

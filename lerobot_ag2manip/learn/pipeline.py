@@ -35,7 +35,13 @@ from lerobot_ag2manip.encoder.modeling_encoder import (
 )
 from lerobot_ag2manip.fileio import InUseError, exclusive, file_sha256, quiet_dataset_writes, write_file
 from lerobot_ag2manip.images import read_goal_image
-from lerobot_ag2manip.learn.config import STAGES, EvalStage, LearnConfig, PolicyStage, learn_command
+from lerobot_ag2manip.learn.config import (
+    STAGES,
+    EvalStageSettings,
+    LearnConfig,
+    PolicyStageSettings,
+    learn_command,
+)
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
 from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError
 from lerobot_ag2manip.learn.task_check import check_task_file
@@ -223,7 +229,7 @@ def _rendered_goal(run: LearnRun, size: int) -> np.ndarray:
 
 
 def _proxy(run: LearnRun, number: int) -> None:
-    from lerobot_ag2manip.proxy.train import EncoderArgs, TrainProxyConfig, train_proxy
+    from lerobot_ag2manip.proxy.train import EncoderSettings, TrainProxyConfig, train_proxy
 
     cfg = run.cfg
     settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **asdict(cfg.proxy)}
@@ -244,7 +250,7 @@ def _proxy(run: LearnRun, number: int) -> None:
                 task=run.task,
                 camera=cfg.camera,
                 seed=cfg.seed,
-                encoder=EncoderArgs(str(run.encoder_dir)),
+                encoder=EncoderSettings(str(run.encoder_dir)),
                 reward=cfg.proxy.reward,
                 goal_image=run.dirs["goal"] / "proxy.png",
                 output_dir=run.dirs["proxy"],
@@ -512,7 +518,7 @@ def _eval(run: LearnRun, number: int) -> None:
 
 
 def policy_train_args(
-    policy: PolicyStage,
+    policy: PolicyStageSettings,
     *,
     dataset: Path,
     repo_id: str,
@@ -569,7 +575,7 @@ def policy_eval_args(
     task_file: Path | None,
     camera: str,
     image_size: int,
-    ev: EvalStage,
+    ev: EvalStageSettings,
     device: str,
     output_dir: Path,
     job_name: str,

@@ -52,7 +52,7 @@ EVAL_SEED_OFFSET = 100_000  # evaluation episodes start from seeds no training e
 
 
 @dataclass
-class EncoderArgs:
+class EncoderSettings:
     """``--encoder.path``: a saved encoder directory (``ag2manip-pretrain``'s ``encoder/``), a Hub id,
     ``random[:SEED]`` (an untrained network: the floor), or unset / ``default``: the shipped encoder."""
 
@@ -60,7 +60,7 @@ class EncoderArgs:
 
 
 @dataclass
-class PPOArgs:
+class PPOSettings:
     """PPO hyper-parameters (stable-baselines3 names). See the module docstring for the paper's values."""
 
     n_envs: int = 16
@@ -89,7 +89,7 @@ class TrainProxyConfig:
         task: the task (see ``ag2manip-record --help`` for the list).
         camera: the camera whose agent-free image the reward sees.
         seed: seed of PPO, the envs and the grasp detection scene.
-        encoder: ``--encoder.path`` (see ``EncoderArgs``); not needed for ``--reward=oracle``.
+        encoder: ``--encoder.path`` (see ``EncoderSettings``); not needed for ``--reward=oracle``.
         reward: ``shaped`` (the paper's Eq. 4, default), ``similarity`` (the ablation), ``authors`` (the
             public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
         alpha: Eq. 4's bonus factor.
@@ -136,7 +136,7 @@ class TrainProxyConfig:
     task: str = "PushDrawer"
     camera: str = "front"
     seed: int = 0
-    encoder: EncoderArgs = field(default_factory=EncoderArgs)
+    encoder: EncoderSettings = field(default_factory=EncoderSettings)
     reward: str = "shaped"
     alpha: float = 3.0
     reward_precision: str = "fp32"
@@ -152,7 +152,7 @@ class TrainProxyConfig:
     checkpoint_every: int = 10
     resume: bool = True
     proxy: ProxySettings = field(default_factory=ProxySettings)
-    ppo: PPOArgs = field(default_factory=PPOArgs)
+    ppo: PPOSettings = field(default_factory=PPOSettings)
     video_size: int = 256
     device: str = "cpu"
     torch_threads: int | None = 1
