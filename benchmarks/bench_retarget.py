@@ -33,9 +33,10 @@ import mink
 import numpy as np
 
 from lerobot_ag2manip.geometry import Pose
+from lerobot_ag2manip.proxy.config import TrainProxyConfig
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.scripted import scripted_trajectory
-from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy
+from lerobot_ag2manip.proxy.train import train_proxy
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.ik import IK_DAMPING, IK_SOLVER, ArmIK

@@ -190,7 +190,7 @@ def _awr_train_args(policy, dataset, agnostic, repo_id, encoder, learn, work, ou
     )
     # Progress tables are computed once per dataset and shared by the cells (seeds, levers) that use it.
     args.append(f"--policy.progress_cache_dir={work / 'progress_cache'}")
-    return args, policy_torch_threads(policy.extra_args)
+    return args, policy_torch_threads(policy)
 
 
 def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, logs: Path) -> dict:

@@ -23,7 +23,8 @@ import numpy as np
 
 from lerobot_ag2manip.fileio import write_file
 from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv
-from lerobot_ag2manip.proxy.train import EVAL_SEED_OFFSET, ProxyRun
+from lerobot_ag2manip.proxy.run import ProxyRun
+from lerobot_ag2manip.proxy.train import EVAL_SEED_OFFSET
 from lerobot_ag2manip.sim.tasks import register_task_file
 
 

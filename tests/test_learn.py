@@ -38,11 +38,12 @@ from lerobot_ag2manip.learn.pipeline import (
     LearnRun,
     check_enough_episodes,
     learn,
+    policy_torch_threads,
     proxy_failure,
 )
 from lerobot_ag2manip.learn.stages import StageBook, StageError
+from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings
 from lerobot_ag2manip.proxy.env import ProxyEnv
-from lerobot_ag2manip.proxy.train import EncoderSettings, PPOSettings
 from lerobot_ag2manip.sim import tasks
 from lerobot_ag2manip.sim.diagnosis import CAUSES
 from lerobot_ag2manip.sim.lerobot_env import Ag2ManipEnvConfig
@@ -193,6 +194,17 @@ def test_too_few_retargeted_episodes_stop_before_the_policy_with_the_commands_th
     assert (these.max_attempts, these.min_episodes) == (60, 1)
     check_enough_episodes(these, retargeted)  # the third command goes on with the one episode
     check_enough_episodes(cfg, {**retargeted, "episodes": 10})
+
+
+def test_the_policy_trains_on_one_torch_thread_unless_its_flags_unfreeze_the_backbone():
+    def threads(extra_args: str) -> int | None:
+        return policy_torch_threads(PolicyStageSettings(extra_args=extra_args))
+
+    assert threads("") == 1 and threads("--policy.hidden_dim=64") == 1
+    assert threads("--policy.freeze_backbone=false") is None
+    assert threads("--policy.vision_backbone=resnet18 --policy.freeze_backbone=False") is None
+    assert threads("--policy.freeze_backbone=false --policy.freeze_backbone=true") == 1  # the last wins
+    assert threads("--policy.vision_backbone=resnet18") == 1  # frozen, whatever the backbone
 
 
 def test_the_command_of_a_config_parses_back_to_it(tmp_path):

@@ -12,9 +12,10 @@ import pytest
 from cli import run_cli
 
 from lerobot_ag2manip.geometry import Pose
+from lerobot_ag2manip.proxy.config import TrainProxyConfig
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.scripted import scripted_trajectory
-from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy
+from lerobot_ag2manip.proxy.train import train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
 from lerobot_ag2manip.retarget.planner import Candidate, Retargeter, RetargetSettings

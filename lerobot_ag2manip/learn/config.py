@@ -8,9 +8,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import LR_SCHEDULES, Ag2ManipAWRConfig
+from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings, TrainProxyConfig
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import PRECISIONS, PROXY_REWARDS
-from lerobot_ag2manip.proxy.train import EncoderSettings, PPOSettings, TrainProxyConfig
 from lerobot_ag2manip.retarget.planner import RetargetSettings
 
 STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")

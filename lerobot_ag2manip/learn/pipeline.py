@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import shlex
 import shutil
 import time
 from dataclasses import asdict
@@ -45,6 +46,7 @@ from lerobot_ag2manip.learn.config import (
 from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
 from lerobot_ag2manip.learn.stages import Stage, StageBook, StageError
 from lerobot_ag2manip.learn.task_check import check_task_file
+from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import Ag2ManipAWRConfig
 from lerobot_ag2manip.sim import register_envs
 from lerobot_ag2manip.sim.tasks import TaskSpec, get_task, register_task_file
 
@@ -229,7 +231,8 @@ def _rendered_goal(run: LearnRun, size: int) -> np.ndarray:
 
 
 def _proxy(run: LearnRun, number: int) -> None:
-    from lerobot_ag2manip.proxy.train import EncoderSettings, TrainProxyConfig, train_proxy
+    from lerobot_ag2manip.proxy.config import EncoderSettings, TrainProxyConfig
+    from lerobot_ag2manip.proxy.train import train_proxy
 
     cfg = run.cfg
     settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **asdict(cfg.proxy)}
@@ -447,8 +450,6 @@ def _train(run: LearnRun, number: int) -> None:
             )
         else:
             args = [f"--config_path={last / 'pretrained_model' / 'train_config.json'}", "--resume=true"]
-        # A frozen backbone leaves a small head to train: one torch thread beside the data-loader workers
-        # trains it 1.55x faster than one per core; a trained backbone wants them all (BENCHMARKS.md).
         if first_step != policy.steps:
             lerobot_train(
                 args,
@@ -456,7 +457,7 @@ def _train(run: LearnRun, number: int) -> None:
                 policy.steps,
                 log_freq,
                 first_step or 0,
-                torch_threads=policy_torch_threads(policy.extra_args),
+                torch_threads=policy_torch_threads(policy),
             )
         step = _checkpoint_step(last)
         if step != policy.steps:
@@ -561,11 +562,16 @@ def policy_train_args(
     ]
 
 
-def policy_torch_threads(extra_args: str) -> int | None:
+def policy_torch_threads(policy: PolicyStageSettings) -> int | None:
     """A frozen backbone leaves a small head to train: one torch thread beside the data-loader workers
-    trains it 1.55x faster than one per core; a trained backbone wants them all (BENCHMARKS.md)."""
-    trains_backbone = any(f in extra_args for f in ("freeze_backbone=false", "backbone=resnet18"))
-    return None if trains_backbone else 1
+    trains it 1.55x faster than one per core; a trained backbone wants them all (BENCHMARKS.md). The
+    backbone is frozen unless ``extra_args`` unfreeze it (the last ``--policy.freeze_backbone`` wins)."""
+    frozen = Ag2ManipAWRConfig.freeze_backbone
+    for arg in shlex.split(policy.extra_args):
+        name, _, value = arg.partition("=")
+        if name == "--policy.freeze_backbone":
+            frozen = value.strip().lower() not in ("false", "0", "no")
+    return 1 if frozen else None
 
 
 def policy_eval_args(

@@ -128,7 +128,7 @@ class _Source:
         path = Path(cfg.input)
         self.run = None
         if path.is_dir():
-            from lerobot_ag2manip.proxy.train import ProxyRun
+            from lerobot_ag2manip.proxy.run import ProxyRun
 
             self.run = ProxyRun(path)
             self.task = self.run.task

@@ -13,7 +13,8 @@ from __future__ import annotations
 import json
 import logging
 
-from lerobot_ag2manip.proxy.train import TrainProxyConfig, train_proxy
+from lerobot_ag2manip.proxy.config import TrainProxyConfig
+from lerobot_ag2manip.proxy.train import train_proxy
 from lerobot_ag2manip.scripts import parse_flags
 
 
