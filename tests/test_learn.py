@@ -141,6 +141,8 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
         PolicyStageSettings(state_noise=2.0)
     with pytest.raises(ValueError, match="policy.lr_schedule='linear': expected one of"):
         PolicyStageSettings(lr_schedule="linear")
+    with pytest.raises(ValueError, match="policy.n_action_steps=10: expected 1 to policy.chunk_size=5"):
+        PolicyStageSettings(chunk_size=5)  # the default executes 10: a smaller chunk needs its own count
     with pytest.raises(ValueError, match="eval.episode_length=0: expected a positive step count"):
         EvalStageSettings(episode_length=0)
 
@@ -431,6 +433,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     assert (
         policy["lr_schedule"] == PolicyStageSettings().lr_schedule == "cosine"
     )  # not the policy config's constant
+    assert policy["n_action_steps"] == PolicyStageSettings().n_action_steps == policy["chunk_size"] == 10
     assert list((out / "eval" / "videos").rglob("*.mp4"))
     page = (out / "report.html").read_text()
     assert "lerobot-rollout" in page and "--robot.type=franka_fr3" in page and summary["checkpoint"] in page

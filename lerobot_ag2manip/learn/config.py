@@ -83,8 +83,8 @@ class ProxyStageSettings:
 @dataclass
 class PolicyStageSettings:
     """Stage 5, ``ag2manip_awr`` trained by LeRobot's ``lerobot-train`` (a normal LeRobot checkpoint).
-    Defaults are ``Ag2ManipAWRConfig``'s, but for ``learning_rate``, ``lr_schedule`` and ``state_noise``,
-    which the learn command sets for few demonstrations (BENCHMARKS.md).
+    Defaults are ``Ag2ManipAWRConfig``'s, but for ``learning_rate``, ``lr_schedule``, ``n_action_steps`` and
+    ``state_noise``, which the learn command sets for few demonstrations (BENCHMARKS.md).
 
     Attributes:
         steps: optimisation steps.
@@ -98,7 +98,10 @@ class PolicyStageSettings:
             four tasks with a spread of at most 8.6 points over 3 seeds, where constant gave 74.0-97.3 % and
             up to 25.9 (BENCHMARKS, "The learning-rate schedule").
         chunk_size: actions predicted per call (also the advantage horizon).
-        n_action_steps: actions executed per predicted chunk.
+        n_action_steps: actions executed per predicted chunk: all 10 of the chunk by default (the policy
+            config's 5 re-plans halfway). Executing the whole chunk gave 95.3-98.0 % on the four tasks at 3
+            seeds, PushDrawer +9.3 and MoveBasket +5.3 points over 5 of 10 (BENCHMARKS, "Executing the whole
+            chunk").
         state_noise: noise on the arm state the policy reads while training, in units of each state
             dimension's std (``ag2manip_awr``'s ``state_noise``; 0 is off): the policy learns to bring back an
             arm that is off its demonstrations, at its start or on its way. 0.2 gained on every task
@@ -117,7 +120,7 @@ class PolicyStageSettings:
     learning_rate: float = 1e-3
     lr_schedule: str = "cosine"
     chunk_size: int = Ag2ManipAWRConfig.chunk_size
-    n_action_steps: int = Ag2ManipAWRConfig.n_action_steps
+    n_action_steps: int = 10
     state_noise: float = 0.2
     save_freq: int = 1000
     num_workers: int = 2
@@ -136,6 +139,11 @@ class PolicyStageSettings:
             raise ValueError(f"policy.lr_schedule={self.lr_schedule!r}: expected one of {list(LR_SCHEDULES)}")
         if not 0 <= self.state_noise <= 1:
             raise ValueError(f"policy.state_noise={self.state_noise}: expected 0 (off) to 1 state std")
+        if not 1 <= self.n_action_steps <= self.chunk_size:
+            raise ValueError(
+                f"policy.n_action_steps={self.n_action_steps}: "
+                f"expected 1 to policy.chunk_size={self.chunk_size}"
+            )
 
 
 @dataclass
