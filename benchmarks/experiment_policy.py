@@ -82,7 +82,8 @@ LEVERS = {
     "object_state": {"flags": {"use_object_state": "true"}},
     "chunk20": {"policy": {"chunk_size": 20, "n_action_steps": 10}},
     "act_steps2": {"policy": {"n_action_steps": 2}},
-    "act_steps10": {"policy": {"n_action_steps": 10}},
+    "act_steps10": {"policy": {"n_action_steps": 10}},  # ag2manip-learn's default since 2026-12-21
+    "act_steps5": {"policy": {"n_action_steps": 5}},  # the default before (the "cosine" cells until then)
     # LeRobot's own policies on the same demonstrations (batch 8: they train their ResNet-18)
     "peer_act": {"peer": "act", "policy": {"batch_size": 8}},
     "peer_diffusion": {"peer": "diffusion", "policy": {"batch_size": 8}},
