@@ -3,10 +3,10 @@
 
 import json
 
-import mujoco
 import numpy as np
 import pytest
 
+from lerobot_ag2manip.geometry import Pose
 from lerobot_ag2manip.sim.diagnosis import CAUSES, Thresholds, classify, dropped_by, summarize_failures
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert
@@ -110,16 +110,17 @@ def test_real_episodes_get_their_known_cause(task, tmp_path):
         # The hand driven down into the table, away from the object.
         expert = ScriptedExpert(env)
         tcp = env.embodiment.robot.tcp_site
-        start, quat = {}, np.empty(4)
+        start = {}
 
         def press(obs):
             if env.tracer.steps == 0:
                 expert.reset(3)
                 start["pos"] = env.data.site_xpos[tcp].copy()
-                mujoco.mju_mat2Quat(quat, env.data.site_xmat[tcp])
+                start["rot"] = env.data.site_xmat[tcp].reshape(3, 3).copy()
             s = min(1.0, env.tracer.steps / 60)
-            q = expert._solve_ik(start["pos"] + s * (np.array([0.35, 0.3, -0.05]) - start["pos"]), quat)
-            return np.append(q[:7], 0.0).astype(np.float32)
+            target = start["pos"] + s * (np.array([0.35, 0.3, -0.05]) - start["pos"])
+            expert.ik.step(Pose(target, start["rot"]), env.control_dt)
+            return np.append(expert.ik.arm_q, 0.0).astype(np.float32)
 
         pressed = _run(env, 3, press, steps=100)
         assert pressed["cause"] == "collided" and pressed["max_collision_force"] > 20.0
