@@ -14,7 +14,7 @@ from pathlib import Path
 from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default
 from lerobot_ag2manip.fileio import file_sha256
 from lerobot_ag2manip.proxy.env import ProxySettings
-from lerobot_ag2manip.proxy.reward import PRECISIONS, PROXY_REWARDS
+from lerobot_ag2manip.proxy.reward import DEFAULT_PRECISION, PRECISIONS, PROXY_REWARDS
 
 
 @dataclass
@@ -105,7 +105,7 @@ class TrainProxyConfig:
     encoder: EncoderSettings = field(default_factory=EncoderSettings)
     reward: str = "shaped"
     alpha: float = 3.0
-    reward_precision: str = "fp32"
+    reward_precision: str = DEFAULT_PRECISION
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/proxy")
     total_steps: int = 150_000

@@ -21,6 +21,7 @@ from lerobot_ag2manip.encoder.objectives import REWARDS, similarity, visual_rewa
 
 PROXY_REWARDS = (*REWARDS, "oracle")
 PRECISIONS = ("auto", "bf16", "fp32")
+DEFAULT_PRECISION = "fp32"  # the same course of PPO on every CPU kind measured (TrainProxyConfig)
 
 
 def resolve_precision(precision: str) -> str:
@@ -33,7 +34,9 @@ def resolve_precision(precision: str) -> str:
     return precision
 
 
-def embed(encoder: AgentAgnosticEncoder, images: np.ndarray, precision: str = "fp32") -> torch.Tensor:
+def embed(
+    encoder: AgentAgnosticEncoder, images: np.ndarray, precision: str = DEFAULT_PRECISION
+) -> torch.Tensor:
     """(N, K) float32 embeddings of uint8 images (N, S, S, 3), under bf16 autocast where ``precision``
     resolves to it (``resolve_precision``)."""
     bf16 = resolve_precision(precision) == "bf16"
@@ -63,7 +66,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
         goal_image: np.ndarray | None,
         reward: str = "shaped",
         alpha: float = 3.0,
-        precision: str = "fp32",
+        precision: str = DEFAULT_PRECISION,
     ):
         super().__init__(venv)
         if reward not in PROXY_REWARDS:
