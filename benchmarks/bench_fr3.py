@@ -1,10 +1,15 @@
 """Benchmark of the FR3 robot plugin against franky-sim on loopback (no robot).
 
 1. control-loop timing at 10, 20 and 30 Hz: latency of one tick (send_action then get_observation),
-   next to the bare franky calls it wraps (JointMotion preempt + state read + gripper width) in the same run,
+   next to the bare franky calls it wraps (JointMotion preempt + state read + gripper width) in the same run
+   (on a franky connection of their own),
    and how well the loop keeps its rate (median |period error|);
-2. joint tracking error while replaying a dataset recorded in the simulated world (moved to its first
-   state first), at the dataset's fps.
+2. joint tracking while replaying a dataset recorded in the simulated world (moved to its first state
+   first), at the dataset's fps: the measured joints and the commanded ones (libfranka's q_d) against the
+   target sent one tick earlier, the overshoot past the last target, where disconnect leaves the arm, the
+   ticks clamped, for the previous default (dynamics factor 0.5), today's (1.0) and the velocity
+   feed-forward side by side, paced on the wall clock (as lerobot-replay) and on the arm's clock (franky-sim's
+   runs slower than the wall clock here). ``--relative_dynamics_factor`` sets the loop timing's only.
 
   MUJOCO_GL=egl python benchmarks/bench_fr3.py --output benchmarks/results_fr3.json
 """
@@ -13,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import shutil
 import statistics
 import tempfile
@@ -22,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_ag2manip.datasets.recorder import record
-from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config
+from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config, FrankaFR3Error
 from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
 from lerobot_ag2manip.sim.env import ACTION_NAMES
 
@@ -31,39 +38,62 @@ def _percentile(values, q):
     return float(np.percentile(values, q))
 
 
-def bench_loop(robot: FrankaFR3, hz: float, ticks: int) -> dict:
+def _sine(start_q: np.ndarray, k: int, ticks: int) -> np.ndarray:
+    return start_q + 0.05 * np.sin(2 * np.pi * k / ticks)
+
+
+def _plugin_ticks(config: FrankaFR3Config, hz: float, ticks: int) -> tuple[list, list]:
+    """Tick latencies (send_action then get_observation) and loop periods of the plugin."""
+    robot = FrankaFR3(config)
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        start_q = np.array([obs[n] for n in ACTION_NAMES[:7]])
+        latencies, periods = [], []
+        last = time.perf_counter()
+        for k in range(ticks):
+            tick_start = time.perf_counter()
+            action = dict(zip(ACTION_NAMES[:7], _sine(start_q, k, ticks), strict=True))
+            action[ACTION_NAMES[7]] = 0.08
+            robot.send_action(action)
+            robot.get_observation()
+            latencies.append(time.perf_counter() - tick_start)
+            time.sleep(max(0.0, 1.0 / hz - (time.perf_counter() - tick_start)))
+            now = time.perf_counter()
+            periods.append(now - last)
+            last = now
+        robot.move_to(start_q)
+    finally:
+        robot.disconnect()
+    return latencies, periods
+
+
+def _bare_ticks(ip: str, factor: float, hz: float, ticks: int) -> list:
+    """The same tick with the bare franky calls the plugin wraps (JointMotion preempt + state read +
+    gripper width), on a connection of its own."""
     import franky
 
-    obs = robot.get_observation()
-    start_q = np.array([obs[n] for n in ACTION_NAMES[:7]])
-    latencies, periods = [], []
-    last = time.perf_counter()
+    robot = franky.Robot(ip, realtime_config=franky.RealtimeConfig.Ignore)
+    gripper = franky.Gripper(ip)
+    robot.relative_dynamics_factor = factor
+    start_q = np.asarray(robot.state.q)
+    latencies = []
     for k in range(ticks):
         tick_start = time.perf_counter()
-        action = dict(zip(ACTION_NAMES[:7], start_q + 0.05 * np.sin(2 * np.pi * k / ticks), strict=True))
-        action[ACTION_NAMES[7]] = 0.08
-        robot.send_action(action)
-        robot.get_observation()
+        robot.move(franky.JointMotion(_sine(start_q, k, ticks).tolist()), asynchronous=True)
+        _ = robot.state.q, gripper.width
         latencies.append(time.perf_counter() - tick_start)
         time.sleep(max(0.0, 1.0 / hz - (time.perf_counter() - tick_start)))
-        now = time.perf_counter()
-        periods.append(now - last)
-        last = now
-    # The same tick with bare franky calls on the same connection.
-    bare = []
-    raw, gripper = robot._robot, robot._gripper
-    for k in range(ticks):
-        tick_start = time.perf_counter()
-        raw.move(
-            franky.JointMotion((start_q + 0.05 * np.sin(2 * np.pi * k / ticks)).tolist()), asynchronous=True
-        )
-        _ = raw.state.q, gripper.width
-        bare.append(time.perf_counter() - tick_start)
-        time.sleep(max(0.0, 1.0 / hz - (time.perf_counter() - tick_start)))
-    robot.move_to(start_q)
+    robot.move(franky.JointMotion(start_q.tolist()))
+    return latencies
+
+
+def bench_loop(ip: str, args, hz: float) -> dict:
+    latencies, periods = _plugin_ticks(_config(ip, args), hz, args.ticks)
+    bare = _bare_ticks(ip, args.relative_dynamics_factor, hz, args.ticks)
     return {
         "hz": hz,
-        "ticks": ticks,
+        "ticks": args.ticks,
         "tick_ms_median": 1e3 * statistics.median(latencies),
         "tick_ms_p95": 1e3 * _percentile(latencies, 95),
         "bare_franky_ms_median": 1e3 * statistics.median(bare),
@@ -73,50 +103,204 @@ def bench_loop(robot: FrankaFR3, hz: float, ticks: int) -> dict:
     }
 
 
-def bench_replay(robot: FrankaFR3, episodes: int) -> dict:
+def _replay_episode(robot: FrankaFR3, actions: np.ndarray, fps: float, arm_clock: bool) -> dict:
+    """One episode streamed as ``lerobot-replay`` does (observation, then action, each tick), paced on the
+    wall clock or on the arm's; then the end of the stream: overshoot past the last target while it
+    settles, and where ``disconnect`` leaves the arm."""
+    measured_errors, commanded_errors, speeds = [], [], []
+    previous_sent = previous_measured = None
+    wall_start, arm_start = time.perf_counter(), robot.controller_time_s
+    for k, action in enumerate(actions):
+        obs = robot.get_observation()
+        measured = np.array([obs[n] for n in ACTION_NAMES[:7]])
+        if previous_sent is not None:  # against the target sent one tick earlier
+            measured_errors.append(np.abs(measured - previous_sent).max())
+            commanded_errors.append(np.abs(robot.commanded_joint_positions() - previous_sent).max())
+        sent = robot.send_action(dict(zip(ACTION_NAMES, action.tolist(), strict=True)))
+        previous_sent = np.array([sent[n] for n in ACTION_NAMES[:7]])
+        if previous_measured is not None:  # the arm's fastest joint between ticks
+            speeds.append(np.abs(measured - previous_measured).max() * fps)
+        previous_measured = measured
+        if arm_clock:
+            while robot.controller_time_s < arm_start + (k + 1) / fps:
+                time.sleep(0.0005)
+        else:
+            time.sleep(max(0.0, wall_start + (k + 1) / fps - time.perf_counter()))
+    rate = (robot.controller_time_s - arm_start) / (time.perf_counter() - wall_start)
+    last, step = actions[-1, :7], actions[-1, :7] - actions[-2, :7]
+    ahead = np.sign(step) * (np.abs(step) > 1e-4)  # the joints still moving at the end, and their direction
+
+    def past_last(q: np.ndarray) -> float:
+        return float(np.max(ahead * (q - last), initial=0.0))
+
+    over_measured = over_commanded = 0.0
+    settle_until = time.perf_counter() + 1.5
+    while time.perf_counter() < settle_until:
+        obs = robot.get_observation()
+        over_measured = max(over_measured, past_last(np.array([obs[n] for n in ACTION_NAMES[:7]])))
+        over_commanded = max(over_commanded, past_last(robot.commanded_joint_positions()))
+        time.sleep(0.002)
+    return {
+        "measured": measured_errors,
+        "commanded": commanded_errors,
+        "mid_stream_speed": speeds[5:-5],  # away from the episode's start and end, where it may rest
+        "overshoot_measured": over_measured,
+        "overshoot_commanded": over_commanded,
+        "arm_clock_rate": rate,
+    }
+
+
+# (name, relative_dynamics_factor, velocity_feedforward): the plugin's settings side by side
+REPLAY_VARIANTS = (
+    ("default before 2026-12-21", 0.5, False),
+    ("default", FrankaFR3Config.relative_dynamics_factor, False),
+    ("velocity feed-forward", FrankaFR3Config.relative_dynamics_factor, True),
+)
+
+
+def _recorded_episodes(root: Path, episodes: int) -> dict:
+    """PushDrawer expert episodes recorded in the simulated world: actions and states per episode."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    work = Path(tempfile.mkdtemp())
-    try:
-        root = work / "rec"
-        record("PushDrawer", episodes, root, cameras="front", image_height=48, image_width=48, progress=False)
-        dataset = LeRobotDataset("local/ag2manip_PushDrawer", root=root)
-        actions = np.stack([dataset[i]["action"].numpy() for i in range(dataset.num_frames)])
-        states = np.stack([dataset[i]["observation.state"].numpy() for i in range(dataset.num_frames)])
-        episode_index = np.array([int(dataset[i]["episode_index"]) for i in range(dataset.num_frames)])
-        errors, clamps = [], 0
-        for ep in range(episodes):
-            rows = np.flatnonzero(episode_index == ep)
-            robot.move_to(states[rows[0], :7])
-            before = robot.clamp_count
-            commanded = None
-            for row in rows:
-                tick_start = time.perf_counter()
-                obs = robot.get_observation()
-                if commanded is not None:  # error w.r.t. the target sent one tick earlier
-                    measured = np.array([obs[n] for n in ACTION_NAMES[:7]])
-                    errors.append(np.abs(measured - commanded).max())
-                sent = robot.send_action(dict(zip(ACTION_NAMES, actions[row].tolist(), strict=True)))
-                commanded = np.array([sent[n] for n in ACTION_NAMES[:7]])
-                time.sleep(max(0.0, 1.0 / dataset.fps - (time.perf_counter() - tick_start)))
-            clamps += robot.clamp_count - before
-        return {
-            "episodes": episodes,
-            "frames": int(dataset.num_frames),
-            "fps": dataset.fps,
-            "tracking_error_rad_median": float(np.median(errors)),
-            "tracking_error_rad_p95": _percentile(errors, 95),
-            "tracking_error_rad_max": float(np.max(errors)),
-            "ticks_clamped": int(clamps),
-        }
-    finally:
-        shutil.rmtree(work)
+    record("PushDrawer", episodes, root, cameras="front", image_height=48, image_width=48, progress=False)
+    dataset = LeRobotDataset("local/ag2manip_PushDrawer", root=root)
+    frames = [dataset[i] for i in range(dataset.num_frames)]
+    index = np.array([int(f["episode_index"]) for f in frames])
+    actions = np.stack([f["action"].numpy() for f in frames]).astype(float)
+    states = np.stack([f["observation.state"].numpy() for f in frames]).astype(float)
+    return {
+        "fps": dataset.fps,
+        "frames": int(dataset.num_frames),
+        "actions": [actions[index == ep] for ep in range(episodes)],
+        "starts": [states[index == ep][0, :7] for ep in range(episodes)],
+    }
+
+
+def _final_error(config: FrankaFR3Config, last: np.ndarray) -> float:
+    """Where the arm is at rest after the stream, read by a fresh client, against the last action."""
+    reader = FrankaFR3(config)
+    reader.connect()
+    obs = reader.get_observation()
+    reader.disconnect()
+    return float(np.abs(np.array([obs[n] for n in ACTION_NAMES[:7]]) - last[:7]).max())
+
+
+def bench_replay(ip: str, args, data: dict) -> list[dict]:
+    """Each of ``REPLAY_VARIANTS`` (every target planned to rest, or passed at the stream's velocity),
+    paced on the wall clock (as ``lerobot-replay``) and on the arm's clock (franky-sim's runs slow: see
+    arm_clock_rate)."""
+    rows = []
+    for variant, factor, feedforward in REPLAY_VARIANTS:
+        for arm_clock in (False, True):
+            config = _config(ip, args, relative_dynamics_factor=factor, velocity_feedforward=feedforward)
+            episodes_out, finals, clamps = [], [], 0
+            for actions, start in zip(data["actions"], data["starts"], strict=True):
+                robot = FrankaFR3(config)
+                robot.connect()
+                try:
+                    robot.move_to(start)
+                    episodes_out.append(_replay_episode(robot, actions, data["fps"], arm_clock))
+                    clamps += robot.clamp_count
+                finally:
+                    robot.disconnect()  # finishes the stream at the last target, then joins
+                finals.append(_final_error(config, actions[-1]))
+            measured = np.concatenate([e["measured"] for e in episodes_out])
+            commanded = np.concatenate([e["commanded"] for e in episodes_out])
+            speeds = np.concatenate([e["mid_stream_speed"] for e in episodes_out])
+            rows.append(
+                {
+                    "variant": variant,
+                    "relative_dynamics_factor": factor,
+                    "velocity_feedforward": feedforward,
+                    "paced_on": "arm clock" if arm_clock else "wall clock",
+                    "episodes": len(data["actions"]),
+                    "frames": data["frames"],
+                    "fps": data["fps"],
+                    "measured_error_rad": _stats(measured),
+                    "commanded_error_rad": _stats(commanded),
+                    "overshoot_measured_rad_max": max(e["overshoot_measured"] for e in episodes_out),
+                    "overshoot_commanded_rad_max": max(e["overshoot_commanded"] for e in episodes_out),
+                    "final_error_rad_max": max(finals),
+                    "mid_stream_ticks_at_rest": int(np.sum(speeds < 1e-3)),
+                    "ticks_clamped": int(clamps),
+                    "arm_clock_rate_median": statistics.median(e["arm_clock_rate"] for e in episodes_out),
+                }
+            )
+            print("replay", rows[-1], flush=True)
+    return rows
+
+
+def bench_runaway(ip: str, args, data: dict) -> list[dict]:
+    """Replays started away from the episode's first state (0.2-0.4 rad on joints 1, 2 and 4, the gap that
+    ``lerobot-replay`` leaves: it does not move to the start), streamed as ``lerobot-replay`` does, then
+    disconnected: per variant, how many ran away (stopped by the plugin's ``max_command_deviation`` guard,
+    mid-stream or while ``disconnect`` finishes the stream) and where the arm ends. The runaway needs a busy
+    machine (franky-sim's loop starved): run it beside other work."""
+    rng = np.random.default_rng(args.seed)
+    offsets = [rng.uniform(0.2, 0.4, 3) * rng.choice([-1.0, 1.0], 3) for _ in range(args.runaway_replays)]
+    rows = []
+    for variant, factor, feedforward in REPLAY_VARIANTS:
+        config = _config(ip, args, relative_dynamics_factor=factor, velocity_feedforward=feedforward)
+        mid_stream, finals = 0, []
+        for r, offset in enumerate(offsets):
+            episode = r % len(data["actions"])
+            actions, start = data["actions"][episode], data["starts"][episode]
+            robot = FrankaFR3(config)
+            robot.connect()
+            try:
+                robot.move_to(start + np.r_[offset[0], offset[1], 0, offset[2], 0, 0, 0])  # clipped to limits
+                try:
+                    _replay_episode(robot, actions, data["fps"], arm_clock=False)
+                except FrankaFR3Error as err:
+                    if "ran away" not in str(err):
+                        raise
+                    mid_stream += 1
+            finally:
+                robot.disconnect()  # a runaway while it finishes the stream is stopped and logged
+            finals.append(_final_error(config, actions[-1]))
+            with_reset = FrankaFR3(config)
+            with_reset.connect()
+            with_reset.move_to(start)
+            with_reset.disconnect()
+        rows.append(
+            {
+                "variant": variant,
+                "relative_dynamics_factor": factor,
+                "velocity_feedforward": feedforward,
+                "replays": len(offsets),
+                "stopped_mid_stream": mid_stream,
+                "ended_more_than_0.01_rad_off": int(np.sum(np.array(finals) > 0.01)),
+                "final_error_rad": finals,
+                "final_error_rad_median": float(np.median(finals)),
+            }
+        )
+        print("runaway", rows[-1], flush=True)
+    return rows
+
+
+def _stats(values: np.ndarray) -> dict:
+    return {
+        "median": float(np.median(values)),
+        "p95": _percentile(values, 95),
+        "max": float(np.max(values)),
+    }
+
+
+def _config(ip: str, args, **changes) -> FrankaFR3Config:
+    settings = {"relative_dynamics_factor": args.relative_dynamics_factor, **changes}
+    return FrankaFR3Config(ip=ip, max_joint_speed=args.max_joint_speed, **settings)
+
+
+SECTIONS = ("loop", "replay", "runaway")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
+    parser.add_argument("--sections", default="loop,replay", help=f"comma-separated, of {SECTIONS}")
     parser.add_argument("--ticks", type=int, default=100)
     parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--runaway_replays", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0, help="the runaway section's start offsets")
     parser.add_argument("--ip", default="127.0.0.3")
     parser.add_argument(
         "--relative_dynamics_factor", type=float, default=FrankaFR3Config.relative_dynamics_factor
@@ -124,30 +308,32 @@ def main() -> None:
     parser.add_argument("--max_joint_speed", type=float, default=FrankaFR3Config.max_joint_speed)
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_fr3.json"))
     args = parser.parse_args()
-    with FrankySimServer(args.ip) as ip:
-        robot = FrankaFR3(
-            FrankaFR3Config(
-                ip=ip,
-                relative_dynamics_factor=args.relative_dynamics_factor,
-                max_joint_speed=args.max_joint_speed,
-            )
-        )
-        robot.connect()
-        try:
-            results = {
-                "loop": [bench_loop(robot, hz, args.ticks) for hz in (10.0, 20.0, 30.0)],
-                "replay": bench_replay(robot, args.episodes),
-                "config": {
-                    "relative_dynamics_factor": robot.config.relative_dynamics_factor,
-                    "max_joint_speed": robot.config.max_joint_speed,
-                },
-            }
-        finally:
-            robot.disconnect()
-    args.output.write_text(json.dumps(results, indent=2))
-    for row in results["loop"]:
+    logging.getLogger("lerobot_ag2manip.robots.franka_fr3").setLevel(logging.ERROR)  # clamps are counted
+    sections = args.sections.split(",")
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown:
+        raise SystemExit(f"--sections: unknown {unknown}: expected some of {list(SECTIONS)}")
+    # The sections run write their keys; the others' results in --output are kept.
+    results = json.loads(args.output.read_text()) if args.output.is_file() else {}
+    work = Path(tempfile.mkdtemp())
+    try:
+        data = _recorded_episodes(work / "rec", args.episodes) if set(sections) - {"loop"} else None
+        with FrankySimServer(args.ip) as ip:
+            if "loop" in sections:
+                results["loop"] = [bench_loop(ip, args, hz) for hz in (10.0, 20.0, 30.0)]
+                results["config"] = {
+                    "relative_dynamics_factor": args.relative_dynamics_factor,
+                    "max_joint_speed": args.max_joint_speed,
+                }
+            if "replay" in sections:
+                results["replay"] = bench_replay(ip, args, data)
+            if "runaway" in sections:
+                results["runaway"] = {"seed": args.seed, "rows": bench_runaway(ip, args, data)}
+    finally:
+        shutil.rmtree(work)
+    write_file(args.output, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
+    for row in results.get("loop", []):
         print("loop", {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()})
-    print("replay", results["replay"])
 
 
 if __name__ == "__main__":

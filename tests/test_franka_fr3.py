@@ -45,7 +45,7 @@ def server_ip():
 
 @pytest.fixture
 def robot(server_ip):
-    robot = FrankaFR3(FrankaFR3Config(ip=server_ip, relative_dynamics_factor=0.5))
+    robot = FrankaFR3(FrankaFR3Config(ip=server_ip))
     robot.connect()
     yield robot
     robot.disconnect()
@@ -96,7 +96,14 @@ def test_features_have_the_simulated_world_layout(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "field, value", [("ip", ""), ("control_hz", 0), ("relative_dynamics_factor", 1.5), ("gripper_mode", "x")]
+    "field, value",
+    [
+        ("ip", ""),
+        ("control_hz", 0),
+        ("relative_dynamics_factor", 1.5),
+        ("gripper_mode", "x"),
+        ("max_command_deviation", 0.0),
+    ],
 )
 def test_config_rejects_bad_values(field, value):
     with pytest.raises(ValueError, match=f"robot.{field}"):
@@ -128,11 +135,14 @@ def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
 
 
 @pytest.mark.alone
+@pytest.mark.alone
 def test_a_fast_stream_read_between_ticks_ends_at_its_target(robot):
     """LeRobot's loops read an observation before each action. At an expert's speed (1 rad/s) the arm must
     still end where the stream ends and not beyond it (a franky Robot made on another thread than the one
-    streaming ran 1.4-1.9 rad past the goal here). It passes the goal by 0.04 rad before it settles: each
-    tick's JointMotion is re-planned from a moving start (issue 29's overshoot, not bounded here yet)."""
+    streaming ran 1.4-1.9 rad past the goal here). It passes the goal by 0.03-0.05 rad before it settles:
+    each tick's JointMotion is re-planned from a moving start (issue 29's overshoot, not bounded here yet).
+    Alone: with two other processes busy, franky-sim's clock runs slow, the wall-paced stream is faster on
+    it, and the overshoot reached 0.12 rad in 1 of 3 runs."""
     start = _arm(robot.get_observation())
     step = np.r_[0.05, 0, 0, -0.05, 0, 0, 0]  # per 20 Hz tick: 1 rad/s on joints 1 and 4, for 0.5 s
     goal = start + 10 * step
@@ -149,6 +159,93 @@ def test_a_fast_stream_read_between_ticks_ends_at_its_target(robot):
     assert beyond < 0.1
     robot.move_to(start)
     _settle(robot)  # the next test reads the arm as still
+
+
+def _stream_on_the_arm_clock(robot, targets: np.ndarray, hz: float = 20.0) -> tuple[list, list]:
+    """Send ``targets`` one per tick of the arm's clock (franky-sim's runs slower than the wall clock);
+    returns the measured and the commanded joints' max error against the target sent one tick earlier."""
+    measured, commanded = [], []
+    clock_start = robot.controller_time_s
+    obs = robot.get_observation()
+    for k, target in enumerate(targets):
+        if k:
+            measured.append(np.abs(_arm(robot.get_observation()) - targets[k - 1]).max())
+            commanded.append(np.abs(robot.commanded_joint_positions() - targets[k - 1]).max())
+        robot.send_action(_arm_action(obs, target))
+        while robot.controller_time_s < clock_start + (k + 1) / hz:
+            time.sleep(0.001)
+    return measured, commanded
+
+
+@pytest.mark.alone
+def test_the_commanded_joints_follow_the_stream_with_and_without_feedforward(server_ip):
+    """A ramp and a sine (0.4 rad/s at most on joints 1 and 4), sent with and without the velocity
+    feed-forward: either way the commanded joints are where the stream was one tick earlier (issue 29's aim:
+    median 0.01, p95 0.03 rad) and the arm ends at rest at the last target. The measured joints trail the
+    command by franky-sim's own joint controller (kv / kp = 0.1 s times the speed)."""
+    for feedforward in (False, True):
+        robot = FrankaFR3(FrankaFR3Config(ip=server_ip, velocity_feedforward=feedforward))
+        robot.connect()
+        try:
+            start = _arm(robot.get_observation())
+            direction = np.r_[1.0, 0, 0, -1.0, 0, 0, 0]
+            ramp = [start + direction * 0.02 * min(k, 30) for k in range(40)]  # 0.4 rad/s for 1.5 s
+            sine = [start + direction * 0.1 * np.sin(2 * np.pi * k / 32) for k in range(64)]  # 1.6 s period
+            robot.move_to(start)
+            _, ramp_commanded = _stream_on_the_arm_clock(robot, np.array(ramp))
+            robot.move_to(start)
+            _, sine_commanded = _stream_on_the_arm_clock(robot, np.array(sine))
+        finally:
+            robot.disconnect()
+        errors = np.array(ramp_commanded + sine_commanded)
+        median, p95 = np.median(errors), np.percentile(errors, 95)
+        assert median <= 0.01 and p95 <= 0.03, (feedforward, median, p95)
+        final = _joints(server_ip)
+        assert np.abs(final - sine[-1]).max() < 0.005, (feedforward, final - sine[-1])
+        reset = FrankaFR3(FrankaFR3Config(ip=server_ip))
+        reset.connect()
+        reset.move_to(start)
+        reset.disconnect()
+
+
+def test_disconnect_finishes_the_stream_at_the_last_target(server_ip):
+    """A target farther than one tick may move is cut to the speed clamp; disconnect keeps streaming it
+    (within the clamps) until it is reached, then leaves the arm at rest there."""
+    robot = FrankaFR3(FrankaFR3Config(ip=server_ip))
+    robot.connect()
+    obs = robot.get_observation()
+    start = _arm(obs)
+    goal = start + np.r_[0.3, 0, 0, -0.3, 0, 0, 0]
+    sent = robot.send_action(_arm_action(obs, goal))
+    assert abs(sent["fr3_joint1.pos"] - goal[0]) > 0.2  # cut to one tick's move
+    robot.disconnect()
+    assert np.abs(_joints(server_ip) - goal).max() < 0.005
+    robot.connect()
+    robot.move_to(start)
+    robot.disconnect()
+
+
+def test_a_command_that_runs_away_stops_the_arm_with_a_clear_error(server_ip):
+    """franky's motion that no longer follows the stream (on franky-sim: its planner seeded from a starved
+    simulator, BENCHMARKS.md) is stopped at the next tick. Here a bound far below a fast stream's lag trips
+    it, so the check runs on a real motion."""
+    robot = FrankaFR3(FrankaFR3Config(ip=server_ip, max_command_deviation=0.002))
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        start = _arm(obs)
+        with pytest.raises(
+            FrankaFR3Error, match=r"fr3_joint1 is 0\.\d+ rad from the last target sent.*arm was stopped"
+        ):
+            for k in range(1, 20):
+                _tick(robot, _arm_action(obs, start + np.r_[0.05 * k, 0, 0, 0, 0, 0, 0]))
+        _settle(robot, 0.3)
+        before = _arm(robot.get_observation())
+        _settle(robot, 0.2)
+        assert np.abs(_arm(robot.get_observation()) - before).max() < 1e-3  # at rest
+        robot.move_to(start)
+    finally:
+        robot.disconnect()
 
 
 def test_out_of_limit_and_too_large_commands_are_clamped(robot):
@@ -291,10 +388,12 @@ def sim_recording(tmp_path_factory):
 
 
 def _joints(server_ip: str) -> np.ndarray:
-    """The arm's joints as a fresh client reads them (the server keeps its state between clients)."""
+    """The arm's joints at rest, as a fresh client reads them (the server keeps its state between clients):
+    read after 0.5 s of the arm's clock, for franky-sim's joint controller to catch up with the command."""
     robot = FrankaFR3(FrankaFR3Config(ip=server_ip))
     robot.connect()
     try:
+        _settle(robot)
         obs = robot.get_observation()
     finally:
         robot.disconnect()
@@ -317,11 +416,11 @@ def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_re
         ],
         tmp_path,
     )
-    # The arm ends at the recording's last action, up to the speed clamp's lag (the scripted expert moves
-    # faster than max_joint_speed near its end: measured 0.038 rad), from a start 0.3+ rad away.
+    # From a start 0.3+ rad away, the arm ends at rest at the recording's last action: disconnect finishes
+    # the stream there (the last ticks' targets are cut short when the arm lags the stream).
     after = _joints(server_ip)
     assert np.abs(before - last).max() > 0.3
-    assert np.abs(after - last).max() < 0.06, after - last
+    assert np.abs(after - last).max() < 0.005, after - last
 
 
 @pytest.mark.slow

@@ -22,10 +22,22 @@ class FrankaFR3Config(RobotConfig):
             from the previous target sent (from the measured joints for the first one). Above the scripted
             experts' 1.2 rad/s, so replaying our recordings does not clamp; the FR3's own limit is 2.62 rad/s
             (joints 1-4).
-        max_lead: rad a target may run ahead of the measured joints (the arm lags its stream by 1-2 ticks).
+        max_lead: rad a target may run ahead of the measured joints.
+        velocity_feedforward: pass each target with the stream's velocity (the change from the previous target
+            times ``control_hz``), reached one tick after it is sent, then come to rest there if no target
+            follows. Off (the default), every target is planned to come to rest at it, and the commanded path
+            trails the stream by about a tick. On, the commanded path passes through each target at the
+            stream's speed; a stream that ends moving takes it past its last target by about speed^2 / (2 x
+            acceleration limit) before it comes back to rest there. Off by default until checked on an FR3: on
+            franky-sim it runs away more often than the default when the simulator's loop is starved
+            (BENCHMARKS.md, "Streaming with a velocity feed-forward").
+        max_command_deviation: rad the commanded joints (libfranka's ``q_d``) may be from the last target
+            sent; beyond it the arm is stopped and ``send_action`` raises (franky's motion no longer follows).
         joint_limit_margin: rad kept inside the FR3's joint limits when clamping.
-        relative_dynamics_factor: franky's scaling (0, 1] of the FR3's maximum velocity, acceleration, jerk;
-            0.5 lets joints 1-4 reach 1.3 rad/s.
+        relative_dynamics_factor: franky's scaling (0, 1] of its joint velocity, acceleration and jerk limits
+            (Panda's, below the FR3's: 2.175 rad/s and, on joint 2, 7.5 rad/s^2); how fast the arm moves is
+            set by max_joint_speed. On franky-sim a stream that asks for more than the scaled limits allow
+            runs away: replays started 0.2-0.4 rad off, 7 of 8 at 0.6 and none of 9 at 1.0 (BENCHMARKS.md).
         gripper_mode: ``binary`` (a width below ``grasp_threshold`` grasps with ``gripper_force``, above it
             opens) or ``continuous`` (moves to every commanded width that differs by more than 5 mm).
         grasp_threshold: width in m that separates "close" from "open" commands in binary mode.
@@ -40,8 +52,10 @@ class FrankaFR3Config(RobotConfig):
     cameras: dict[str, CameraConfig] = field(default_factory=dict)
     max_joint_speed: float = 1.5
     max_lead: float = 0.25
+    velocity_feedforward: bool = False
+    max_command_deviation: float = 0.5
     joint_limit_margin: float = 0.01
-    relative_dynamics_factor: float = 0.5
+    relative_dynamics_factor: float = 1.0
     gripper_mode: str = "binary"
     grasp_threshold: float = 0.04
     gripper_speed: float = 0.1
@@ -58,6 +72,7 @@ class FrankaFR3Config(RobotConfig):
             "control_hz": self.control_hz > 0,
             "max_joint_speed": self.max_joint_speed > 0,
             "max_lead": self.max_lead > 0,
+            "max_command_deviation": self.max_command_deviation > 0,
             "joint_limit_margin": self.joint_limit_margin >= 0,
             "relative_dynamics_factor": 0 < self.relative_dynamics_factor <= 1,
             "grasp_threshold": 0 <= self.grasp_threshold <= 0.08,

@@ -25,6 +25,8 @@ class FrankaFR3Error(RuntimeError):
 
 
 ROBOT_PORT, GRIPPER_PORT = 1337, 1338  # libfranka's TCP command ports on the FR3 (and on franky-sim)
+FINISH_TICKS_S = 5.0  # how long disconnect may keep streaming toward the last target asked for
+SETTLE_S, SETTLE_TOLERANCE = 2.0, 1e-3  # disconnect's wait for the joints to reach their command (s, rad)
 
 
 def _check_reachable(ip: str, port: int, timeout_s: float, what: str) -> None:
@@ -91,8 +93,10 @@ class FrankaFR3(Robot):
 
     ``send_action`` streams absolute joint targets: each tick the target is clamped to the joint limits, to
     ``max_joint_step`` from the previous target and to ``max_lead`` from the measured joints, then sent as a
-    franky ``JointMotion`` that preempts the previous one (non-blocking; franky re-plans a jerk-limited
-    trajectory from the current state to rest at the target, which is why the arm lags by 1-2 ticks).
+    franky motion that preempts the previous one (non-blocking; franky re-plans a jerk-limited trajectory
+    from the commanded state). With ``velocity_feedforward`` the motion reaches the target one tick later at
+    the stream's velocity and then comes to rest there; without, it comes to rest at the target directly.
+    ``disconnect`` first finishes the stream at the last target asked for (within the same clamps).
     """
 
     config_class = FrankaFR3Config
@@ -111,6 +115,8 @@ class FrankaFR3(Robot):
         self._gripper_target: float | None = None
         self._gripper_worker: _GripperWorker | None = None
         self._last_sent: np.ndarray | None = None  # the rate limit is applied to changes of this
+        self._last_asked: np.ndarray | None = None  # within the joint limits; disconnect finishes there
+        self._feedforward_limit = np.zeros(7)  # rad/s, set at connect from franky's limits
         self._last_state_time: float | None = None
         self._last_state_wall = 0.0
         self.clamp_count = 0
@@ -142,6 +148,10 @@ class FrankaFR3(Robot):
 
     def configure(self) -> None:
         self._robot.relative_dynamics_factor = self.config.relative_dynamics_factor
+        # franky's planner refuses a waypoint faster than its own limits (Panda's: 2.175 rad/s on joints 1-4,
+        # below the FR3's 2.62) times the dynamics factor, with Ruckig error -100.
+        limit = np.asarray(self._robot.joint_velocity_limit.get(), dtype=float)
+        self._feedforward_limit = 0.95 * self.config.relative_dynamics_factor * limit
 
     def connect(self, calibrate: bool = True) -> None:
         if self._robot is not None:
@@ -174,14 +184,21 @@ class FrankaFR3(Robot):
     def disconnect(self) -> None:
         """Stop the arm, finish the gripper command, close the cameras; raises ``FrankaFR3Error`` afterwards
         when the last gripper command failed (everything is released first)."""
+        errors = []
+        if self._robot is not None:
+            try:
+                self._finish_stream(self._robot)
+            except Exception as err:  # noqa: BLE001 - a dead link must not keep the process from cleaning up
+                errors.append(f"finishing the stream: {err}")
         robot, self._robot = self._robot, None
         self._gripper = None
-        errors = []
         if robot is not None:
             try:
                 # The last target is at most max_lead away (0.2 s at full speed): let it finish, with room
                 # for a busy machine to run the arm's clock slow, and stop only if it does not.
-                if not robot.join_motion(timeout=3.0):
+                if robot.join_motion(timeout=3.0):
+                    self._wait_for_joints_to_reach_command(robot)
+                else:
                     robot.stop()
             except Exception as err:  # noqa: BLE001 - a dead link must not keep the process from cleaning up
                 errors.append(f"stopping the arm: {err}")
@@ -192,7 +209,8 @@ class FrankaFR3(Robot):
         for cam in self.cameras.values():
             if cam.is_connected:
                 cam.disconnect()
-        self._gripper_closed = self._gripper_target = self._last_state_time = self._last_sent = None
+        self._gripper_closed = self._gripper_target = self._last_state_time = None
+        self._last_sent = self._last_asked = None
         for error in errors:
             logger.warning("%s disconnect: %s", self, error)
         if gripper_error is not None:  # no later send_action will report it: the caller must hear it now
@@ -207,8 +225,8 @@ class FrankaFR3(Robot):
             raise FrankaFR3Error(f"{self} is not connected: call connect() first")
         return self._robot
 
-    def _joint_positions(self) -> np.ndarray:
-        """Measured joint positions; raises when the robot's state stopped updating (link lost)."""
+    def _state(self):
+        """The robot's latest state; raises when it stopped updating (link lost)."""
         robot = self._require_connection()
         try:
             state = robot.state
@@ -223,7 +241,11 @@ class FrankaFR3(Robot):
                 f"FR3 at {self.config.ip}: state has not updated for {now - self._last_state_wall:.2f} s "
                 "(connection lost?)"
             )
-        return np.asarray(state.q, dtype=np.float64)
+        return state
+
+    def _joint_positions(self) -> np.ndarray:
+        """Measured joint positions."""
+        return np.asarray(self._state().q, dtype=np.float64)
 
     @property
     def controller_time_s(self) -> float:
@@ -231,6 +253,11 @@ class FrankaFR3(Robot):
         one 1 ms step per loop turn, so it runs slow on a machine too busy for its loop."""
         self._joint_positions()  # the same link check as an observation
         return self._last_state_time
+
+    def commanded_joint_positions(self) -> np.ndarray:
+        """The 7 joint positions the controller is commanding now (libfranka's ``q_d``): where the stream's
+        motion is, apart from how the arm's own joint controller follows it."""
+        return np.asarray(self._state().q_d, dtype=np.float64)
 
     def get_observation(self) -> dict[str, Any]:
         q = self._joint_positions()
@@ -256,15 +283,13 @@ class FrankaFR3(Robot):
             raise ValueError(f"joint_positions={joint_positions!r}: expected 7 finite joint angles (rad)")
         self._surface_motion_errors(robot)
         robot.move(franky.JointMotion(target.tolist()), asynchronous=True)
-        self._last_sent = target
+        self._last_sent = self._last_asked = target
         if not robot.join_motion(timeout=timeout_s):
             robot.stop()
             raise FrankaFR3Error(f"FR3 at {self.config.ip}: move_to did not finish within {timeout_s} s")
 
     def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
         """Send joint targets and a gripper width; returns what was actually sent (after clamping)."""
-        import franky
-
         robot = self._require_connection()
         missing = [name for name in ACTION_NAMES if name not in action]
         if missing:
@@ -273,24 +298,101 @@ class FrankaFR3(Robot):
         bad = np.flatnonzero(~np.isfinite(target))
         if bad.size:
             raise ValueError(f"action[{ACTION_NAMES[bad[0]]}]={target[bad[0]]}: expected a finite number")
-        current = self._joint_positions()
-        sent = self._clamp(target[:7], current)
-        self._surface_motion_errors(robot)
-        try:
-            robot.move(franky.JointMotion(sent.tolist()), asynchronous=True)
-        except Exception as err:
-            raise FrankaFR3Error(f"FR3 at {self.config.ip}: sending the joint target failed: {err}") from err
+        sent = self._stream_to(robot, target[:7])
         width = float(np.clip(target[7], 0.0, GRIPPER_MAX_WIDTH))
         self._command_gripper(width)
         return {**dict(zip(ACTION_NAMES[:7], sent.tolist(), strict=True)), ACTION_NAMES[7]: width}
 
-    def _clamp(self, target: np.ndarray, current: np.ndarray) -> np.ndarray:
+    def _stream_to(self, robot, target: np.ndarray, log: bool = True) -> np.ndarray:
+        """Clamp the 7 joint targets and send them as the stream's next motion; returns what was sent."""
+        import franky
+
+        state = self._state()
+        current = np.asarray(state.q, dtype=np.float64)
+        self._check_command_follows_stream(robot, np.asarray(state.q_d, dtype=np.float64))
+        previous = current if self._last_sent is None else self._last_sent
+        self._last_asked = np.clip(target, self.joint_lower, self.joint_upper)
+        sent = self._clamp(target, current, log)
+        if self.config.velocity_feedforward:
+            limit = self._feedforward_limit
+            velocity = np.clip((sent - previous) * self.config.control_hz, -limit, limit)
+            tick = franky.Duration(max(1, round(1000.0 / self.config.control_hz)))
+            motion = franky.JointWaypointMotion(
+                [
+                    franky.JointWaypoint(franky.JointState(sent, velocity), minimum_time=tick),
+                    franky.JointWaypoint(franky.JointState(sent)),  # at rest there if no target follows
+                ]
+            )
+        else:
+            motion = franky.JointMotion(sent.tolist())
+        self._surface_motion_errors(robot)
+        try:
+            robot.move(motion, asynchronous=True)
+        except Exception as err:
+            raise FrankaFR3Error(f"FR3 at {self.config.ip}: sending the joint target failed: {err}") from err
+        return sent
+
+    def _check_command_follows_stream(self, robot, commanded: np.ndarray) -> None:
+        """Stop the arm and raise when the commanded joints are farther than ``max_command_deviation`` from
+        the last target sent: franky's motion no longer follows the stream (seen on franky-sim when its loop
+        is starved: the command coasted on at 2 rad/s to a joint limit)."""
+        import franky
+
+        if self._last_sent is None:
+            return
+        deviation = np.abs(commanded - self._last_sent)
+        joint = int(deviation.argmax())
+        if deviation[joint] <= self.config.max_command_deviation:
+            return
+        self._last_sent = self._last_asked = None  # nothing to finish at disconnect
+        outcome = "the arm was stopped"
+        try:
+            robot.stop()
+            try:  # the stopped motion ends as "preempted": consumed here, not raised by the next command
+                robot.join_motion(timeout=1.0)
+                robot.poll_motion()
+            except franky.ControlException:
+                pass
+            robot.recover_from_errors()
+        except Exception as err:  # noqa: BLE001 - the runaway is the error to report
+            outcome = f"stopping the arm failed: {err}"
+        raise FrankaFR3Error(
+            f"FR3 at {self.config.ip}: the commanded {ACTION_NAMES[joint][: -len('.pos')]} is "
+            f"{deviation[joint]:.3f} rad from the last target sent (robot.max_command_deviation="
+            f"{self.config.max_command_deviation}): the motion ran away; {outcome}"
+        )
+
+    @staticmethod
+    def _wait_for_joints_to_reach_command(robot) -> None:
+        """Wait (at most ``SETTLE_S``) until the measured joints are at the commanded ones: the arm holds
+        where it is when the client leaves, and franky-sim's joint controller trails its command by about
+        0.1 s times the speed (the FR3's own by far less)."""
+        deadline = time.monotonic() + SETTLE_S
+        while time.monotonic() < deadline:
+            state = robot.state
+            if np.abs(np.asarray(state.q) - np.asarray(state.q_d)).max() < SETTLE_TOLERANCE:
+                return
+            time.sleep(0.01)
+
+    def _finish_stream(self, robot) -> None:
+        """Keep streaming the last target asked for, at ``control_hz`` and within the clamps, until it is the
+        one sent (a lagging arm leaves the last targets cut short by ``max_lead``)."""
+        for _ in range(round(FINISH_TICKS_S * self.config.control_hz)):
+            if self._last_asked is None or np.abs(self._last_asked - self._last_sent).max() < 1e-9:
+                return
+            self._stream_to(robot, self._last_asked, log=False)
+            time.sleep(1.0 / self.config.control_hz)
+        logger.warning("%s: the last target was not reached within %.0f s of streaming", self, FINISH_TICKS_S)
+
+    def _clamp(self, target: np.ndarray, current: np.ndarray, log: bool = True) -> np.ndarray:
         step, lead = self.config.max_joint_step, self.config.max_lead
         reference = current if self._last_sent is None else self._last_sent
         sent = np.clip(target, self.joint_lower, self.joint_upper)
         sent = np.clip(sent, reference - step, reference + step)
         sent = np.clip(sent, current - lead, current + lead)
         self._last_sent = sent
+        if not log:
+            return sent
         clamped = np.flatnonzero(np.abs(sent - target) > 1e-9)
         self.last_clamp = {ACTION_NAMES[i]: (float(target[i]), float(sent[i])) for i in clamped}
         if clamped.size:
