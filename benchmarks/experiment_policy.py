@@ -22,6 +22,7 @@ every cell, with the markdown tables and the picture of success against the numb
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import shutil
@@ -88,6 +89,8 @@ LEVERS = {
     "peer_act": {"peer": "act", "policy": {"batch_size": 8}},
     "peer_diffusion": {"peer": "diffusion", "policy": {"batch_size": 8}},
 }
+# The package each peer's lerobot-train needs beyond ours, and where it comes from.
+PEER_PACKAGES = {"diffusion": ("diffusers", "pip install -e '.[peers]'")}
 
 
 def lever(name: str) -> dict:
@@ -103,6 +106,11 @@ def lever(name: str) -> dict:
         out["policy"] = {**out["policy"], **spec.get("policy", {})}
         out["flags"] = {**out["flags"], **spec.get("flags", {})}
         out["peer"] = spec.get("peer", out["peer"])
+    package, install = PEER_PACKAGES.get(out["peer"], (None, None))
+    if package and importlib.util.find_spec(package) is None:
+        raise SystemExit(
+            f"--levers: {name!r} trains LeRobot's {out['peer']} policy, which needs {package}: {install}"
+        )
     return out
 
 
