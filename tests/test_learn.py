@@ -437,6 +437,8 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     assert list((out / "eval" / "videos").rglob("*.mp4"))
     page = (out / "report.html").read_text()
     assert "lerobot-rollout" in page and "--robot.type=franka_fr3" in page and summary["checkpoint"] in page
+    assert f"ag2manip-replay-record --dataset_root={out / 'dataset'}" in summary["replay_record_command"]
+    assert "ag2manip-replay-record" in page and "resemble the training renders" in page
     assert "Why policy episodes failed" in page
     for picture in ("stages.png", "proxy_frames.png", "retarget_frames.png", "policy_frames.png"):
         assert (out / "report" / picture).is_file() and f"report/{picture}" in page

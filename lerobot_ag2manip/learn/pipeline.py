@@ -675,12 +675,27 @@ def _print_plan(run: LearnRun) -> None:
     )
 
 
-def deploy_command(run: LearnRun, checkpoint: str) -> str:
+def _fr3_flags(run: LearnRun) -> str:
     size = run.cfg.image_size
     return (
-        f"lerobot-rollout --strategy.type=base --policy.path={checkpoint} --robot.type=franka_fr3 "
-        f'--robot.ip=172.16.0.2 --robot.cameras="{{{run.cfg.camera}: {{type: opencv, index_or_path: 0, '
-        f'width: {size}, height: {size}, fps: 30}}}}" --task="{run.spec.description}" --duration=30'
+        f'--robot.type=franka_fr3 --robot.ip=172.16.0.2 --robot.cameras="{{{run.cfg.camera}: {{type: opencv, '
+        f'index_or_path: 0, width: {size}, height: {size}, fps: 30}}}}"'
+    )
+
+
+def deploy_command(run: LearnRun, checkpoint: str) -> str:
+    """``lerobot-rollout`` of the trained policy on the FR3."""
+    return (
+        f"lerobot-rollout --strategy.type=base --policy.path={checkpoint} {_fr3_flags(run)} "
+        f'--task="{run.spec.description}" --duration=30'
+    )
+
+
+def replay_record_command(run: LearnRun) -> str:
+    """``ag2manip-replay-record`` of the retargeted episodes on the FR3: a dataset of its real cameras."""
+    return (
+        f"ag2manip-replay-record --dataset_root={run.dirs['dataset']} "
+        f"--output_dir={run.out / 'fr3_recorded'} {_fr3_flags(run)}"
     )
 
 
@@ -714,6 +729,9 @@ def _summary(run: LearnRun, wall_s: float, failure: str | None) -> dict:
         "eval_info": evaluation.result.get("eval_info") if evaluation else None,
         "checkpoint": checkpoint,
         "deploy_command": deploy_command(run, checkpoint) if checkpoint else None,
+        "replay_record_command": replay_record_command(run)
+        if retarget is not None and retarget.status == "done"
+        else None,
         "wall_s": {"this_run": round(wall_s, 2), **{n: s["wall_s"] for n, s in stages.items()}},
         "stages": stages,
         "config": json.loads(json.dumps(asdict(cfg), default=str)),

@@ -232,13 +232,29 @@ def _table(summary: dict) -> str:
 
 
 def _deploy(summary: dict) -> str:
+    """What goes to a real FR3 and how: the retargeted episodes always; the policy only where its camera
+    sees what the renders showed."""
+    parts = []
+    if summary.get("replay_record_command"):
+        parts.append(
+            "<p><b>The retargeted episodes</b> (<code>dataset/</code>, FR3 joint targets) play on the arm as "
+            "they are: <code>lerobot-replay</code> plays one, and <code>ag2manip-replay-record</code> plays "
+            "them all while recording the arm's own cameras, into a LeRobotDataset of real images to train "
+            "the policy on (set the arm's address and cameras, with the scene laid out as the simulated "
+            "one):</p>"
+            f"<pre>{html.escape(summary['replay_record_command'])}</pre>"
+        )
     if not summary["deploy_command"]:
-        return "<p class='missing'>(no trained checkpoint yet)</p>"
-    return (
-        "<p>The checkpoint is a normal LeRobot checkpoint: <code>"
-        f"{html.escape(summary['checkpoint'])}</code>. On the arm (set its address and camera):</p>"
+        parts.append("<p class='missing'>(no trained checkpoint yet)</p>")
+        return "".join(parts)
+    parts.append(
+        "<p><b>The policy</b> is a normal LeRobot checkpoint: <code>"
+        f"{html.escape(summary['checkpoint'])}</code>. It has seen rendered images only, so on the arm it "
+        "can work only where its camera's images resemble the training renders (viewpoint, layout, look); "
+        "otherwise train it on the replay-recorded dataset above. On the arm:</p>"
         f"<pre>{html.escape(summary['deploy_command'])}</pre>"
     )
+    return "".join(parts)
 
 
 _CSS = (

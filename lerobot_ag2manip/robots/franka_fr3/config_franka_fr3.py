@@ -25,19 +25,18 @@ class FrankaFR3Config(RobotConfig):
         max_lead: rad a target may run ahead of the measured joints.
         velocity_feedforward: pass each target with the stream's velocity (the change from the previous target
             times ``control_hz``), reached one tick after it is sent, then come to rest there if no target
-            follows. Off (the default), every target is planned to come to rest at it, and the commanded path
-            trails the stream by about a tick. On, the commanded path passes through each target at the
-            stream's speed; a stream that ends moving takes it past its last target by about speed^2 / (2 x
-            acceleration limit) before it comes back to rest there. Off by default until checked on an FR3: on
-            franky-sim it runs away more often than the default when the simulator's loop is starved
-            (BENCHMARKS.md, "Streaming with a velocity feed-forward").
+            follows. Off (the default), every target is planned to come to rest at it. On, the commanded path
+            follows the stream 4.5x closer on franky-sim, but a stream that ends moving passes its last target
+            (by 0.011 rad in the replays of BENCHMARKS.md) before it comes back to rest there; off until checked
+            on an FR3.
         max_command_deviation: rad the commanded joints (libfranka's ``q_d``) may be from the last target
             sent; beyond it the arm is stopped and ``send_action`` raises (franky's motion no longer follows).
         joint_limit_margin: rad kept inside the FR3's joint limits when clamping.
         relative_dynamics_factor: franky's scaling (0, 1] of its joint velocity, acceleration and jerk limits
             (Panda's, below the FR3's: 2.175 rad/s and, on joint 2, 7.5 rad/s^2); how fast the arm moves is
             set by max_joint_speed. On franky-sim a stream that asks for more than the scaled limits allow
-            runs away: replays started 0.2-0.4 rad off, 7 of 8 at 0.6 and none of 9 at 1.0 (BENCHMARKS.md).
+            can run away: of 20 replays started 0.2-0.4 rad off on a busy machine, 2 at 0.5 and none at 1.0
+            (BENCHMARKS.md).
         gripper_mode: ``binary`` (a width below ``grasp_threshold`` grasps with ``gripper_force``, above it
             opens) or ``continuous`` (moves to every commanded width that differs by more than 5 mm).
         grasp_threshold: width in m that separates "close" from "open" commands in binary mode.
