@@ -2,9 +2,10 @@
 played on the arm while a ``video_file`` camera stands in for a real one, recorded as a new LeRobotDataset.
 
 Measured: episodes kept of those played, the tracking of the recorded states (measured joints against the
-action sent one tick earlier: median, p95, max over all frames), ticks clamped, the pre-flight check's
-time, and the wall time against the episodes' own duration (frames / fps; the rest is each episode's
-``move_to`` its start and the video encoding).
+action sent one tick earlier: median, p95, max) and of the commanded joints (libfranka's ``q_d``), ticks
+clamped, the pre-flight check's time, what the source asks of the arm (its fastest joint's speed and
+acceleration per frame), and the wall time against the episodes' own duration (frames / fps; the rest is
+each episode's ``move_to`` its start and the video encoding).
 
     MUJOCO_GL=egl python benchmarks/bench_replay_record.py \\
         --dataset_root=outputs/cosine/learn_PushDrawer/dataset --output benchmarks/results_replay_record.json
@@ -73,8 +74,19 @@ def main() -> None:
         shutil.rmtree(work)
     frames = sum(e["frames"] for e in summary["episodes"])
     episode_stats = [e["tracking_error_rad"] for e in summary["episodes"]]
+    commanded_stats = [e["commanded_error_rad"] for e in summary["episodes"]]
+    # What the source asks of the arm: its fastest joint's speed and acceleration per frame.
+    fps = source.fps
+    speed = np.concatenate([np.abs(np.diff(a[:, :7], axis=0)).max(1) for a in source.actions]) * fps
+    accel = np.concatenate([np.abs(np.diff(a[:, :7], 2, axis=0)).max(1) for a in source.actions]) * fps**2
     results = {
         "dataset_root": str(root if args.dataset_root else "PushDrawer experts"),
+        "source_speed_rad_s": {"median": float(np.median(speed)), "p95": float(np.percentile(speed, 95))},
+        "source_acceleration_rad_s2": {
+            "median": float(np.median(accel)),
+            "p95": float(np.percentile(accel, 95)),
+            "max": float(accel.max()),
+        },
         "episodes_played": len(source.episodes),
         "episodes_kept": summary["episodes_kept"],
         "frames": frames,
@@ -84,6 +96,11 @@ def main() -> None:
             "median_of_episode_medians": float(np.median([s["median"] for s in episode_stats])),
             "p95_of_episode_p95s": float(np.percentile([s["p95"] for s in episode_stats], 95)),
             "max": float(max(s["max"] for s in episode_stats)),
+        },
+        "commanded_error_rad": {
+            "median_of_episode_medians": float(np.median([s["median"] for s in commanded_stats])),
+            "p95_of_episode_p95s": float(np.percentile([s["p95"] for s in commanded_stats], 95)),
+            "max": float(max(s["max"] for s in commanded_stats)),
         },
         "ticks_clamped": int(sum(e["ticks_clamped"] for e in summary["episodes"])),
         "preflight_s": preflight_s,

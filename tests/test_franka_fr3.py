@@ -2,8 +2,10 @@
 
 Every server a test starts is killed by its process-group id when the test (or module) ends."""
 
+import gc
 import itertools
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -135,7 +137,6 @@ def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
 
 
 @pytest.mark.alone
-@pytest.mark.alone
 def test_a_fast_stream_read_between_ticks_ends_at_its_target(robot):
     """LeRobot's loops read an observation before each action. At an expert's speed (1 rad/s) the arm must
     still end where the stream ends and not beyond it (a franky Robot made on another thread than the one
@@ -246,6 +247,43 @@ def test_a_command_that_runs_away_stops_the_arm_with_a_clear_error(server_ip):
         robot.move_to(start)
     finally:
         robot.disconnect()
+
+
+def _run_away_and_keep_the_error(ip: str) -> None:
+    robot = FrankaFR3(FrankaFR3Config(ip=ip, max_command_deviation=0.002))
+    robot.connect()
+    obs = robot.get_observation()
+    start = _arm(obs)
+    kept = None
+    try:
+        for k in range(1, 20):
+            _tick(robot, _arm_action(obs, start + np.r_[0.05 * k, 0, 0, 0, 0, 0, 0]))
+    except FrankaFR3Error as err:
+        kept = err  # its traceback holds this frame, which holds it: a cycle that outlives the call
+    assert kept is not None, "the runaway guard did not trip"
+    robot.move_to(start)
+    robot.disconnect()
+
+
+def test_a_connect_after_an_error_kept_in_a_reference_cycle_does_not_wait_for_the_old_client():
+    """The arm serves one client at a time; an exception's traceback holds the frames that had the franky
+    Robot, and a caught error kept in a reference cycle held the old connection open until a garbage
+    collection, so the next connect waited forever. A watchdog stops the server after 20 s: a hang fails the
+    test instead of the suite."""
+    server = start_server()
+    watchdog = threading.Timer(20.0, server.stop)
+    gc.disable()
+    try:
+        _run_away_and_keep_the_error(server.ip)
+        watchdog.start()
+        again = FrankaFR3(FrankaFR3Config(ip=server.ip))
+        again.connect()
+        again.disconnect()
+        assert watchdog.is_alive(), "connect waited for the old client until the watchdog stopped the server"
+    finally:
+        watchdog.cancel()
+        gc.enable()
+        server.stop()
 
 
 def test_out_of_limit_and_too_large_commands_are_clamped(robot):

@@ -2,8 +2,8 @@
 LeRobotDataset from retargeted skills, with no teleoperation (issue 29's replay-and-record).
 
 Every episode is checked against the arm's limits before anything moves (the pre-flight check); each
-episode starts with a ``move_to`` its first recorded state, then streams its actions at the dataset's fps,
-recording, each tick, the observation read before the action and the action actually sent (as
+episode starts with a ``move_to`` its first recorded state, then streams its actions at the dataset's fps on
+the arm's clock, recording, each tick, the observation read before the action and the action actually sent (as
 ``lerobot-record`` does). A fault (a reflex, a lost link, a runaway) ends the run cleanly: the episode it
 cut short is dropped, the finished ones are written, and the fault is raised in one line. The output is
 built beside its target and moved into place only then.
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_ag2manip.datasets.recorder import dataset_features, finalize_recording, open_recording
-from lerobot_ag2manip.fileio import save_episode, swap_into_place, write_file
+from lerobot_ag2manip.fileio import quiet_dataset_writes, save_episode, swap_into_place, write_file
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Error
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
 from lerobot_ag2manip.sim.scene import fr3_arm_limits
@@ -123,9 +123,9 @@ def replay_and_record(
 ) -> dict:
     """Play ``source``'s episodes on ``robot`` (connected here) and record them into ``output_dir``; returns
     the summary also written there. Raises ``ReplayFaultError`` after keeping the finished episodes."""
-    from lerobot.utils.robot_utils import precise_sleep
     from tqdm import tqdm
 
+    quiet_dataset_writes()
     output_dir = Path(output_dir)
     if output_dir.exists():
         raise ValueError(f"output_dir={output_dir}: already exists (choose a new directory)")
@@ -150,23 +150,27 @@ def replay_and_record(
             frame, clamps_before = -1, robot.clamp_count
             try:
                 robot.move_to(start[:7])
-                errors = []
+                measured, commanded = [], []
                 previous_sent = None
-                tick = 1.0 / source.fps
+                clock_start = robot.controller_time_s
                 for frame in range(len(actions)):
                     action = actions[frame]
-                    tick_start = time.perf_counter()
                     obs = robot.get_observation()
                     state = np.array([obs[n] for n in STATE_NAMES], dtype=np.float32)
                     if previous_sent is not None:  # tracking: against the target sent one tick earlier
-                        errors.append(float(np.abs(state[:7] - previous_sent[:7]).max()))
+                        measured.append(float(np.abs(state[:7] - previous_sent[:7]).max()))
+                        q_d = robot.commanded_joint_positions()
+                        commanded.append(float(np.abs(q_d - previous_sent[:7]).max()))
                     sent = robot.send_action(dict(zip(ACTION_NAMES, action.tolist(), strict=True)))
                     previous_sent = np.array([sent[n] for n in ACTION_NAMES], dtype=np.float32)
                     row = {"observation.state": state, "action": previous_sent, "task": task}
                     row.update({f"observation.images.{name}": obs[name] for name in cameras})
                     dataset.add_frame(row)
                     bar.update()
-                    precise_sleep(max(0.0, tick - (time.perf_counter() - tick_start)))
+                    # Paced on the arm's clock: the recorded frames are 1 / fps apart in the arm's time, also
+                    # where the arm's loop runs slower than the wall clock (franky-sim on a busy machine).
+                    while robot.controller_time_s < clock_start + (frame + 1) / source.fps:
+                        time.sleep(0.0005)
             except (FrankaFR3Error, ConnectionError, TimeoutError) as err:
                 dataset.clear_episode_buffer()
                 at = f"frame {frame}" if frame >= 0 else "the move to its start state"
@@ -177,7 +181,8 @@ def replay_and_record(
                 {
                     "source_episode": episode,
                     "frames": len(actions),
-                    "tracking_error_rad": _stats(errors),
+                    "tracking_error_rad": _stats(measured),
+                    "commanded_error_rad": _stats(commanded),
                     "ticks_clamped": robot.clamp_count - clamps_before,
                 }
             )

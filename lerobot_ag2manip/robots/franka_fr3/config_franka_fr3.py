@@ -26,9 +26,9 @@ class FrankaFR3Config(RobotConfig):
         velocity_feedforward: pass each target with the stream's velocity (the change from the previous target
             times ``control_hz``), reached one tick after it is sent, then come to rest there if no target
             follows. Off (the default), every target is planned to come to rest at it. On, the commanded path
-            follows the stream 4.5x closer on franky-sim, but a stream that ends moving passes its last target
-            (by 0.011 rad in the replays of BENCHMARKS.md) before it comes back to rest there; off until checked
-            on an FR3.
+            follows the stream 4.5x closer on franky-sim, but a stream that ends moving passes its last
+            target (by 0.011 rad in the replays of BENCHMARKS.md) before it comes back to rest there; off
+            until checked on an FR3.
         max_command_deviation: rad the commanded joints (libfranka's ``q_d``) may be from the last target
             sent; beyond it the arm is stopped and ``send_action`` raises (franky's motion no longer follows).
         joint_limit_margin: rad kept inside the FR3's joint limits when clamping.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 import socket
 import threading
@@ -162,6 +163,10 @@ class FrankaFR3(Robot):
         ip, timeout = self.config.ip, self.config.connect_timeout_s
         _check_reachable(ip, ROBOT_PORT, timeout, f"FR3 at {ip}")
         _check_reachable(ip, GRIPPER_PORT, timeout, f"FR3 gripper at {ip}")
+        # The arm serves one client at a time: a franky Robot of an earlier connection that only a reference
+        # cycle keeps alive (an exception's traceback holds the frames that had it) would make this connect
+        # wait for it forever (seen on franky-sim after a caught FrankaFR3Error).
+        gc.collect()
         try:
             robot = franky.Robot(ip, realtime_config=realtime)
             gripper = franky.Gripper(ip)
