@@ -209,6 +209,24 @@ def test_the_commanded_joints_follow_the_stream_with_and_without_feedforward(ser
         reset.disconnect()
 
 
+def test_a_pause_mid_stream_rests_at_the_last_target_then_the_stream_goes_on(robot):
+    """A stream that stops sending for longer than a tick leaves the arm at rest at the last target (each
+    target is planned to come to rest there), and picks up again from there."""
+    obs = robot.get_observation()
+    start = _arm(obs)
+    step = np.r_[0.02, 0, 0, -0.02, 0, 0, 0]  # 0.4 rad/s on joints 1 and 4
+    for k in range(1, 11):
+        _tick(robot, _arm_action(obs, start + k * step))
+    _settle(robot, 1.0)  # the pause
+    paused = _arm(robot.get_observation())
+    assert np.abs(paused - (start + 10 * step)).max() < 0.005, paused - (start + 10 * step)
+    for k in range(11, 21):
+        _tick(robot, _arm_action(obs, start + k * step))
+    _settle(robot, 1.0)
+    assert np.abs(_arm(robot.get_observation()) - (start + 20 * step)).max() < 0.005
+    robot.move_to(start)
+
+
 def test_disconnect_finishes_the_stream_at_the_last_target(server_ip):
     """A target farther than one tick may move is cut to the speed clamp; disconnect keeps streaming it
     (within the clamps) until it is reached, then leaves the arm at rest there."""
