@@ -138,12 +138,12 @@ def replay_and_record(
         features.update(dataset_features([name], height, width))
     work = output_dir.parent / f".{output_dir.name}.partial"
     repo_id = repo_id or f"{source.repo_id}_fr3_replay"
-    dataset = open_recording(work, repo_id, source.fps, features, robot_type="franka_fr3")
     kept, fault = [], None
     frames = sum(len(a) for a in source.actions)
+    robot.connect()  # before anything is written: a wrong address leaves nothing behind
     bar = tqdm(total=frames, desc="replay-record", unit="frame", disable=not progress)
-    robot.connect()
     try:
+        dataset = open_recording(work, repo_id, source.fps, features, robot_type="franka_fr3")
         for episode, actions, start, task in zip(
             source.episodes, source.actions, source.start_states, source.tasks, strict=True
         ):
@@ -171,10 +171,10 @@ def replay_and_record(
                     # where the arm's loop runs slower than the wall clock (franky-sim on a busy machine).
                     while robot.controller_time_s < clock_start + (frame + 1) / source.fps:
                         time.sleep(0.0005)
-            except (FrankaFR3Error, ConnectionError, TimeoutError) as err:
-                dataset.clear_episode_buffer()
+            except (FrankaFR3Error, ConnectionError, TimeoutError, KeyboardInterrupt) as err:
+                dataset.clear_episode_buffer()  # Ctrl-C too: the finished episodes are kept
                 at = f"frame {frame}" if frame >= 0 else "the move to its start state"
-                fault = f"episode {episode} {at}: {err}"
+                fault = f"episode {episode} {at}: {str(err) or type(err).__name__}"
                 break
             save_episode(dataset)
             kept.append(
