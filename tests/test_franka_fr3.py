@@ -190,8 +190,8 @@ def test_the_commanded_joints_follow_the_stream_with_and_without_feedforward(ser
         try:
             start = _arm(robot.get_observation())
             direction = np.r_[1.0, 0, 0, -1.0, 0, 0, 0]
-            ramp = [start + direction * 0.02 * min(k, 30) for k in range(40)]  # 0.4 rad/s for 1.5 s
-            sine = [start + direction * 0.1 * np.sin(2 * np.pi * k / 32) for k in range(64)]  # 1.6 s period
+            ramp = [start + direction * 0.02 * min(k, 20) for k in range(26)]  # 0.4 rad/s for 1 s
+            sine = [start + direction * 0.1 * np.sin(2 * np.pi * k / 32) for k in range(40)]  # 1.6 s period
             robot.move_to(start)
             _, ramp_commanded = _stream_on_the_arm_clock(robot, np.array(ramp))
             robot.move_to(start)

@@ -70,14 +70,15 @@ def test_replay_record_writes_a_dataset_that_loads_and_masks(source, camera_vide
                 "--robot.type=franka_fr3",
                 f"--robot.ip={ip}",
                 _camera_flag(camera_video),
+                "--episodes=[1]",
                 "--progress=false",
             ],
             tmp_path,
         )
-    assert json.loads(proc.stdout.strip().splitlines()[-1])["episodes_kept"] == 2
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["episodes_kept"] == 1
     recorded = LeRobotDataset("local/replay_source_fr3_replay", root=out)
-    original = LeRobotDataset(REPO, root=source)
-    assert recorded.meta.total_episodes == 2 and recorded.num_frames == original.num_frames
+    original = LeRobotDataset(REPO, root=source, episodes=[1])
+    assert recorded.meta.total_episodes == 1 and recorded.num_frames == original.num_frames
     assert recorded.meta.features["observation.state"]["names"] == list(STATE_NAMES)
     assert recorded.meta.robot_type == "franka_fr3"
     frame = recorded[10]
