@@ -12,10 +12,9 @@ built beside its target and moved into place only then.
 from __future__ import annotations
 
 import json
-import logging
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,6 @@ from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Error
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
 from lerobot_ag2manip.sim.scene import fr3_arm_limits
 
-logger = logging.getLogger(__name__)
 SUMMARY_FILE = "replay_record.json"
 LIMIT_ROUNDING = 1e-4  # rad: float32 targets planned at a joint limit land this far past it (then clamped)
 
@@ -46,7 +44,6 @@ class SourceEpisodes:
     actions: list[np.ndarray]  # per episode (T, 8): fr3_joint1..7.pos, gripper.pos
     start_states: list[np.ndarray]  # per episode (8,): the first recorded observation.state
     tasks: list[str]
-    cameras: list[str] = field(default_factory=list)
 
 
 def read_source(
@@ -78,8 +75,7 @@ def read_source(
         actions.append(np.asarray(rows["action"], dtype=np.float64))
         starts.append(np.asarray(rows["observation.state"][0], dtype=np.float64))
         tasks.append(record["tasks"][0])
-    cameras = [k.removeprefix("observation.images.") for k in meta.video_keys]
-    return SourceEpisodes(root, repo_id, int(meta.fps), chosen, actions, starts, tasks, cameras)
+    return SourceEpisodes(root, repo_id, int(meta.fps), chosen, actions, starts, tasks)
 
 
 def preflight(source: SourceEpisodes, lower: np.ndarray, upper: np.ndarray, max_joint_speed: float) -> None:
