@@ -11,6 +11,8 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
 
+from lerobot_ag2manip.errors import Ag2ManipError
+
 
 def swap_into_place(work: Path, target: Path) -> None:
     """Replace ``target`` (if any) by the finished directory ``work``; the old one is removed only after
@@ -87,7 +89,7 @@ def previous_run(
     return previous
 
 
-class InUseError(RuntimeError):
+class InUseError(Ag2ManipError):
     """Another process holds the lock of what this one was about to write."""
 
 

@@ -131,10 +131,10 @@ def test_epic_kitchens_layout_fixture(tmp_path):
 
 def test_bad_inputs(tmp_path):
     with pytest.raises(FileNotFoundError, match="does not exist"):
-        next(video_folder_clips(tmp_path / "nope", "t"))
+        video_folder_clips(tmp_path / "nope", "t")  # on the call, before any progress bar
     (tmp_path / "empty").mkdir()
     with pytest.raises(FileNotFoundError, match="has no videos"):
-        next(video_folder_clips(tmp_path / "empty", "t"))
+        video_folder_clips(tmp_path / "empty", "t")
     with pytest.raises(ValueError, match="on_error='ignore'"):
         write_dataset([], tmp_path / "o", "local/x", on_error="ignore")
     for flags in ({"fps": 0}, {"source_fps": -5.0}):

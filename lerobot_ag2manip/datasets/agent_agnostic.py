@@ -24,7 +24,7 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from lerobot_ag2manip.datasets.frames import decode_episode
+from lerobot_ag2manip.datasets.frames import check_dataset_root, decode_episode
 from lerobot_ag2manip.datasets.inpaint import CLASSICAL_INPAINTERS, dilate_masks, load_inpainter
 from lerobot_ag2manip.datasets.recorder import load_agent_masks
 from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
@@ -138,8 +138,7 @@ def make_agent_agnostic(
         get_masks = SilhouetteMasks(camera_poses)
     else:
         raise ValueError(f"masker={masker!r}: expected 'simulation', 'provided' or 'robot_silhouette'")
-    if not (input_root / "meta" / "info.json").is_file():
-        raise FileNotFoundError(f"input {input_root} is not a LeRobotDataset (no meta/info.json)")
+    check_dataset_root(input_root, "input")
     info = json.loads((input_root / "meta" / "info.json").read_text())
     repo_id = repo_id or f"local/{input_root.name}"
     source = LeRobotDataset(repo_id, root=input_root)

@@ -24,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from lerobot_ag2manip.datasets.recorder import MASKS_DIR, save_agent_masks
+from lerobot_ag2manip.errors import Ag2ManipError
 from lerobot_ag2manip.fileio import finalize, save_episode, swap_into_place
 from lerobot_ag2manip.images import fit
 
@@ -32,7 +33,7 @@ FRAME_SUFFIXES = (".jpg", ".jpeg", ".png")
 logger = logging.getLogger(__name__)
 
 
-class ClipReadError(RuntimeError):
+class ClipReadError(Ag2ManipError):
     """A video or frame file that cannot be decoded; the message names the file and frame."""
 
 
@@ -108,7 +109,8 @@ def resample_indices(times_s: np.ndarray, fps: float) -> np.ndarray:
 def video_folder_clips(
     folder: Path, task: str, frames_fps: float = 30.0
 ) -> Iterator[SourceClip | ClipReadError]:
-    """One clip per video file, or per sub-folder of frame images, sorted by name."""
+    """One clip per video file, or per sub-folder of frame images, sorted by name (the folder is checked
+    now, the clips are read as they are taken)."""
     if not folder.is_dir():
         raise FileNotFoundError(f"input folder {folder} does not exist")
     entries = sorted(p for p in folder.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES or p.is_dir())
@@ -116,6 +118,10 @@ def video_folder_clips(
         raise FileNotFoundError(
             f"input folder {folder} has no videos ({', '.join(VIDEO_SUFFIXES)}) or frame folders"
         )
+    return _read_clips(entries, task, frames_fps)
+
+
+def _read_clips(entries: list[Path], task: str, frames_fps: float) -> Iterator[SourceClip | ClipReadError]:
     for entry in entries:
         try:
             if entry.is_dir():
@@ -149,7 +155,8 @@ def _masks_beside(entry: Path, n_frames: int, size: tuple[int, int]) -> np.ndarr
 
 def epic_clips(root: Path, annotations: Path, fps: float = 50.0) -> Iterator[SourceClip | ClipReadError]:
     """EPIC-KITCHENS-100: ``<root>/<participant>/rgb_frames/<video_id>/frame_%010d.jpg`` (1-based) and an
-    annotation CSV with ``participant_id, video_id, start_frame, stop_frame, narration``; one clip per row."""
+    annotation CSV with ``participant_id, video_id, start_frame, stop_frame, narration``; one clip per row
+    (the annotations are checked now, the frames read as the clips are taken)."""
     if not annotations.is_file():
         raise FileNotFoundError(f"annotation file {annotations} does not exist")
     with open(annotations, newline="") as f:
@@ -157,6 +164,10 @@ def epic_clips(root: Path, annotations: Path, fps: float = 50.0) -> Iterator[Sou
     needed = {"participant_id", "video_id", "start_frame", "stop_frame", "narration"}
     if not rows or not needed <= set(rows[0]):
         raise ValueError(f"{annotations}: expected columns {sorted(needed)}")
+    return _read_epic_segments(root, rows, fps)
+
+
+def _read_epic_segments(root: Path, rows: list[dict], fps: float) -> Iterator[SourceClip | ClipReadError]:
     for row in rows:
         video_dir = root / row["participant_id"] / "rgb_frames" / row["video_id"]
         start, stop = int(row["start_frame"]), int(row["stop_frame"])

@@ -29,6 +29,14 @@ class Clip:
     object_state: np.ndarray | None = None  # (T, D) task-space object state (ground truth), if recorded
 
 
+def check_dataset_root(root: str | Path, name: str = "dataset") -> Path:
+    """``root`` as a Path, or a one-line error naming it (as ``name``) when it holds no LeRobotDataset."""
+    root = Path(root)
+    if not (root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(f"{name} {root} is not a LeRobotDataset (no meta/info.json)")
+    return root
+
+
 def camera_keys(info: dict, camera: str, root: Path) -> list[str]:
     """``all`` -> every video key; ``front`` or ``observation.images.front`` -> that key (or an error)."""
     video = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
@@ -55,9 +63,7 @@ def load_clips(
 
     clips, skipped = [], 0
     for root in map(Path, roots):
-        info_file = root / "meta" / "info.json"
-        if not info_file.is_file():
-            raise FileNotFoundError(f"dataset {root} is not a LeRobotDataset (no meta/info.json)")
+        info_file = check_dataset_root(root) / "meta" / "info.json"
         info = json.loads(info_file.read_text())
         keys = camera_keys(info, camera, root)
         dataset = LeRobotDataset(f"local/{root.name}", root=root)

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_ag2manip.datasets.recorder import dataset_features, finalize_recording, open_recording
+from lerobot_ag2manip.errors import Ag2ManipError
 from lerobot_ag2manip.fileio import quiet_dataset_writes, save_episode, swap_into_place, write_file
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Error
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
@@ -29,7 +30,7 @@ SUMMARY_FILE = "replay_record.json"
 LIMIT_ROUNDING = 1e-4  # rad: float32 targets planned at a joint limit land this far past it (then clamped)
 
 
-class ReplayFaultError(RuntimeError):
+class ReplayFaultError(Ag2ManipError):
     """The arm or its link failed mid-run; the episodes finished before it were kept."""
 
 

@@ -15,10 +15,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lerobot_ag2manip.errors import Ag2ManipError
 from lerobot_ag2manip.fileio import write_file
 
 
-class StageError(RuntimeError):
+class StageError(Ag2ManipError):
     """A stage ran but its result cannot feed the next one (e.g. a proxy that never succeeded)."""
 
 

@@ -28,7 +28,7 @@ import pandas as pd
 import torch
 
 from lerobot_ag2manip import fileio
-from lerobot_ag2manip.datasets.frames import camera_keys, load_clips
+from lerobot_ag2manip.datasets.frames import camera_keys, check_dataset_root, load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import WEIGHTS_NAME, AgentAgnosticEncoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction, similarity
 from lerobot_ag2manip.images import read_goal_image, resize_frames
@@ -66,9 +66,7 @@ def annotate_progress(
     """One row per frame of the dataset at ``root`` (columns ``COLUMNS``), from the frames of ``camera``."""
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
-    root = Path(root)
-    if not (root / "meta" / "info.json").is_file():
-        raise FileNotFoundError(f"dataset {root} is not a LeRobotDataset (no meta/info.json)")
+    root = check_dataset_root(root)
     key, shape = camera_shape(root, camera)
     size = encoder.config.image_size
     z_goal_image = None
@@ -136,8 +134,7 @@ def cached_progress(
             f"encoder_path {encoder_dir} is not a saved encoder (no {WEIGHTS_NAME}; expected the "
             "'encoder' folder written by ag2manip-pretrain)"
         )
-    if not (root / "meta" / "info.json").is_file():
-        raise FileNotFoundError(f"dataset {root} is not a LeRobotDataset (no meta/info.json)")
+    check_dataset_root(root)
     key = {
         "dataset": dataset_fingerprint(root),
         "encoder": fileio.file_sha256(encoder_dir / WEIGHTS_NAME),

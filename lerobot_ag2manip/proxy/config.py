@@ -130,8 +130,6 @@ class TrainProxyConfig:
             raise ValueError(f"reward={self.reward!r}: expected one of {PROXY_REWARDS}")
         if self.reward_precision not in PRECISIONS:
             raise ValueError(f"reward_precision={self.reward_precision!r}: expected one of {PRECISIONS}")
-        if self.reward != "oracle":
-            self.encoder.path = encoder_or_default(self.encoder.path, "--encoder.path")
         if self.total_steps <= 0 or self.eval_episodes <= 0:
             raise ValueError(
                 f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0"
@@ -146,6 +144,8 @@ class TrainProxyConfig:
             raise ValueError(f"max_minutes={self.max_minutes}: expected a positive budget")
         if not 0 < self.confirm_success_rate <= 1:
             raise ValueError(f"confirm_success_rate={self.confirm_success_rate}: expected in (0, 1]")
+        if self.reward != "oracle":  # last: it may load (and announce) the shipped encoder
+            self.encoder.path = encoder_or_default(self.encoder.path, "--encoder.path")
 
     def run_identity(self) -> dict:
         """What a resumed run must share with the checkpoint it continues (budgets, evaluation and outputs

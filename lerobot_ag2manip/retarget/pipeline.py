@@ -33,6 +33,7 @@ from lerobot_ag2manip.datasets.recorder import (
     record_episode,
     save_goal_images,
 )
+from lerobot_ag2manip.errors import Ag2ManipError
 from lerobot_ag2manip.fileio import previous_run, quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.execute import FAILURE_REASONS, ExecutionCheck, JointTrajectoryPlayer
@@ -47,7 +48,7 @@ ROLLOUT_SEED_OFFSET = 200_000
 CHECKPOINT_EVERY = 10  # attempts between finished datasets moved into place
 
 
-class NoSuccessfulEpisodeError(RuntimeError):
+class NoSuccessfulEpisodeError(Ag2ManipError):
     """Every attempt failed (in the proxy or on the FR3): there is no dataset to write."""
 
 

@@ -1,18 +1,54 @@
-"""The console scripts (``ag2manip-*``)."""
+"""The console scripts (``ag2manip-*``), and the one way each of them ends on bad input."""
 
 from __future__ import annotations
 
+import functools
+import os
 import sys
+from collections.abc import Callable
 
 import draccus
 
+from lerobot_ag2manip.errors import DEBUG_ENV, exit_code
 
-def parse_flags[T](config_class: type[T], program: str) -> T:
-    """``draccus.parse``, with a flag value its config refuses reported as one line, not a traceback."""
+
+class FlagError(ValueError):
+    """A flag value that its config refuses (draccus' wrapping taken off)."""
+
+
+def parse_flags[T](config_class: type[T]) -> T:
+    """``draccus.parse``, with the reason a config refuses a flag value as the error, not draccus' wrapper
+    ("Couldn't instantiate class ...")."""
     try:
         return draccus.parse(config_class)
     except draccus.utils.ParsingError as err:
         cause = err.__cause__
         while isinstance(cause, draccus.utils.ParsingError) and cause.__cause__ is not None:
             cause = cause.__cause__
-        sys.exit(f"{program}: {cause or err}")
+        raise FlagError(str(cause or err)) from None
+
+
+def console_script(program: str) -> Callable[[Callable[[], None]], Callable[[], None]]:
+    """The entry point of ``program``: bad input ends in one line on stderr with exit code 2, a run that
+    cannot go on in one line with exit code 1 (``errors.exit_code``); a bug keeps its traceback, and so does
+    everything with ``AG2MANIP_DEBUG=1``."""
+
+    def wrap(main: Callable[[], None]) -> Callable[[], None]:
+        @functools.wraps(main)
+        def run() -> None:
+            try:
+                main()
+            except KeyboardInterrupt:
+                print(f"{program}: interrupted", file=sys.stderr)
+                sys.exit(130)
+            except Exception as err:
+                code = exit_code(err)
+                if code is None or os.environ.get(DEBUG_ENV):
+                    raise
+                stopped = " stopped" if code == 1 else ""
+                print(f"{program}{stopped}: {' '.join(str(err).split())}", file=sys.stderr)
+                sys.exit(code)
+
+        return run
+
+    return wrap

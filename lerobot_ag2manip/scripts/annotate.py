@@ -17,11 +17,12 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
 import torch
 
+from lerobot_ag2manip.datasets.frames import check_dataset_root
 from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default, load_encoder
 from lerobot_ag2manip.progress.annotation import RABC_FILE, annotate_progress, write_parquet
+from lerobot_ag2manip.scripts import console_script, parse_flags
 
 
 @dataclass
@@ -48,6 +49,7 @@ class AnnotateConfig:
 def run(cfg: AnnotateConfig) -> dict:
     if cfg.dataset_root is None:
         raise ValueError("pass --dataset_root=DIR")
+    check_dataset_root(cfg.dataset_root)  # before the encoder loads (and is announced)
     encoder = load_encoder(encoder_or_default(cfg.encoder_path, "--encoder_path"), cfg.device)
     with torch.inference_mode():
         table = annotate_progress(cfg.dataset_root, encoder, cfg.camera, cfg.goal_image)
@@ -63,9 +65,10 @@ def run(cfg: AnnotateConfig) -> dict:
     return summary
 
 
+@console_script("ag2manip-annotate")
 def main() -> None:
     logging.basicConfig(level=logging.WARNING)
-    run(draccus.parse(AnnotateConfig))
+    run(parse_flags(AnnotateConfig))
 
 
 if __name__ == "__main__":

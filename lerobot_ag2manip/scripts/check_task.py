@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from lerobot_ag2manip.learn.task_check import check_task_file
-from lerobot_ag2manip.scripts import parse_flags
+from lerobot_ag2manip.scripts import console_script, parse_flags
 
 
 @dataclass
@@ -34,9 +34,10 @@ class CheckTaskConfig:
             raise ValueError(f"seeds={self.seeds}: expected >= 1")
 
 
+@console_script("ag2manip-check-task")
 def main() -> None:
     logging.basicConfig(level=logging.WARNING)
-    cfg = parse_flags(CheckTaskConfig, "ag2manip-check-task")
+    cfg = parse_flags(CheckTaskConfig)
     checks = check_task_file(cfg.task_file, cfg.seeds)
     for check in checks:
         print(check.line())

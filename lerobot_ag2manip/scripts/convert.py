@@ -10,9 +10,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
-
 from lerobot_ag2manip.datasets.convert import epic_clips, video_folder_clips, write_dataset
+from lerobot_ag2manip.scripts import console_script, parse_flags
 
 
 @dataclass
@@ -74,8 +73,9 @@ def run(cfg: ConvertConfig) -> dict:
     return summary
 
 
+@console_script("ag2manip-convert")
 def main() -> None:
-    run(draccus.parse(ConvertConfig))
+    run(parse_flags(ConvertConfig))
 
 
 if __name__ == "__main__":

@@ -14,22 +14,16 @@ from __future__ import annotations
 
 import json
 import logging
-import sys
 
 from lerobot_ag2manip.learn.config import LearnConfig
-from lerobot_ag2manip.learn.pipeline import LearnInputError, learn
-from lerobot_ag2manip.learn.stages import StageError
-from lerobot_ag2manip.scripts import parse_flags
+from lerobot_ag2manip.learn.pipeline import learn
+from lerobot_ag2manip.scripts import console_script, parse_flags
 
 
+@console_script("ag2manip-learn")
 def main() -> None:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        summary = learn(parse_flags(LearnConfig, "ag2manip-learn"))
-    except LearnInputError as err:
-        sys.exit(f"ag2manip-learn: {err}")
-    except StageError as err:
-        sys.exit(f"ag2manip-learn stopped: {err}")
+    summary = learn(parse_flags(LearnConfig))
     keys = ("task", "camera", "success", "policy_pc_success", "checkpoint", "eval_info")
     print(json.dumps({k: summary[k] for k in keys} | {"wall_s": summary["wall_s"]["this_run"]}))
 

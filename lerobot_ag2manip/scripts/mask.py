@@ -11,10 +11,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
-
 from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic
 from lerobot_ag2manip.datasets.silhouette import CameraPose
+from lerobot_ag2manip.scripts import console_script, parse_flags
 from lerobot_ag2manip.sim.tasks import get_task
 
 
@@ -88,8 +87,9 @@ def run(cfg: MaskConfig) -> dict:
     return summary
 
 
+@console_script("ag2manip-mask")
 def main() -> None:
-    run(draccus.parse(MaskConfig))
+    run(parse_flags(MaskConfig))
 
 
 if __name__ == "__main__":

@@ -11,9 +11,8 @@ from __future__ import annotations
 import json
 import logging
 
-import draccus
-
 from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain
+from lerobot_ag2manip.scripts import console_script, parse_flags
 
 
 def run(cfg: PretrainConfig) -> dict:
@@ -23,9 +22,10 @@ def run(cfg: PretrainConfig) -> dict:
     return summary
 
 
+@console_script("ag2manip-pretrain")
 def main() -> None:
     logging.basicConfig(level=logging.WARNING)
-    run(draccus.parse(PretrainConfig))
+    run(parse_flags(PretrainConfig))
 
 
 if __name__ == "__main__":

@@ -11,12 +11,11 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
-
-from lerobot_ag2manip.datasets.frames import camera_keys, load_clips
+from lerobot_ag2manip.datasets.frames import camera_keys, check_dataset_root, load_clips
 from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
 from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.progress.consistency import evaluate_progress, format_report, plot_curves, summarize
+from lerobot_ag2manip.scripts import console_script, parse_flags
 
 
 @dataclass
@@ -59,8 +58,7 @@ def camera_image_shape(roots: list[Path], camera: str) -> tuple[int, int, int]:
     """The one (H, W, 3) of the chosen cameras in every dataset: a goal image is checked against it."""
     shapes = set()
     for root in roots:
-        if not (root / "meta" / "info.json").is_file():
-            raise FileNotFoundError(f"dataset {root} is not a LeRobotDataset (no meta/info.json)")
+        check_dataset_root(root)
         info = json.loads((root / "meta" / "info.json").read_text())
         shapes |= {tuple(info["features"][key]["shape"]) for key in camera_keys(info, camera, root)}
     if len(shapes) != 1:
@@ -95,9 +93,10 @@ def run(cfg: ProgressConfig) -> dict:
     return {"summary": summary, "rows": rows, "skipped_clips": skipped}
 
 
+@console_script("ag2manip-progress")
 def main() -> None:
     logging.basicConfig(level=logging.WARNING)
-    run(draccus.parse(ProgressConfig))
+    run(parse_flags(ProgressConfig))
 
 
 if __name__ == "__main__":

@@ -12,9 +12,8 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
-
 from lerobot_ag2manip.datasets.recorder import record
+from lerobot_ag2manip.scripts import console_script, parse_flags
 from lerobot_ag2manip.sim.tasks import task_names
 
 
@@ -117,9 +116,10 @@ def run(cfg: RecordConfig) -> list[dict]:
     return summaries
 
 
+@console_script("ag2manip-record")
 def main() -> None:
     logging.basicConfig(level=logging.WARNING)
-    run(draccus.parse(RecordConfig))
+    run(parse_flags(RecordConfig))
 
 
 if __name__ == "__main__":

@@ -10,17 +10,14 @@ from __future__ import annotations
 
 import json
 import logging
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from lerobot.robots import RobotConfig
 
-from lerobot_ag2manip.datasets.replay_record import ReplayFaultError, read_source, replay_and_record
+from lerobot_ag2manip.datasets.replay_record import read_source, replay_and_record
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config
-from lerobot_ag2manip.scripts import parse_flags
-
-PROGRAM = "ag2manip-replay-record"
+from lerobot_ag2manip.scripts import console_script, parse_flags
 
 
 @dataclass
@@ -60,12 +57,10 @@ def run(cfg: ReplayRecordConfig) -> dict:
     return replay_and_record(FrankaFR3(cfg.robot), source, cfg.output_dir, cfg.repo_id, cfg.progress)
 
 
+@console_script("ag2manip-replay-record")
 def main() -> None:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        summary = run(parse_flags(ReplayRecordConfig, PROGRAM))
-    except (ValueError, ConnectionError, ReplayFaultError) as err:
-        sys.exit(f"{PROGRAM}: {err}")
+    summary = run(parse_flags(ReplayRecordConfig))
     print(json.dumps({k: summary[k] for k in ("output_dir", "episodes_kept", "source_episodes")}))
 
 

@@ -13,14 +13,14 @@ from __future__ import annotations
 import json
 import logging
 
-import draccus
-
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, retarget
+from lerobot_ag2manip.scripts import console_script, parse_flags
 
 
+@console_script("ag2manip-retarget")
 def main() -> None:
     logging.basicConfig(level=logging.WARNING)
-    summary = retarget(draccus.parse(RetargetConfig))
+    summary = retarget(parse_flags(RetargetConfig))
     keys = (
         "task",
         "attempts_total",

@@ -15,12 +15,13 @@ import logging
 
 from lerobot_ag2manip.proxy.config import TrainProxyConfig
 from lerobot_ag2manip.proxy.train import train_proxy
-from lerobot_ag2manip.scripts import parse_flags
+from lerobot_ag2manip.scripts import console_script, parse_flags
 
 
+@console_script("ag2manip-train-proxy")
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    summary = train_proxy(parse_flags(TrainProxyConfig, "ag2manip-train-proxy"))
+    summary = train_proxy(parse_flags(TrainProxyConfig))
     keys = ("task", "camera", "seed", "reward", "eval_success_rate", "steps", "wall_s", "steps_per_s")
     print(json.dumps({k: summary[k] for k in keys}))
 

@@ -20,6 +20,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 
+from lerobot_ag2manip.datasets.frames import check_dataset_root
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import IMAGENET_MEAN, IMAGENET_STD, AgentAgnosticEncoder
 from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import Ag2ManipAWRConfig
@@ -468,8 +469,7 @@ def check_same_episodes(dataset_root: Path, progress_root: Path) -> None:
     """The progress dataset must index the same frames as the training dataset."""
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
-    if not (progress_root / "meta" / "info.json").is_file():
-        raise FileNotFoundError(f"policy.progress_root={progress_root} is not a LeRobotDataset")
+    check_dataset_root(progress_root, "policy.progress_root")
     ours = LeRobotDatasetMetadata(f"local/{dataset_root.name}", root=dataset_root).episodes["length"]
     theirs = LeRobotDatasetMetadata(f"local/{progress_root.name}", root=progress_root).episodes["length"]
     if list(ours) != list(theirs):

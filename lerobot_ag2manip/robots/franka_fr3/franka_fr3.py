@@ -14,6 +14,7 @@ import numpy as np
 from lerobot.cameras import make_cameras_from_configs
 from lerobot.robots import Robot
 
+from lerobot_ag2manip.errors import Ag2ManipError
 from lerobot_ag2manip.robots.franka_fr3.config_franka_fr3 import FrankaFR3Config
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, fr3_arm_limits
@@ -21,7 +22,7 @@ from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, fr3_arm_limits
 logger = logging.getLogger(__name__)
 
 
-class FrankaFR3Error(RuntimeError):
+class FrankaFR3Error(Ag2ManipError):
     """The FR3 (or its connection) failed; the message says what and what was done about it."""
 
 
