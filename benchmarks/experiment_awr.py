@@ -33,11 +33,13 @@ the weight on failing demonstrations).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 import shutil
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -129,7 +131,29 @@ class Layout:
         return self.encoder(WEIGHTS_FROM[variant]), root, goal
 
 
-def prepare(layout: Layout, data: str, task: str, args, logs: Path) -> None:
+@dataclass(frozen=True)
+class CellSettings:
+    """What every cell trains and evaluates with (this script's flags of the same names)."""
+
+    px: int  # demonstrations, policy input and evaluation render size
+    steps: int
+    batch_size: int  # ag2manip_awr's
+    act_batch_size: int  # ACT's (it trains its ResNet-18)
+    chunk: int
+    n_action_steps: int
+    lr: float  # ag2manip_awr's learning rate
+    eval_episodes: int
+    eval_batch: int
+    eval_seed: int
+    demo_seed: int
+    torch_threads: int  # ag2manip_awr cells' OMP_NUM_THREADS
+
+    @classmethod
+    def from_flags(cls, args: argparse.Namespace) -> CellSettings:
+        return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)})
+
+
+def prepare(layout: Layout, data: str, task: str, cell: CellSettings, logs: Path) -> None:
     """Record, mask, and the inputs of ACT and RA-BC, each once."""
     demos = layout.demos(data, task)
     done = (
@@ -144,8 +168,8 @@ def prepare(layout: Layout, data: str, task: str, args, logs: Path) -> None:
         run(
             [
                 "ag2manip-record", f"--task={task}", f"--episodes={total}", f"--output_dir={demos}",
-                "--cameras=front", f"--image_height={args.px}", f"--image_width={args.px}",
-                f"--seed={args.demo_seed}", f"--resume={'true' if done else 'false'}", *flags,
+                "--cameras=front", f"--image_height={cell.px}", f"--image_width={cell.px}",
+                f"--seed={cell.demo_seed}", f"--resume={'true' if done else 'false'}", *flags,
             ],
             logs / f"record_{data}_{task}_{total}.log",
         )  # fmt: skip
@@ -183,14 +207,16 @@ def prepare_act(layout: Layout, data: str, task: str, logs: Path) -> None:
         )  # fmt: skip
 
 
-def policy_flags(variant: str, setting: str, data: str, task: str, layout: Layout, args) -> list[str]:
+def policy_flags(
+    variant: str, setting: str, data: str, task: str, layout: Layout, cell: CellSettings
+) -> list[str]:
     awr = [
         "--policy.type=ag2manip_awr",
         f"--policy.backbone_path={layout.encoder('tcn')}",
-        f"--policy.chunk_size={args.chunk}",
-        f"--policy.n_action_steps={args.n_action_steps}",
+        f"--policy.chunk_size={cell.chunk}",
+        f"--policy.n_action_steps={cell.n_action_steps}",
         f"--policy.progress_cache_dir={layout.work / 'progress_cache'}",
-        f"--policy.optimizer_lr={args.lr}",
+        f"--policy.optimizer_lr={cell.lr}",
     ]
     act = [
         "--policy.pretrained_backbone_weights=null",
@@ -199,8 +225,8 @@ def policy_flags(variant: str, setting: str, data: str, task: str, layout: Layou
         "--policy.dim_feedforward=512",
         "--policy.n_encoder_layers=2",
         "--policy.n_decoder_layers=1",
-        f"--policy.chunk_size={args.chunk}",
-        f"--policy.n_action_steps={args.n_action_steps}",
+        f"--policy.chunk_size={cell.chunk}",
+        f"--policy.n_action_steps={cell.n_action_steps}",
         "--policy.optimizer_lr=1e-4",
         "--policy.optimizer_lr_backbone=1e-4",
     ]
@@ -227,7 +253,16 @@ def policy_flags(variant: str, setting: str, data: str, task: str, layout: Layou
     raise ValueError(f"unknown variant {variant!r}: expected one of {sorted(VARIANTS)}")
 
 
-def run_cell(layout: Layout, data: str, task: str, variant: str, setting: str, seed: int, args, logs: Path):
+def run_cell(
+    layout: Layout,
+    data: str,
+    task: str,
+    variant: str,
+    setting: str,
+    seed: int,
+    cell: CellSettings,
+    logs: Path,
+) -> tuple[str, dict]:
     name = f"{data}/{task}/{variant}/{setting}/{seed}"
     out = layout.work / "runs" / name
     tag = name.replace("/", "_")
@@ -236,29 +271,29 @@ def run_cell(layout: Layout, data: str, task: str, variant: str, setting: str, s
     print(f"[run ] train {name}", flush=True)
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
-    batch_size = args.act_batch_size if act else args.batch_size
+    batch_size = cell.act_batch_size if act else cell.batch_size
     train_s = run(
         [
             "lerobot-train", f"--dataset.repo_id=local/{task}", f"--dataset.root={dataset}",
-            *policy_flags(variant, setting, data, task, layout, args), "--policy.push_to_hub=false",
-            "--policy.device=cpu", f"--steps={args.steps}", f"--batch_size={batch_size}",
-            f"--save_freq={args.steps}", "--log_freq=100", "--num_workers=2", f"--seed={seed}",
+            *policy_flags(variant, setting, data, task, layout, cell), "--policy.push_to_hub=false",
+            "--policy.device=cpu", f"--steps={cell.steps}", f"--batch_size={batch_size}",
+            f"--save_freq={cell.steps}", "--log_freq=100", "--num_workers=2", f"--seed={seed}",
             "--wandb.enable=false", f"--output_dir={out / 'train'}",
         ],
         logs / f"train_{tag}.log",
-        None if act else args.torch_threads,  # ACT trains its ResNet: faster on every core
+        None if act else cell.torch_threads,  # ACT trains its ResNet: faster on every core
     )  # fmt: skip
     print(f"[run ] eval {name}", flush=True)
     eval_s = run(
         [
             "lerobot-eval", f"--policy.path={out / 'train' / 'checkpoints' / 'last' / 'pretrained_model'}",
             "--env.type=ag2manip", f"--env.task={task}", "--env.camera=front",
-            f"--env.observation_height={args.px}", f"--env.observation_width={args.px}",
-            f"--eval.n_episodes={args.eval_episodes}", f"--eval.batch_size={args.eval_batch}",
-            f"--seed={args.eval_seed}", "--policy.device=cpu", f"--output_dir={out / 'eval'}",
+            f"--env.observation_height={cell.px}", f"--env.observation_width={cell.px}",
+            f"--eval.n_episodes={cell.eval_episodes}", f"--eval.batch_size={cell.eval_batch}",
+            f"--seed={cell.eval_seed}", "--policy.device=cpu", f"--output_dir={out / 'eval'}",
         ],
         logs / f"eval_{tag}.log",
-        None if act else args.torch_threads,
+        None if act else cell.torch_threads,
     )  # fmt: skip
     info = json.loads((out / "eval" / "eval_info.json").read_text())["overall"]
     entry = {
@@ -267,18 +302,18 @@ def run_cell(layout: Layout, data: str, task: str, variant: str, setting: str, s
         "variant": variant,
         "setting": setting,
         "train_seed": seed,
-        "demo_seed": args.demo_seed,
+        "demo_seed": cell.demo_seed,
         "label": VARIANTS[variant],
         "weights_from": WEIGHTS_FROM.get(variant, "tcn (RA-BC)" if variant == "g" else "uniform"),
         "backbone": "ACT ResNet-18 (trained)" if act else str(layout.encoder("tcn")),
         "success": info["pc_success"],
         "n_episodes": info["n_episodes"],
         "effective_sample_size": logged_effective_sample_size(logs / f"train_{tag}.log"),
-        "steps": args.steps,
+        "steps": cell.steps,
         "batch_size": batch_size,
         "train_s": round(train_s, 1),
         "eval_s": round(eval_s, 1),
-        "torch_threads": None if act else args.torch_threads,
+        "torch_threads": None if act else cell.torch_threads,
     }
     (out / "cell.json").write_text(json.dumps(entry, indent=2))
     return name, entry
@@ -295,7 +330,7 @@ def save(results: dict, path: Path) -> None:
     write_file(path, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
 
 
-def weight_diagnostics(layout: Layout, data: str, task: str, variants: str, args) -> dict:
+def weight_diagnostics(layout: Layout, data: str, task: str, variants: str, cell: CellSettings) -> dict:
     """Per weighted variant and setting, without training: the effective sample size, the weight on the
     failing demonstrations relative to their share of the frames (1: no filtering; 0: all filtered), and the
     mean progress at the last frame of the successful and of the failing demonstrations (how well the
@@ -312,7 +347,7 @@ def weight_diagnostics(layout: Layout, data: str, task: str, variants: str, args
         table, _ = cached_progress(root, encoder, "front", goal, layout.work / "progress_cache")
         for setting, fields in SETTINGS.items():
             config = Ag2ManipAWRConfig(
-                encoder_path=str(encoder), chunk_size=args.chunk, n_action_steps=args.n_action_steps, **fields
+                encoder_path=str(encoder), chunk_size=cell.chunk, n_action_steps=cell.n_action_steps, **fields
             )  # the policy's own defaults, as lerobot-train applies these flags
             advantage = advantage_table(table, config.horizon, config.advantage_normalization)
             weights = awr_weights(
@@ -440,7 +475,7 @@ def plot_success(summary: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_weights(layout: Layout, data: str, task: str, args, path: Path) -> None:
+def plot_weights(layout: Layout, data: str, task: str, cell: CellSettings, path: Path) -> None:
     """Progress and AWR weight (variant a, default setting) along a successful and a failing demonstration."""
     import matplotlib
 
@@ -456,7 +491,7 @@ def plot_weights(layout: Layout, data: str, task: str, args, path: Path) -> None
     picks += [r for r in records if not r["success"]][:2]
     encoder, root, goal = layout.weight_source("a", data, task)
     table, _ = cached_progress(root, encoder, "front", goal, layout.work / "progress_cache")
-    table = advantage_table(table, args.chunk)
+    table = advantage_table(table, cell.chunk)
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 4.8), sharex=True)
     for record, color in zip(picks, ["tab:blue", "tab:red", "tab:orange"], strict=False):
         frames = table[table.episode_index == record["episode"]]
@@ -504,6 +539,7 @@ def main() -> None:
     parser.add_argument("--figures", type=Path, default=Path(__file__).parent.parent / "docs")
     args = parser.parse_args()
     layout = Layout(args.work_dir, args.encoders_dir)
+    cell = CellSettings.from_flags(args)
     logs = args.work_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     results = json.loads(args.results.read_text()) if args.results.is_file() else {}
@@ -517,11 +553,11 @@ def main() -> None:
     seeds = [int(s) for s in args.train_seeds.split(",")]
     for data in args.data.split(","):
         for task in args.tasks.split(","):
-            prepare(layout, data, task, args, logs)
+            prepare(layout, data, task, cell, logs)
             if any(v in "fg" for v in args.variants.split(",")):
                 prepare_act(layout, data, task, logs)
             if args.diagnostics:
-                results["diagnostics"].update(weight_diagnostics(layout, data, task, WEIGHTED, args))
+                results["diagnostics"].update(weight_diagnostics(layout, data, task, WEIGHTED, cell))
                 save(results, args.results)
             for seed in seeds:  # seed-major: a partial run has every variant at the first seeds
                 for variant in args.variants.split(","):
@@ -540,7 +576,7 @@ def main() -> None:
                         except FileExistsError:
                             print(f"[skip] {name}: claimed by another run")
                             continue
-                        name, entry = run_cell(layout, data, task, variant, setting, seed, args, logs)
+                        name, entry = run_cell(layout, data, task, variant, setting, seed, cell, logs)
                         results["runs"][name] = entry
                         print(f"       {name}: {entry['success']:.0f} % ({entry['train_s']:.0f} s train)")
                         save(results, args.results)
@@ -550,7 +586,7 @@ def main() -> None:
     print(tables)
     plot_success(results["summary"], args.figures / "table3.png")
     first = args.data.split(",")[0], args.tasks.split(",")[0]
-    plot_weights(layout, *first, args, args.figures / "awr_weights.png")
+    plot_weights(layout, *first, cell, args.figures / "awr_weights.png")
 
 
 if __name__ == "__main__":

@@ -36,6 +36,12 @@ import numpy as np
 
 from lerobot_ag2manip.datasets.edit import without_environment_state
 from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.learn.commands import (
+    EPISODES_DIR,
+    policy_eval_args,
+    policy_torch_threads,
+    policy_train_args,
+)
 from lerobot_ag2manip.learn.config import EvalStageSettings, PolicyStageSettings
 from lerobot_ag2manip.learn.lerobot_jobs import (
     EVAL_MODULE,
@@ -44,13 +50,7 @@ from lerobot_ag2manip.learn.lerobot_jobs import (
     run_command,
     run_module,
 )
-from lerobot_ag2manip.learn.pipeline import (
-    EPISODES_DIR,
-    failure_causes,
-    policy_eval_args,
-    policy_torch_threads,
-    policy_train_args,
-)
+from lerobot_ag2manip.learn.pipeline import failure_causes
 from lerobot_ag2manip.sim.diagnosis import CAUSES, describe_drops
 
 BIN = Path(sys.executable).parent
@@ -202,7 +202,9 @@ def _awr_train_args(policy, dataset, agnostic, repo_id, encoder, learn, work, ou
     return args, policy_torch_threads(policy)
 
 
-def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, logs: Path) -> dict:
+def run_cell(
+    work: Path, learn: Path, task: str, name: str, seed: int, ev: EvalStageSettings, logs: Path
+) -> dict:
     settings = lever(name)
     dataset, agnostic, repo_id = subset(learn, work, task, settings["episodes"])
     out = work / "runs" / task / name / str(seed)
@@ -225,7 +227,6 @@ def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, log
     tag = f"{task}_{name}_{seed}"
     print(f"[run ] train {task}/{name}/{seed}", flush=True)
     train_s = run(TRAIN_MODULE, train_args, logs / f"train_{tag}.log", threads)
-    ev = EvalStageSettings(episodes=args.eval_episodes, batch_size=args.eval_batch, seed=args.eval_seed)
     eval_args = policy_eval_args(
         out / "train" / "checkpoints" / "last" / "pretrained_model",
         task=task,
@@ -248,8 +249,8 @@ def run_cell(work: Path, learn: Path, task: str, name: str, seed: int, args, log
         "policy": {k: v for k, v in vars(policy).items() if k != "save_freq"},
         "success": eval_info["overall"]["pc_success"],
         "n_episodes": eval_info["overall"]["n_episodes"],
-        "eval_seed": args.eval_seed,
-        "failures": failure_causes(out / "eval" / EPISODES_DIR, eval_info, args.eval_seed),
+        "eval_seed": ev.seed,
+        "failures": failure_causes(out / "eval" / EPISODES_DIR, eval_info, ev.seed),
         "train_s": round(train_s, 1),
         "eval_s": round(eval_s, 1),
     }
@@ -373,6 +374,7 @@ def main() -> None:
         lever(name)  # unknown names fail before any work
     logs = args.work_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
+    ev = EvalStageSettings(episodes=args.eval_episodes, batch_size=args.eval_batch, seed=args.eval_seed)
     results = json.loads(args.results.read_text()) if args.results.is_file() else {"runs": {}}
     for finished in sorted((args.work_dir / "runs").glob("**/cell.json")):
         entry = json.loads(finished.read_text())
@@ -393,7 +395,7 @@ def main() -> None:
                 except FileExistsError:
                     print(f"[skip] {key}: claimed by another run")
                     continue
-                entry = run_cell(args.work_dir, learn, task, name, seed, args, logs)
+                entry = run_cell(args.work_dir, learn, task, name, seed, ev, logs)
                 results["runs"][key] = entry
                 causes = {c: n for c, n in entry["failures"]["causes"].items() if n}
                 seconds = f"{entry['train_s']:.0f} + {entry['eval_s']:.0f} s"

@@ -24,6 +24,7 @@ from lerobot_ag2manip.encoder import modeling_encoder
 from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, load_encoder
 from lerobot_ag2manip.fileio import quiet_dataset_writes
 from lerobot_ag2manip.images import read_goal_image
+from lerobot_ag2manip.learn.commands import policy_torch_threads
 from lerobot_ag2manip.learn.config import (
     STAGES,
     EvalStageSettings,
@@ -32,15 +33,10 @@ from lerobot_ag2manip.learn.config import (
     ProxyStageSettings,
     learn_command,
 )
+from lerobot_ag2manip.learn.gates import check_enough_episodes, proxy_failure
 from lerobot_ag2manip.learn.lerobot_jobs import child_env
-from lerobot_ag2manip.learn.pipeline import (
-    LearnInputError,
-    LearnRun,
-    check_enough_episodes,
-    learn,
-    policy_torch_threads,
-    proxy_failure,
-)
+from lerobot_ag2manip.learn.pipeline import learn
+from lerobot_ag2manip.learn.run import LearnInputError, LearnRun
 from lerobot_ag2manip.learn.stages import StageBook, StageError
 from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings
 from lerobot_ag2manip.proxy.env import ProxyEnv

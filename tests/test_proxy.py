@@ -14,12 +14,12 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
-from lerobot_ag2manip.encoder.objectives import visual_reward
+from lerobot_ag2manip.encoder.objectives import check_goal_differs, visual_reward
 from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings, TrainProxyConfig
 from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
-from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, check_goal_differs
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
 from lerobot_ag2manip.proxy.train import CONFIRM_GAP, LEARNING_WINDOW, TrainingProgress, train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder

@@ -11,7 +11,7 @@ from cli import BIN
 from own_task import write_own_task
 
 from lerobot_ag2manip.learn.config import LearnConfig
-from lerobot_ag2manip.learn.pipeline import LearnInputError, LearnRun
+from lerobot_ag2manip.learn.run import LearnInputError, LearnRun
 from lerobot_ag2manip.learn.task_check import check_task_file
 
 NAMES = ["parses", "compiles", "renders", "start unsolved", "solved state", "goal differs", "grasps"]

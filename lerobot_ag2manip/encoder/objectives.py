@@ -96,13 +96,20 @@ def progress_fraction(
 
     For the negative L2 similarity this is (d_0 - d) / d_0, 1 at the goal. Refuses beta = 0 (a goal that
     looks exactly like the start gives no direction to progress in)."""
+    beta = check_goal_differs(z_0, z_g, kind)
+    return (similarity(z, z_g, kind) - beta) / beta.abs()
+
+
+def check_goal_differs(z_0: torch.Tensor, z_g: torch.Tensor, kind: str = "l2") -> torch.Tensor:
+    """beta = S(z_0, z_g), or an error where it is 0: a goal whose embedding equals a start's gives progress
+    (and Eq. 4) no direction and would divide by zero."""
     beta = similarity(z_0, z_g, kind)
     if torch.any(beta.abs() < 1e-5):  # S = -1e-6 for identical embeddings (the sqrt is clamped)
         raise ValueError(
             "the goal embedding equals the start embedding (beta = S(z_0, z_g) = 0): the goal image shows "
-            "nothing to do from this start; use a goal image of the solved task"
+            "nothing to do from this start; use a goal image of the solved task, not of its start"
         )
-    return (similarity(z, z_g, kind) - beta) / beta.abs()
+    return beta
 
 
 def visual_reward(

@@ -36,7 +36,7 @@ STAGE_LABELS = {
 
 
 def write_report(run, summary: dict) -> Path:
-    """Write ``report.html`` (and its pictures) for ``run`` (a ``pipeline.LearnRun``)."""
+    """Write ``report.html`` (and its pictures) for ``run`` (a ``run.LearnRun``)."""
     out, pictures = run.out, run.dirs["report"]
     pictures.mkdir(parents=True, exist_ok=True)
     _plot_stages(summary, pictures / "stages.png")

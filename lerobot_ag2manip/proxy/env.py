@@ -357,6 +357,11 @@ class ProxyEnv(gym.Env):
     def is_success(self) -> bool:
         return self._is_success
 
+    @property
+    def solved_state(self) -> np.ndarray:
+        """The object's task-space state in this episode's solved scene (what the oracle compares to)."""
+        return self._solved_state
+
     def reward_image(self) -> np.ndarray:
         """(S, S, 3) uint8: the reward camera without the sphere."""
         return self.renderer.rgb(self.data, self.camera, hide_agent=True)

@@ -17,7 +17,7 @@ import torch
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
-from lerobot_ag2manip.encoder.objectives import REWARDS, similarity, visual_reward
+from lerobot_ag2manip.encoder.objectives import REWARDS, check_goal_differs, visual_reward
 
 PROXY_REWARDS = (*REWARDS, "oracle")
 PRECISIONS = ("auto", "bf16", "fp32")
@@ -98,10 +98,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
     def step_wait(self):
         obs, _, dones, infos = self.venv.step_wait()
         if self.reward == "oracle":
-            state = torch.as_tensor(np.stack([i["object_state"] for i in infos]))
-            start = torch.as_tensor(np.stack([i["start_state"] for i in infos]))
-            solved = torch.as_tensor(np.stack([i["solved_state"] for i in infos]))
-            rewards = visual_reward(state, start, solved, "shaped", self.alpha).numpy()
+            rewards = oracle_rewards(infos, self.alpha)
         else:
             fresh = [k for k, info in enumerate(infos) if info["reward_image"] is not None]
             if fresh:
@@ -121,11 +118,11 @@ class VisualRewardVecEnv(VecEnvWrapper):
         return obs, rewards.astype(np.float32), dones, infos
 
 
-def check_goal_differs(z_start: torch.Tensor, z_goal: torch.Tensor, kind: str) -> None:
-    """Refuse a goal whose embedding equals a start's: beta = S(z_0, z_g) = 0 leaves Eq. 4 undefined."""
-    beta = similarity(z_start, z_goal.expand_as(z_start), kind)
-    if torch.any(beta.abs() < 1e-5):
-        raise ValueError(
-            "the goal image looks exactly like the start image to the encoder (beta = S(z_0, z_g) = 0, Eq. 4 "
-            "would divide by zero): give a goal image of the solved task, not of its start"
-        )
+def oracle_rewards(infos: list[dict], alpha: float) -> np.ndarray:
+    """(N,) Eq. 4 on the object's task-space state instead of embeddings (``ProxyEnv`` step infos): the
+    diagnostic ``oracle`` reward."""
+    state, start, solved = (
+        torch.as_tensor(np.stack([info[key] for info in infos]))
+        for key in ("object_state", "start_state", "solved_state")
+    )
+    return visual_reward(state, start, solved, "shaped", alpha).numpy()

@@ -29,7 +29,7 @@ class ScriptedProxy:
         grasp = env.grasps[env.grasp_index]
         body = m.body(grasp.body).id
         joint = m.body_jntadr[body]
-        target, state = env._solved_state, env.object_state()
+        target, state = env.solved_state, env.object_state()
         if m.jnt_type[joint] == mujoco.mjtJoint.mjJNT_FREE:
             dof = m.jnt_dofadr[joint]
             velocity = d.qvel[dof : dof + 3]

@@ -23,17 +23,13 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormali
 from tqdm import tqdm
 
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder
-from lerobot_ag2manip.encoder.objectives import visual_reward
+from lerobot_ag2manip.encoder.objectives import check_goal_differs, visual_reward
 from lerobot_ag2manip.fileio import swap_into_place, write_file
 from lerobot_ag2manip.images import read_goal_image, write_video
 from lerobot_ag2manip.proxy.config import TrainProxyConfig
 from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv
 from lerobot_ag2manip.proxy.grasps import draw_grasps
-from lerobot_ag2manip.proxy.reward import (
-    VisualRewardVecEnv,
-    check_goal_differs,
-    embed,
-)
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, embed, oracle_rewards
 from lerobot_ag2manip.proxy.trajectory import TrajectoryRecorder
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
@@ -369,10 +365,7 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
 
 def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.ndarray:
     if cfg.reward == "oracle":
-        state = torch.as_tensor(np.stack([i["object_state"] for i in infos]))
-        start = torch.as_tensor(np.stack([i["start_state"] for i in infos]))
-        solved = torch.as_tensor(np.stack([i["solved_state"] for i in infos]))
-        return visual_reward(state, start, solved, "shaped", cfg.alpha).numpy()
+        return oracle_rewards(infos, cfg.alpha)
     z = embed(encoder, np.stack(images), cfg.reward_precision)
     z0 = embed(encoder, env.start_image()[None], cfg.reward_precision).expand_as(z)
     kind = encoder.config.similarity
