@@ -394,7 +394,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
         assert any(line.startswith(f"[{number}/6] {stage}:") and line.endswith("skipped") for line in lines)
     assert any(line.startswith("[5/6] train:") and line.endswith("(continuing)") for line in lines)
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["completed"] and summary["task"] == "MyDrawer"
+    assert summary["completed"] and summary["task"] == summary["config"]["task"] == "MyDrawer"
     stages = summary["stages"]
     assert stages["train"]["resumed_from"] >= 10 and stages["train"]["steps"] == 50
     assert stages["train"]["runs"] == 2 and stages["proxy"]["runs"] == 1

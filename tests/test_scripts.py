@@ -29,8 +29,9 @@ BAD_INPUT = {
     "ag2manip-retarget": (["--input=/no/such"], "--input=/no/such does not exist"),
     "ag2manip-train-proxy": (["--checkpoint_every=0"], "checkpoint_every=0: expected >= 1 PPO iterations"),
 }
-# The three of issue 28's examples, run as a user runs them: console scripts in their own processes.
-AS_PROCESSES = ("ag2manip-record", "ag2manip-progress", "ag2manip-train-proxy")
+# Run as a user runs them, in their own processes (the rest share those code paths in-process above; the
+# learn, replay-record, record and check-task tests run their own CLIs too): draccus' refusal and a check's.
+AS_PROCESSES = ("ag2manip-train-proxy", "ag2manip-record")
 
 
 def _our_scripts() -> dict:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import shlex
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import LR_SCHEDULES, Ag2ManipAWRConfig
@@ -78,6 +78,12 @@ class ProxyStageSettings:
             )
         if not self.learning_factor >= 1:
             raise ValueError(f"proxy.learning_factor={self.learning_factor}: expected >= 1 (1 = off)")
+
+    def train_proxy_fields(self) -> dict:
+        """These settings as ``TrainProxyConfig`` fields (of the same names; ``agent`` is its ``proxy``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "agent"} | {
+            "proxy": self.agent
+        }
 
 
 @dataclass

@@ -154,21 +154,11 @@ def _proxy(run: LearnRun, number: int) -> None:
                 camera=cfg.camera,
                 seed=cfg.seed,
                 encoder=EncoderSettings(str(run.encoder_dir)),
-                reward=cfg.proxy.reward,
                 goal_image=run.dirs["goal"] / "proxy.png",
                 output_dir=run.dirs["proxy"],
-                total_steps=cfg.proxy.total_steps,
-                learning_factor=cfg.proxy.learning_factor,
-                reward_precision=cfg.proxy.reward_precision,
-                max_minutes=cfg.proxy.max_minutes,
-                stop_success_rate=cfg.proxy.stop_success_rate,
-                confirm_success_rate=cfg.proxy.confirm_success_rate,
-                check_every=cfg.proxy.check_every,
-                eval_episodes=cfg.proxy.eval_episodes,
                 resume=True,
-                proxy=cfg.proxy.agent,
-                ppo=cfg.proxy.ppo,
                 device=cfg.device,
+                **cfg.proxy.train_proxy_fields(),
             )
         )
         keys = (

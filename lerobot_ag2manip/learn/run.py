@@ -178,5 +178,6 @@ def run_summary(run: LearnRun, wall_s: float, failure: str | None) -> dict:
         else None,
         "wall_s": {"this_run": round(wall_s, 2), **{n: s["wall_s"] for n, s in stages.items()}},
         "stages": stages,
-        "config": json.loads(json.dumps(asdict(cfg), default=str)),
+        # The task that ran: a --task_file run's --task is the unused default.
+        "config": json.loads(json.dumps(asdict(cfg) | {"task": run.task}, default=str)),
     }

@@ -345,7 +345,7 @@ class Retargeter:
         push = candidate.mode == "push"
         ik.reset(env.data.qpos)
         ik.set_scene_qpos(path.scene_qpos(path.first))
-        rec = _Recorder(self, env.agent_pos()[7])
+        builder = _PlanBuilder(self, env.agent_pos()[7])
         # Pushing closes the fingers on the way; grasping keeps them open until the grasp pose.
         closed = 0.0 if push else max(0.0, grasp.width - s.close_margin)
         grasp_pose = path.body_pose(path.first) @ tcp_in_body
@@ -353,16 +353,16 @@ class Retargeter:
         start = ik.tcp_pose()
         distance, angle = pose_error(start, pregrasp)
         ik.hand_avoids_objects = True
-        rec.segment(
+        builder.segment(
             "approach",
             _line(start, pregrasp),
             max(1.0, distance / s.approach_speed, angle),
-            width=_ramp(rec.width, closed) if push else None,
+            width=_ramp(builder.width, closed) if push else None,
         )
         ik.hand_avoids_objects = False
         descend = max(0.5, s.pregrasp_distance / s.descend_speed)
-        rec.segment("descend", _line(pregrasp, grasp_pose), descend, smooth=False)
-        rec.segment("close", lambda _: grasp_pose, s.close_s, width=_ramp(rec.width, closed))
+        builder.segment("descend", _line(pregrasp, grasp_pose), descend, smooth=False)
+        builder.segment("close", lambda _: grasp_pose, s.close_s, width=_ramp(builder.width, closed))
 
         def follow(u: float) -> Pose:
             row = path.first + u * (path.last - path.first)
@@ -379,14 +379,14 @@ class Retargeter:
             s.time_scale * (path.last - path.first) * trajectory.control_dt,
             length / s.follow_speed,
         )
-        rec.segment("follow", follow, duration, smooth=False)
+        builder.segment("follow", follow, duration, smooth=False)
         final = follow(1.0)
-        rec.segment("hold", lambda _: final, s.hold_s)
+        builder.segment("hold", lambda _: final, s.hold_s)
         if self.release:
-            rec.segment("release", lambda _: final, s.release_s, width=_ramp(closed, GRIPPER_MAX_WIDTH))
+            builder.segment("release", lambda _: final, s.release_s, width=_ramp(closed, GRIPPER_MAX_WIDTH))
             retreat = final.translated(np.array([0.0, 0.0, -s.retreat_distance]))
-            rec.segment("retreat", _line(final, retreat), max(0.5, s.retreat_distance / s.descend_speed))
-        return rec.finish(
+            builder.segment("retreat", _line(final, retreat), max(0.5, s.retreat_distance / s.descend_speed))
+        return builder.finish(
             grasp=candidate.grasp,
             flipped=candidate.flipped,
             mode=candidate.mode,
@@ -397,7 +397,7 @@ class Retargeter:
         )
 
 
-class _Recorder:
+class _PlanBuilder:
     """Runs segments through the IK, one control step each, and collects the plan."""
 
     def __init__(self, retargeter: Retargeter, width: float):
