@@ -7,7 +7,11 @@ Measures, in one run on this machine:
      the FR3 alone without collision limits (what the scripted expert solves); a target moving on a circle;
   2. the privileged reference: the scripted (state-based) proxy's trajectory of ``--scripted_seeds`` seeds
      per task, planned and checked in the FR3 env (no recording): success, failure reasons, plan seconds;
-  3. a trained proxy to a dataset: PPO on each task with the oracle (state) reward, trained here when
+  3. timing within an acceleration limit: the same scripted trajectories planned as the IK ticks them and
+     timed within ``--accelerations`` (``RetargetSettings.max_joint_acceleration``): FR3 success, what the
+     plan asks of the arm (its fastest joint's acceleration per tick, p95 and max, from rest to rest), plan
+     ticks and the steps to success;
+  4. a trained proxy to a dataset: PPO on each task with the oracle (state) reward, trained here when
      ``--work_dir`` has none yet, then ``ag2manip-retarget --episodes=N`` (3 cameras at 128 px, masks, video):
      seconds per stage, proxy success, FR3 success and the loss in points on the same rollouts.
 Rates are medians of ``--repeats`` runs (these machines are noisy).
@@ -38,6 +42,7 @@ from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.scripted import scripted_trajectory
 from lerobot_ag2manip.proxy.train import train_proxy
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
+from lerobot_ag2manip.retarget.planner import RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.ik import IK_DAMPING, IK_SOLVER, ArmIK
 from lerobot_ag2manip.sim.scene import ARM_JOINTS, TCP_SITE, fr3_model
@@ -170,6 +175,55 @@ def bench_scripted(task: str, seeds: int) -> dict:
     }
 
 
+def _plan_acceleration(plan, start: np.ndarray, dt: float) -> np.ndarray:
+    """(ticks + 1,) the fastest arm joint's acceleration at every tick of ``plan`` (rad/s^2), at rest before
+    the start (``start``, the arm's joints) and after the end."""
+    joints = np.vstack([start[None], plan.actions[:, :7]])
+    rest = np.zeros((1, 7))
+    velocity = np.vstack([rest, np.diff(joints, axis=0) / dt, rest])
+    return np.abs(np.diff(velocity, axis=0)).max(axis=1) / dt
+
+
+def bench_timing(task: str, seeds: int, accelerations: list[float | None]) -> dict:
+    env = ProxyEnv(task, render_reward=False)
+    trajectories = [scripted_trajectory(env, seed) for seed in range(300, 300 + seeds)]
+    env.close()
+    fr3 = Ag2ManipEnv(task, obs_type="agent_pos")  # where each seed's arm rests before its plan
+    starts = {}
+    for trajectory in trajectories:
+        fr3.reset(seed=trajectory.seed)
+        starts[trajectory.seed] = fr3.agent_pos()[:7].copy()
+    dt = fr3.control_dt
+    fr3.close()
+    rows = []
+    for limit in accelerations:
+        settings = RetargetSettings(max_joint_acceleration=limit)
+        acc, ticks, steps, successes, reasons = [], [], [], 0, Counter()
+        for trajectory in (t for t in trajectories if t.success):
+            plan, report = plan_for(trajectory, settings)
+            acc.append(_plan_acceleration(plan, starts[trajectory.seed], dt))
+            ticks.append(len(plan.actions))
+            successes += report["success"]
+            if report["success"]:
+                steps.append(report["steps"])
+            else:
+                reasons[report["reason"]] += 1
+        per_tick = np.concatenate(acc)
+        rows.append(
+            {
+                "max_joint_acceleration": limit,
+                "planned": len(ticks),
+                "fr3_successes": successes,
+                "failure_reasons": dict(reasons),
+                "acceleration_p95": round(float(np.percentile(per_tick, 95)), 2),
+                "acceleration_max": round(float(per_tick.max()), 2),
+                "plan_ticks_median": statistics.median(ticks),
+                "steps_to_success_median": statistics.median(steps) if steps else None,
+            }
+        )
+    return {"task": task, "seeds": seeds, "rows": rows}
+
+
 def bench_trained(task: str, work: Path, episodes: int, proxy_minutes: float) -> dict:
     run = work / "proxy" / task
     if not (run / "summary.json").is_file():
@@ -220,15 +274,20 @@ def main() -> None:
     parser.add_argument("--scripted_seeds", type=int, default=20)
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--proxy_minutes", type=float, default=3.0)
-    parser.add_argument("--sections", default="ik,scripted,trained")
+    parser.add_argument("--sections", default="ik,scripted,timing,trained")
+    parser.add_argument(
+        "--accelerations", default="none,10,5", help="max_joint_acceleration values (rad/s^2) for timing"
+    )
     args = parser.parse_args()
     sections = args.sections.split(",")
     tasks = args.tasks.split(",")
+    accelerations = [None if a == "none" else float(a) for a in args.accelerations.split(",")]
     results = json.loads(args.output.read_text()) if args.output.is_file() else {}
     results["machine"] = {"cpus": os.cpu_count()}
     runs = {
         "ik": lambda task: bench_ik(task, args.repeats),
         "scripted": lambda task: bench_scripted(task, args.scripted_seeds),
+        "timing": lambda task: bench_timing(task, args.scripted_seeds, accelerations),
         "trained": lambda task: bench_trained(task, args.work_dir, args.episodes, args.proxy_minutes),
     }
     for section in sections:
@@ -238,7 +297,7 @@ def main() -> None:
             rows[task] = runs[section](task)
             results[section] = [rows[t] for t in TASKS if t in rows]
             args.output.write_text(json.dumps(results, indent=1))
-    for section in ("ik", "scripted", "trained"):
+    for section in ("ik", "scripted", "timing", "trained"):
         for row in results.get(section, []):
             print(section, json.dumps({k: v for k, v in row.items() if k != "episodes"}))
 

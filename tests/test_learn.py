@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from importlib.metadata import entry_points
 from pathlib import Path
 
 import draccus
@@ -230,26 +231,24 @@ def test_stop_after_runs_the_stages_up_to_it(tmp_path, capsys):
     assert "(no evaluation yet)" in (tmp_path / "run" / "report.html").read_text()
 
 
-def test_cli_names_a_bad_input_in_one_line(tmp_path):
-    proc = subprocess.run(
-        [str(BIN / "ag2manip-learn"), "--task=OpenFridge", f"--output_dir={tmp_path / 'x'}"],
-        capture_output=True,
-        text=True,
-        env=child_env(),
-    )
-    assert proc.returncode != 0
-    assert proc.stderr.strip().splitlines() == [
+def test_cli_names_a_bad_input_in_one_line(tmp_path, monkeypatch, capsys):
+    # The console script's own entry point (tests/test_scripts.py runs such scripts as processes too).
+    learn_script = next(
+        ep for ep in entry_points(group="console_scripts") if ep.name == "ag2manip-learn"
+    ).load()
+
+    def run(*flags: str) -> list[str]:
+        monkeypatch.setattr(sys, "argv", ["ag2manip-learn", *flags, f"--output_dir={tmp_path / 'x'}"])
+        with pytest.raises(SystemExit) as exit_info:
+            learn_script()
+        assert exit_info.value.code == 2
+        return capsys.readouterr().err.strip().splitlines()
+
+    assert run("--task=OpenFridge") == [
         f"ag2manip-learn: unknown task 'OpenFridge': expected one of {tasks.task_names()}"
     ]
-    proc = subprocess.run(
-        [str(BIN / "ag2manip-learn"), "--stop_after=deploy", f"--output_dir={tmp_path / 'x'}"],
-        capture_output=True,
-        text=True,
-        env=child_env(),
-    )  # a value the config refuses: one line too, not draccus' traceback
-    assert proc.returncode != 0 and proc.stderr.strip().splitlines() == [
-        f"ag2manip-learn: stop_after='deploy': expected one of {STAGES}"
-    ]
+    # a value the config refuses: one line too, not draccus' traceback
+    assert run("--stop_after=deploy") == [f"ag2manip-learn: stop_after='deploy': expected one of {STAGES}"]
 
 
 def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_report(tmp_path, monkeypatch):

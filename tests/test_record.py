@@ -145,22 +145,6 @@ def test_cli_records_every_task_with_no_display_settings(tmp_path):
     assert all(t["successes"] == 1 for t in tasks)
 
 
-def test_cli_reports_a_bad_task_in_one_line(tmp_path):
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "lerobot_ag2manip.scripts.record",
-            "--task=OpenFridge",
-            f"--output_dir={tmp_path}/x",
-        ],
-        capture_output=True,
-        text=True,
-    )
-    assert proc.returncode != 0
-    assert "unknown task 'OpenFridge'" in proc.stderr.strip().splitlines()[-1]
-
-
 @pytest.mark.parametrize("flags", [{"fps": 0}, {"fps": -20}, {"image_height": 0}])
 def test_non_positive_rates_and_sizes_are_refused_before_anything_is_written(tmp_path, flags):
     with pytest.raises(ValueError, match=f"{next(iter(flags))}=-?0?\\d*.*expected positive integers"):

@@ -29,9 +29,12 @@ BAD_INPUT = {
     "ag2manip-retarget": (["--input=/no/such"], "--input=/no/such does not exist"),
     "ag2manip-train-proxy": (["--checkpoint_every=0"], "checkpoint_every=0: expected >= 1 PPO iterations"),
 }
-# Run as a user runs them, in their own processes (the rest share those code paths in-process above; the
-# learn, replay-record, record and check-task tests run their own CLIs too): draccus' refusal and a check's.
-AS_PROCESSES = ("ag2manip-train-proxy", "ag2manip-record")
+# Run as a user runs them, in their own processes: draccus' refusal of a value, and a check's (the other
+# scripts share these code paths in-process above; replay-record and check-task run as processes in theirs).
+AS_PROCESSES = {
+    "ag2manip-train-proxy": BAD_INPUT["ag2manip-train-proxy"],
+    "ag2manip-record": (["--task=OpenFridge"], "unknown task 'OpenFridge'"),
+}
 
 
 def _our_scripts() -> dict:
@@ -61,7 +64,7 @@ def test_the_console_scripts_answer_in_one_line_as_processes(tmp_path):
     env.pop(DEBUG_ENV, None)
     procs = {
         program: subprocess.Popen(
-            [str(BIN / program), *BAD_INPUT[program][0]],
+            [str(BIN / program), *AS_PROCESSES[program][0]],
             cwd=tmp_path,
             env=env,
             stdout=subprocess.PIPE,
@@ -74,7 +77,9 @@ def test_the_console_scripts_answer_in_one_line_as_processes(tmp_path):
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == 2, err[-2000:]
         lines = err.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith(f"{program}: ") and BAD_INPUT[program][1] in err, err
+        assert len(lines) == 1 and lines[0].startswith(f"{program}: ") and AS_PROCESSES[program][1] in err, (
+            err
+        )
 
 
 def _fails_with(error: BaseException):

@@ -26,6 +26,7 @@ import numpy as np
 from lerobot_ag2manip.geometry import Pose, interpolate_pose, min_jerk, pose_error
 from lerobot_ag2manip.proxy.grasps import Grasp
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
+from lerobot_ag2manip.retarget.timing import retime, sample
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.ik import ArmIK
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, HOME_ARM_QPOS
@@ -60,6 +61,9 @@ class RetargetSettings:
         retreat_distance: how far the TCP backs off along the approach axis after a release (m).
         max_joint_speed: the joint-speed cap of the IK (rad/s): the recorder's, so recordings replay on a real
             FR3.
+        max_joint_acceleration: the plan is timed so that no arm joint accelerates faster (rad/s^2; the same
+            path, slower where it starts, stops or turns: ``timing.retime``); ``None`` plays the IK's ticks
+            as planned, where a segment starts and stops within one tick.
         collision_margin: distance the IK keeps between the robot and the scene (m).
         lag_tolerance: TCP lag (m) above which a segment's clock waits for the arm.
         reach_tolerance: a waypoint whose TCP error stays above this (m) is unreachable.
@@ -92,6 +96,7 @@ class RetargetSettings:
     release_s: float = 0.5
     retreat_distance: float = 0.10
     max_joint_speed: float = MAX_JOINT_SPEED
+    max_joint_acceleration: float | None = None
     collision_margin: float = 0.005
     lag_tolerance: float = 0.01
     reach_tolerance: float = 0.015
@@ -128,6 +133,11 @@ class RetargetSettings:
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"retarget {name}={getattr(self, name)}: expected >= 0")
+        if self.max_joint_acceleration is not None and not self.max_joint_acceleration > 0:
+            raise ValueError(
+                f"retarget max_joint_acceleration={self.max_joint_acceleration}: expected a positive number "
+                "or null"
+            )
         if not self.holds or set(self.holds) - {"grasp", "push"}:
             raise ValueError(f"retarget holds={self.holds}: expected 'grasp' and/or 'push'")
         if self.candidates < 1 or self.screen_points < 1:
@@ -402,6 +412,7 @@ class _PlanBuilder:
 
     def __init__(self, retargeter: Retargeter, width: float):
         self.r, self.width = retargeter, float(width)
+        self.start = np.append(retargeter.ik.arm_q, width)  # (8,) where the arm rests before the plan
         self.actions, self.targets, self.errors, self.segments, self.unreachable = [], [], [], [], []
         self.waypoints = []
 
@@ -450,15 +461,25 @@ class _PlanBuilder:
         )
 
     def finish(self, **fields) -> RetargetPlan:
-        errors = np.asarray(self.errors)
+        actions, errors = np.asarray(self.actions), np.asarray(self.errors)
+        step = np.arange(len(actions))  # the planned step that each tick moves toward
+        if self.r.settings.max_joint_acceleration is not None:
+            path = np.vstack([self.start, actions])  # (N + 1, 8)
+            where = retime(path[:, :7], self.r.dt, self.r.settings.max_joint_acceleration)
+            actions = sample(path, where)  # the gripper's width keeps its place along the path
+            step = np.clip(np.ceil(where - 1e-9).astype(int) - 1, 0, len(self.actions) - 1)
+
+        def tick(planned: int) -> int:  # the first tick toward a planned step
+            return int(np.searchsorted(step, planned))
+
         return RetargetPlan(
-            actions=np.asarray(self.actions, dtype=np.float32),
-            tcp_targets=np.asarray(self.targets),
-            position_error=errors[:, 0],
-            rotation_error=errors[:, 1],
-            waypoint=np.asarray(self.waypoints, dtype=bool),
-            segments=self.segments,
-            unreachable=self.unreachable,
+            actions=actions.astype(np.float32),
+            tcp_targets=np.asarray(self.targets)[step],
+            position_error=errors[step, 0],
+            rotation_error=errors[step, 1],
+            waypoint=np.asarray(self.waypoints, dtype=bool)[step],
+            segments=[(name, tick(first), tick(end)) for name, first, end in self.segments],
+            unreachable=[u | {"step": tick(u["step"])} for u in self.unreachable],
             **fields,
         )
 
