@@ -73,6 +73,28 @@ def test_scripted_proxy_trajectory_retargeted_succeeds_on_the_fr3(task, trajecto
     env.close()
 
 
+def test_a_plan_timed_within_an_acceleration_limit_keeps_it_and_still_succeeds(trajectories):
+    trajectory, limit = trajectories["CloseCabinet"], 7.0  # the task whose plan it slows the most
+    untimed, _ = plan_for(trajectory)
+    plan, report = plan_for(trajectory, RetargetSettings(max_joint_acceleration=limit))
+    assert report["success"], (report["reason"], plan.summary())
+    env = _fr3_env("CloseCabinet")
+    env.reset(seed=trajectory.seed)
+    joints = np.vstack([env.agent_pos()[:7], plan.actions[:, :7]])
+    dt = env.control_dt
+    env.close()
+    rest = np.zeros((1, 7))
+    acceleration = np.abs(np.diff(np.vstack([rest, np.diff(joints, axis=0) / dt, rest]), axis=0)) / dt
+    assert acceleration.max() <= limit + 1e-6
+    assert len(untimed.actions) < len(plan.actions) <= 2 * len(untimed.actions)
+    # The same motion, stage by stage: segments in order and covering every tick, the last pose the same.
+    assert [name for name, _, _ in plan.segments] == [name for name, _, _ in untimed.segments]
+    bounds = [(first, end) for _, first, end in plan.segments]
+    assert bounds[0][0] == 0 and bounds[-1][1] == len(plan.actions)
+    assert all(end == first for (_, end), (first, _) in zip(bounds, bounds[1:], strict=False))
+    assert np.allclose(plan.actions[-1], untimed.actions[-1], atol=1e-6)
+
+
 @pytest.mark.parametrize("task", ["PushDrawer", "CloseCabinet"])
 def test_doors_and_drawers_can_be_pushed_with_closed_fingers(task, trajectories):
     plan, report = plan_for(trajectories[task], RetargetSettings(holds=("push",)))
