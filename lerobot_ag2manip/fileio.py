@@ -27,9 +27,15 @@ def swap_into_place(work: Path, target: Path) -> None:
         shutil.rmtree(old)
 
 
+def partial_dir(target: Path) -> Path:
+    """The sibling directory that ``target`` is built in before it is swapped into place: a run that stops
+    leaves it there to be resumed or removed, and ``target`` whole or absent."""
+    return target.parent / f".{target.name}.partial"
+
+
 def write_dir(target: Path, write: Callable[[Path], object]) -> None:
     """Call ``write(tmp)`` on a fresh sibling directory, then swap it in for ``target``."""
-    tmp = target.parent / f".{target.name}.partial"
+    tmp = partial_dir(target)
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)

@@ -31,6 +31,7 @@ from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
 from lerobot_ag2manip.fileio import (
     file_sha256,
     finalize,
+    partial_dir,
     quiet_dataset_writes,
     save_episode,
     swap_into_place,
@@ -153,7 +154,7 @@ def make_agent_agnostic(
     if not os.access(output_dir.parent, os.W_OK):
         raise PermissionError(f"output_dir {output_dir}: its parent folder is not writable")
 
-    work = output_dir.parent / f".{output_dir.name}.partial"
+    work = partial_dir(output_dir)
     settings = {
         "masker": masker,
         "dilation_px": dilation_px,

@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from lerobot_ag2manip.datasets.recorder import MASKS_DIR, save_agent_masks
 from lerobot_ag2manip.errors import Ag2ManipError
-from lerobot_ag2manip.fileio import finalize, save_episode, swap_into_place
+from lerobot_ag2manip.fileio import finalize, partial_dir, save_episode, swap_into_place
 from lerobot_ag2manip.images import fit
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".webm", ".mov", ".mkv")
@@ -211,7 +211,7 @@ def write_dataset(
     if output_dir.exists() and any(output_dir.iterdir()):
         raise FileExistsError(f"output_dir {output_dir} exists and is not empty: choose another")
     output_dir.parent.mkdir(parents=True, exist_ok=True)
-    work = output_dir.parent / f".{output_dir.name}.partial"
+    work = partial_dir(output_dir)
     if work.exists():
         shutil.rmtree(work)
     key = f"observation.images.{camera}"

@@ -8,13 +8,13 @@ from pathlib import Path
 
 from lerobot.utils.constants import OBS_ENV_STATE
 
-from lerobot_ag2manip.fileio import normal_scheduling, swap_into_place
+from lerobot_ag2manip.fileio import normal_scheduling, partial_dir, swap_into_place
 
 
 def _build(out: Path, make) -> Path:
     if (out / "meta" / "info.json").is_file():
         return out
-    partial = out.parent / f".{out.name}.partial"
+    partial = partial_dir(out)
     shutil.rmtree(partial, ignore_errors=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     make(partial)

@@ -36,6 +36,7 @@ from tqdm import tqdm
 
 from lerobot_ag2manip.fileio import (
     finalize,
+    partial_dir,
     previous_run,
     quiet_dataset_writes,
     save_episode,
@@ -228,7 +229,7 @@ def record(
             identity=identity,
             defaults={"embodiment": "fr3"},  # recordings from before the hand existed
         )
-        work = output_dir.parent / f".{output_dir.name}.partial"
+        work = partial_dir(output_dir)
         records = [EpisodeRecord(**r) for r in previous.get("episode_records", [])]
         if len(records) >= episodes:
             raise ValueError(

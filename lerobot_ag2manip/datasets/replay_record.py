@@ -21,7 +21,13 @@ import numpy as np
 
 from lerobot_ag2manip.datasets.recorder import dataset_features, finalize_recording, open_recording
 from lerobot_ag2manip.errors import Ag2ManipError
-from lerobot_ag2manip.fileio import quiet_dataset_writes, save_episode, swap_into_place, write_file
+from lerobot_ag2manip.fileio import (
+    partial_dir,
+    quiet_dataset_writes,
+    save_episode,
+    swap_into_place,
+    write_file,
+)
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Error
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
 from lerobot_ag2manip.sim.scene import fr3_arm_limits
@@ -133,7 +139,7 @@ def replay_and_record(
     features = dataset_features((), 0, 0)
     for name, (height, width) in cameras.items():
         features.update(dataset_features([name], height, width))
-    work = output_dir.parent / f".{output_dir.name}.partial"
+    work = partial_dir(output_dir)
     repo_id = repo_id or f"{source.repo_id}_fr3_replay"
     kept, fault = [], None
     frames = sum(len(a) for a in source.actions)

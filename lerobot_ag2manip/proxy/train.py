@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder
 from lerobot_ag2manip.encoder.objectives import check_goal_differs, visual_reward
-from lerobot_ag2manip.fileio import swap_into_place, write_file
+from lerobot_ag2manip.fileio import partial_dir, swap_into_place, write_file
 from lerobot_ag2manip.images import read_goal_image, write_video
 from lerobot_ag2manip.proxy.config import TrainProxyConfig
 from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv
@@ -137,7 +137,7 @@ class TrainingProgress(BaseCallback):
 
 
 def save_checkpoint(model: PPO, out: Path, history: list[dict], identity: dict) -> None:
-    tmp, final = out / f".{CHECKPOINT}.partial", out / CHECKPOINT
+    tmp, final = partial_dir(out / CHECKPOINT), out / CHECKPOINT
     tmp.mkdir(parents=True, exist_ok=True)
     model.save(tmp / "policy.zip")
     model.get_vec_normalize_env().save(str(tmp / "vecnormalize.pkl"))

@@ -34,7 +34,7 @@ from lerobot_ag2manip.datasets.recorder import (
     save_goal_images,
 )
 from lerobot_ag2manip.errors import Ag2ManipError
-from lerobot_ag2manip.fileio import previous_run, quiet_dataset_writes, swap_into_place
+from lerobot_ag2manip.fileio import partial_dir, previous_run, quiet_dataset_writes, swap_into_place
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.execute import FAILURE_REASONS, ExecutionCheck, JointTrajectoryPlayer
 from lerobot_ag2manip.retarget.planner import Retargeter, RetargetPlan, RetargetSettings
@@ -183,7 +183,7 @@ def retarget(cfg: RetargetConfig) -> dict:
     identity = json.loads(json.dumps(identity))  # as summary.json holds it (tuples become lists)
     check_env = Ag2ManipEnv(task, obs_type="agent_pos", control_hz=cfg.fps, action_bounds="clip")
     record_env = Ag2ManipEnv(task, cams, cfg.image_height, cfg.image_width, control_hz=cfg.fps)
-    work = out.parent / f".{out.name}.partial"
+    work = partial_dir(out)
     try:
         previous = previous_run(
             out,
