@@ -9,7 +9,12 @@
    target sent one tick earlier, the overshoot past the last target, where disconnect leaves the arm, the
    ticks clamped, for the previous default (dynamics factor 0.5), today's (1.0) and the velocity
    feed-forward side by side, paced on the wall clock (as lerobot-replay) and on the arm's clock (franky-sim's
-   runs slower than the wall clock here). ``--relative_dynamics_factor`` sets the loop timing's only.
+   runs slower than the wall clock here). ``--relative_dynamics_factor`` sets the loop timing's only;
+3. runaways: replays started away from the episode's start on a busy machine (``runaway``);
+4. the end of a fast stream (``stop``): 1 rad/s on joints 1 and 4 for 0.5 s, then the last target held,
+   read between ticks as LeRobot's loops do (the FR3 test of that name), repeated: how far the measured and
+   the commanded joints pass the last target, for the plugin that sends an unchanged target once (today)
+   and one that re-plans it every tick (before 2026-12-21), interleaved run by run.
 
   MUJOCO_GL=egl python benchmarks/bench_fr3.py --output benchmarks/results_fr3.json
 """
@@ -278,6 +283,104 @@ def bench_runaway(ip: str, args, data: dict) -> list[dict]:
     return rows
 
 
+class _ReplanningFR3(FrankaFR3):
+    """The plugin before 2026-12-21: every tick sends a new motion, also to the target already running."""
+
+    @staticmethod
+    def _running_motion_ends_at(sent: np.ndarray, previous: np.ndarray) -> bool:
+        return False
+
+
+# (name, plugin class, velocity_feedforward)
+STOP_VARIANTS = (
+    ("re-planned every tick (before 2026-12-21)", _ReplanningFR3, False),
+    ("default", FrankaFR3, False),
+    ("velocity feed-forward, re-planned every tick", _ReplanningFR3, True),
+    ("velocity feed-forward", FrankaFR3, True),
+)
+
+
+def _arm(obs: dict) -> np.ndarray:
+    return np.array([obs[n] for n in ACTION_NAMES[:7]])
+
+
+def _fast_stream(robot: FrankaFR3) -> dict:
+    """1 rad/s on joints 1 and 4 for 10 ticks at 20 Hz, then the last target for 20 more, wall-paced, an
+    observation read before each action; the joints sampled every 4 ms in between, then for 1 s more."""
+    obs = robot.get_observation()
+    start, step = _arm(obs), np.r_[0.05, 0, 0, -0.05, 0, 0, 0]
+    goal, moving = start + 10 * step, step != 0
+    beyond_measured = beyond_commanded = 0.0
+    wall_start, arm_start = time.perf_counter(), robot.controller_time_s
+
+    def sample() -> None:
+        nonlocal beyond_measured, beyond_commanded
+        measured, commanded = _arm(robot.get_observation()), robot.commanded_joint_positions()
+        beyond_measured = max(beyond_measured, float(np.max(((measured - goal) * np.sign(step))[moving])))
+        beyond_commanded = max(beyond_commanded, float(np.max(((commanded - goal) * np.sign(step))[moving])))
+
+    for k in range(30):
+        tick_start = time.perf_counter()
+        target = start + min(k, 10) * step
+        action = {n: obs[n] for n in ACTION_NAMES} | dict(zip(ACTION_NAMES[:7], target, strict=True))
+        robot.send_action(action)
+        while time.perf_counter() < tick_start + 0.05:
+            sample()
+            time.sleep(0.004)
+        obs = robot.get_observation()
+    rate = (robot.controller_time_s - arm_start) / (time.perf_counter() - wall_start)
+    settle_until = time.perf_counter() + 1.0
+    while time.perf_counter() < settle_until:
+        sample()
+        time.sleep(0.004)
+    return {
+        "beyond_measured_rad": max(beyond_measured, 0.0),
+        "beyond_commanded_rad": max(beyond_commanded, 0.0),
+        "final_error_rad": float(np.abs(_arm(robot.get_observation()) - goal).max()),
+        "arm_clock_rate": rate,
+    }
+
+
+def bench_stop(ip: str, args) -> list[dict]:
+    """``STOP_VARIANTS`` interleaved, ``args.stop_runs`` fast streams each, every one from the same start."""
+    runs = {name: [] for name, _, _ in STOP_VARIANTS}
+    aborted = {name: [] for name, _, _ in STOP_VARIANTS}
+    home = None
+    for _ in range(args.stop_runs):
+        for name, plugin, feedforward in STOP_VARIANTS:
+            robot = plugin(_config(ip, args, velocity_feedforward=feedforward))
+            robot.connect()
+            try:
+                home = _arm(robot.get_observation()) if home is None else home
+                robot.move_to(home)
+                runs[name].append(_fast_stream(robot))
+                robot.move_to(home)
+            except FrankaFR3Error as err:  # a motion libfranka aborted: counted, and the next run goes on
+                aborted[name].append(str(err))
+            finally:
+                robot.disconnect()
+    rows = []
+    for name, plugin, feedforward in STOP_VARIANTS:
+        mine = runs[name]
+        rows.append(
+            {
+                "variant": name,
+                "sends_unchanged_target_again": plugin is _ReplanningFR3,
+                "velocity_feedforward": feedforward,
+                "runs": len(mine),
+                "aborted": aborted[name],
+                **{
+                    f"{key}_{stat}": fn([r[key] for r in mine])
+                    for key in ("beyond_measured_rad", "beyond_commanded_rad", "final_error_rad")
+                    for stat, fn in (("median", statistics.median), ("max", max))
+                },
+                "arm_clock_rate_median": statistics.median(r["arm_clock_rate"] for r in mine),
+            }
+        )
+        print("stop", rows[-1], flush=True)
+    return rows
+
+
 def _stats(values: np.ndarray) -> dict:
     return {
         "median": float(np.median(values)),
@@ -291,7 +394,7 @@ def _config(ip: str, args, **changes) -> FrankaFR3Config:
     return FrankaFR3Config(ip=ip, max_joint_speed=args.max_joint_speed, **settings)
 
 
-SECTIONS = ("loop", "replay", "runaway")
+SECTIONS = ("loop", "replay", "runaway", "stop")
 
 
 def main() -> None:
@@ -301,6 +404,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--runaway_replays", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0, help="the runaway section's start offsets")
+    parser.add_argument("--stop_runs", type=int, default=10, help="fast streams per variant (stop)")
     parser.add_argument("--ip", default="127.0.0.3")
     parser.add_argument(
         "--relative_dynamics_factor", type=float, default=FrankaFR3Config.relative_dynamics_factor
@@ -317,7 +421,8 @@ def main() -> None:
     results = json.loads(args.output.read_text()) if args.output.is_file() else {}
     work = Path(tempfile.mkdtemp())
     try:
-        data = _recorded_episodes(work / "rec", args.episodes) if set(sections) - {"loop"} else None
+        needs_data = {"replay", "runaway"} & set(sections)
+        data = _recorded_episodes(work / "rec", args.episodes) if needs_data else None
         with FrankySimServer(args.ip) as ip:
             if "loop" in sections:
                 results["loop"] = [bench_loop(ip, args, hz) for hz in (10.0, 20.0, 30.0)]
@@ -329,6 +434,8 @@ def main() -> None:
                 results["replay"] = bench_replay(ip, args, data)
             if "runaway" in sections:
                 results["runaway"] = {"seed": args.seed, "rows": bench_runaway(ip, args, data)}
+            if "stop" in sections:
+                results["stop"] = bench_stop(ip, args)
     finally:
         shutil.rmtree(work)
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))

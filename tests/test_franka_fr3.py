@@ -140,10 +140,9 @@ def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
 def test_a_fast_stream_read_between_ticks_ends_at_its_target(robot):
     """LeRobot's loops read an observation before each action. At an expert's speed (1 rad/s) the arm must
     still end where the stream ends and not beyond it (a franky Robot made on another thread than the one
-    streaming ran 1.4-1.9 rad past the goal here). It passes the goal by 0.03-0.05 rad before it settles:
-    each tick's JointMotion is re-planned from a moving start (issue 29's overshoot, not bounded here yet).
-    Alone: with two other processes busy, franky-sim's clock runs slow, the wall-paced stream is faster on
-    it, and the overshoot reached 0.12 rad in 1 of 3 runs."""
+    streaming ran 1.4-1.9 rad past the goal here). Re-planning the unchanged last target every tick passed
+    it by 0.005-0.045 rad here and 0.26 rad once in CI; the plugin sends an unchanged target once. Alone:
+    with other processes busy, franky-sim's clock runs slow and the wall-paced stream is faster on it."""
     start = _arm(robot.get_observation())
     step = np.r_[0.05, 0, 0, -0.05, 0, 0, 0]  # per 20 Hz tick: 1 rad/s on joints 1 and 4, for 0.5 s
     goal = start + 10 * step
@@ -157,7 +156,7 @@ def test_a_fast_stream_read_between_ticks_ends_at_its_target(robot):
     final = _arm(robot.get_observation())
     print(f"fast stream: at most {beyond:.4f} rad beyond the goal, final {np.abs(final - goal).max():.4f}")
     assert np.abs(final - goal).max() < 0.01
-    assert beyond < 0.1
+    assert beyond < 0.01  # issue 29's aim is 0.005; franky-sim's arm sags 0.0018 holding still
     robot.move_to(start)
     _settle(robot)  # the next test reads the arm as still
 

@@ -96,7 +96,8 @@ class FrankaFR3(Robot):
     ``send_action`` streams absolute joint targets: each tick the target is clamped to the joint limits, to
     ``max_joint_step`` from the previous target and to ``max_lead`` from the measured joints, then sent as a
     franky motion that preempts the previous one (non-blocking; franky re-plans a jerk-limited trajectory
-    from the commanded state). With ``velocity_feedforward`` the motion reaches the target one tick later at
+    from the commanded state); a target equal to the last one sent is not sent again, as the motion running
+    already comes to rest there. With ``velocity_feedforward`` the motion reaches the target one tick later at
     the stream's velocity and then comes to rest there; without, it comes to rest at the target directly.
     ``disconnect`` first finishes the stream at the last target asked for (within the same clamps).
     """
@@ -319,6 +320,9 @@ class FrankaFR3(Robot):
         previous = current if self._last_sent is None else self._last_sent
         self._last_asked = np.clip(target, self.joint_lower, self.joint_upper)
         sent = self._clamp(target, current, log)
+        self._surface_motion_errors(robot)
+        if self._running_motion_ends_at(sent, previous):
+            return sent
         if self.config.velocity_feedforward:
             limit = self._feedforward_limit
             velocity = np.clip((sent - previous) * self.config.control_hz, -limit, limit)
@@ -331,12 +335,19 @@ class FrankaFR3(Robot):
             )
         else:
             motion = franky.JointMotion(sent.tolist())
-        self._surface_motion_errors(robot)
         try:
             robot.move(motion, asynchronous=True)
         except Exception as err:
             raise FrankaFR3Error(f"FR3 at {self.config.ip}: sending the joint target failed: {err}") from err
         return sent
+
+    @staticmethod
+    def _running_motion_ends_at(sent: np.ndarray, previous: np.ndarray) -> bool:
+        """True when the target is the one sent before: the motion running already comes to rest there.
+        A new motion would be planned from the state franky seeds it with, which franky-sim reports as a
+        smoothed finite difference of its command: re-planning a stream's unchanged last target from it
+        passed that target by 0.03-0.06 rad (BENCHMARKS.md, "The end of a fast stream")."""
+        return bool(np.array_equal(sent, previous))
 
     def _check_command_follows_stream(self, robot, commanded: np.ndarray) -> None:
         """Stop the arm and raise when the commanded joints are farther than ``max_command_deviation`` from
@@ -413,16 +424,20 @@ class FrankaFR3(Robot):
 
     def _surface_motion_errors(self, robot) -> None:
         """A libfranka reflex (collision, limit violation) ends the running motion with an error: recover
-        the robot so it can move again, then raise so the caller knows the command did not execute."""
+        the robot so it can move again, then raise so the caller knows the command did not execute. The
+        aborted motion's target is forgotten: the next one is sent even if it is the same, and disconnect
+        does not move an arm that a reflex stopped."""
         try:
             robot.poll_motion()
         except Exception as err:
+            self._last_sent = self._last_asked = None
             recovered = robot.recover_from_errors()
             raise FrankaFR3Error(
                 f"FR3 at {self.config.ip}: motion aborted by libfranka ({err}); "
                 f"error recovery {'succeeded' if recovered else 'FAILED'}"
             ) from err
         if robot.has_errors:
+            self._last_sent = self._last_asked = None
             recovered = robot.recover_from_errors()
             raise FrankaFR3Error(
                 f"FR3 at {self.config.ip}: robot reported errors; error recovery "
