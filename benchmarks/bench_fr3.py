@@ -14,7 +14,10 @@
 4. the end of a fast stream (``stop``): 1 rad/s on joints 1 and 4 for 0.5 s, then the last target held,
    read between ticks as LeRobot's loops do (the FR3 test of that name), repeated: how far the measured and
    the commanded joints pass the last target, for the plugin that sends an unchanged target once (today)
-   and one that re-plans it every tick (before 2026-12-21), interleaved run by run.
+   and one that re-plans it every tick (before 2026-12-21), interleaved run by run;
+5. a policy in closed loop at the dataset's rate (``rollout``, ``--rollout_policy=<pretrained_model>``): the
+   same two plugins interleaved, the tracking and end-of-stream measures of 2. A camera plays the training
+   dataset's first episode in place of a real one, so the policy sees demonstration frames, not this arm.
 
   MUJOCO_GL=egl python benchmarks/bench_fr3.py --output benchmarks/results_fr3.json
 """
@@ -30,6 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from lerobot_ag2manip.datasets.recorder import record
@@ -132,19 +136,7 @@ def _replay_episode(robot: FrankaFR3, actions: np.ndarray, fps: float, arm_clock
         else:
             time.sleep(max(0.0, wall_start + (k + 1) / fps - time.perf_counter()))
     rate = (robot.controller_time_s - arm_start) / (time.perf_counter() - wall_start)
-    last, step = actions[-1, :7], actions[-1, :7] - actions[-2, :7]
-    ahead = np.sign(step) * (np.abs(step) > 1e-4)  # the joints still moving at the end, and their direction
-
-    def past_last(q: np.ndarray) -> float:
-        return float(np.max(ahead * (q - last), initial=0.0))
-
-    over_measured = over_commanded = 0.0
-    settle_until = time.perf_counter() + 1.5
-    while time.perf_counter() < settle_until:
-        obs = robot.get_observation()
-        over_measured = max(over_measured, past_last(np.array([obs[n] for n in ACTION_NAMES[:7]])))
-        over_commanded = max(over_commanded, past_last(robot.commanded_joint_positions()))
-        time.sleep(0.002)
+    over_measured, over_commanded = _overshoot(robot, actions[-1, :7], actions[-1, :7] - actions[-2, :7], 1.5)
     return {
         "measured": measured_errors,
         "commanded": commanded_errors,
@@ -161,6 +153,23 @@ REPLAY_VARIANTS = (
     ("default", FrankaFR3Config.relative_dynamics_factor, False),
     ("velocity feed-forward", FrankaFR3Config.relative_dynamics_factor, True),
 )
+
+
+def _overshoot(robot: FrankaFR3, last: np.ndarray, toward: np.ndarray, seconds: float) -> tuple[float, float]:
+    """How far the measured and the commanded joints pass the stream's last target ``last`` while the arm
+    settles for ``seconds``, along ``toward`` (per joint: the way it moves to it; 0 for a joint at rest)."""
+    ahead = np.sign(toward) * (np.abs(toward) > 1e-4)
+
+    def past_last(q: np.ndarray) -> float:
+        return float(np.max(ahead * (q - last), initial=0.0))
+
+    over_measured = over_commanded = 0.0
+    settle_until = time.perf_counter() + seconds
+    while time.perf_counter() < settle_until:
+        over_measured = max(over_measured, past_last(_arm(robot.get_observation())))
+        over_commanded = max(over_commanded, past_last(robot.commanded_joint_positions()))
+        time.sleep(0.002)
+    return over_measured, over_commanded
 
 
 def _recorded_episodes(root: Path, episodes: int) -> dict:
@@ -381,6 +390,129 @@ def bench_stop(ip: str, args) -> list[dict]:
     return rows
 
 
+def _policy(path: Path):
+    """A checkpoint as lerobot-train writes it: the policy and its processors, loaded as lerobot-rollout
+    does."""
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    config = PreTrainedConfig.from_pretrained(path)
+    policy = get_policy_class(config.type).from_pretrained(path).eval()
+    pre, post = make_pre_post_processors(config, pretrained_path=str(path))
+    return policy, pre, post
+
+
+def _rollout(robot: FrankaFR3, policy, pre, post, features: dict, task: str, ticks: int, hz: float) -> dict:
+    """A policy in closed loop on the arm, wall-paced at ``hz`` as lerobot-rollout runs it (observation,
+    inference, action, each tick); then the last target held for 1 s."""
+    import torch
+    from lerobot.common.control_utils import predict_action
+    from lerobot.utils.feature_utils import build_dataset_frame
+
+    policy.reset()
+    measured_errors, commanded_errors, speeds, inference_s = [], [], [], []
+    previous_sent = previous_measured = None
+    wall_start, arm_start = time.perf_counter(), robot.controller_time_s
+    for k in range(ticks):
+        obs = robot.get_observation()
+        measured = _arm(obs)
+        if previous_sent is not None:
+            measured_errors.append(np.abs(measured - previous_sent).max())
+            commanded_errors.append(np.abs(robot.commanded_joint_positions() - previous_sent).max())
+            speeds.append(np.abs(measured - previous_measured).max() * hz)
+        previous_measured = measured
+        start = time.perf_counter()
+        frame = build_dataset_frame(features, obs, prefix="observation")
+        action = predict_action(frame, policy, torch.device("cpu"), pre, post, False, task, "franka_fr3")
+        inference_s.append(time.perf_counter() - start)
+        sent = robot.send_action(dict(zip(ACTION_NAMES, action.squeeze(0).tolist(), strict=True)))
+        previous_sent = np.array([sent[n] for n in ACTION_NAMES[:7]])
+        time.sleep(max(0.0, wall_start + (k + 1) / hz - time.perf_counter()))
+    rate = (robot.controller_time_s - arm_start) / (time.perf_counter() - wall_start)
+    # A policy's stream ends wherever its last chunk was: the arm, a tick or more behind, moves on to it.
+    toward = previous_sent - robot.commanded_joint_positions()
+    over_measured, over_commanded = _overshoot(robot, previous_sent, toward, 1.5)
+    return {
+        "measured": measured_errors,
+        "commanded": commanded_errors,
+        "mid_stream_speed": speeds[5:-5],
+        "overshoot_measured": over_measured,
+        "overshoot_commanded": over_commanded,
+        "inference_ms_median": 1e3 * statistics.median(inference_s),
+        "arm_clock_rate": rate,
+    }
+
+
+def bench_rollout(ip: str, args, work: Path) -> list[dict]:
+    """The plugin with and without re-planning an unchanged target, interleaved: ``args.rollouts``
+    closed-loop rollouts each of ``args.rollout_policy``, from the first state of the dataset it was trained
+    on (train_config.json), a camera playing that dataset's video in place of a real one."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_ag2manip.cameras.video_file import VideoFileCameraConfig
+
+    trained_on = json.loads((args.rollout_policy / "train_config.json").read_text())["dataset"]
+    root = Path(trained_on["root"])
+    dataset = LeRobotDataset(trained_on["repo_id"], root=root)
+    policy, pre, post = _policy(args.rollout_policy)
+    first = range(int(dataset.meta.episodes["length"][0]))
+    cameras = {}
+    for key in policy.config.image_features:  # re-encoded: the dataset's AV1 is not one OpenCV reads
+        _, height, width = policy.config.image_features[key].shape
+        video = work / f"{key}.mp4"
+        writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), dataset.fps, (width, height))
+        for i in first:
+            image = (255 * dataset[i][key].permute(1, 2, 0).numpy()).astype(np.uint8)
+            writer.write(cv2.cvtColor(cv2.resize(image, (width, height)), cv2.COLOR_RGB2BGR))
+        writer.release()
+        cameras[key.removeprefix("observation.images.")] = VideoFileCameraConfig(
+            path=video, fps=int(dataset.fps), width=width, height=height
+        )
+    features = {k: v for k, v in dataset.features.items() if k in policy.config.input_features}
+    start = dataset[0]["observation.state"].numpy()[:7].astype(float)
+    task = dataset.meta.tasks.index[0]
+    ticks = round(args.rollout_seconds * dataset.fps)
+    runs = {name: [] for name, _, _ in STOP_VARIANTS if not name.startswith("velocity")}
+    clamps = dict.fromkeys(runs, 0)
+    for _ in range(args.rollouts):
+        for name, plugin, feedforward in STOP_VARIANTS:
+            if name not in runs:
+                continue
+            robot = plugin(_config(ip, args, velocity_feedforward=feedforward, cameras=cameras))
+            robot.connect()
+            try:
+                robot.move_to(start)
+                runs[name].append(
+                    _rollout(robot, policy, pre, post, features, task, ticks, float(dataset.fps))
+                )
+                clamps[name] += robot.clamp_count
+                robot.move_to(start)
+            finally:
+                robot.disconnect()
+    rows = []
+    for name, mine in runs.items():
+        rows.append(
+            {
+                "variant": name,
+                "policy": str(args.rollout_policy),
+                "rollouts": len(mine),
+                "ticks_per_rollout": ticks,
+                "measured_error_rad": _stats(np.concatenate([r["measured"] for r in mine])),
+                "commanded_error_rad": _stats(np.concatenate([r["commanded"] for r in mine])),
+                "mid_stream_ticks_at_rest": int(
+                    sum(np.sum(np.array(r["mid_stream_speed"]) < 1e-3) for r in mine)
+                ),
+                "overshoot_measured_rad_max": max(r["overshoot_measured"] for r in mine),
+                "overshoot_commanded_rad_max": max(r["overshoot_commanded"] for r in mine),
+                "ticks_clamped": clamps[name],
+                "inference_ms_median": statistics.median(r["inference_ms_median"] for r in mine),
+                "arm_clock_rate_median": statistics.median(r["arm_clock_rate"] for r in mine),
+            }
+        )
+        print("rollout", rows[-1], flush=True)
+    return rows
+
+
 def _stats(values: np.ndarray) -> dict:
     return {
         "median": float(np.median(values)),
@@ -394,7 +526,7 @@ def _config(ip: str, args, **changes) -> FrankaFR3Config:
     return FrankaFR3Config(ip=ip, max_joint_speed=args.max_joint_speed, **settings)
 
 
-SECTIONS = ("loop", "replay", "runaway", "stop")
+SECTIONS = ("loop", "replay", "runaway", "stop", "rollout")
 
 
 def main() -> None:
@@ -405,6 +537,9 @@ def main() -> None:
     parser.add_argument("--runaway_replays", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0, help="the runaway section's start offsets")
     parser.add_argument("--stop_runs", type=int, default=10, help="fast streams per variant (stop)")
+    parser.add_argument("--rollout_policy", type=Path, help="a pretrained_model folder (rollout)")
+    parser.add_argument("--rollouts", type=int, default=3, help="rollouts per variant (rollout)")
+    parser.add_argument("--rollout_seconds", type=float, default=6.0)
     parser.add_argument("--ip", default="127.0.0.3")
     parser.add_argument(
         "--relative_dynamics_factor", type=float, default=FrankaFR3Config.relative_dynamics_factor
@@ -436,6 +571,8 @@ def main() -> None:
                 results["runaway"] = {"seed": args.seed, "rows": bench_runaway(ip, args, data)}
             if "stop" in sections:
                 results["stop"] = bench_stop(ip, args)
+            if "rollout" in sections:
+                results["rollout"] = bench_rollout(ip, args, work)
     finally:
         shutil.rmtree(work)
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
