@@ -68,7 +68,7 @@ def previous_run(
     """The ``summary`` of the ``what`` (e.g. "recording") in ``output_dir`` when resuming, {} for a fresh
     start. Refuses an output dir that is not empty unless ``resume`` or ``overwrite``, replacing anything
     but a ``what``, and resuming one made with other ``identity`` settings (the summary's keys; ``defaults``
-    fills those that older summaries lack)."""
+    fills those that older summaries lack, also inside a nested settings dict: a field added later)."""
     if resume and overwrite:
         raise ValueError("--resume and --overwrite contradict each other: pass one")
     exists = output_dir.exists() and any(output_dir.iterdir())
@@ -86,12 +86,18 @@ def previous_run(
         )
     if not (output_dir / summary).is_file():
         raise FileNotFoundError(f"--resume: {output_dir} has no {summary}; it is not a finished {what}")
-    previous = {**(defaults or {}), **json.loads((output_dir / summary).read_text())}
+    loaded = json.loads((output_dir / summary).read_text())
+    previous = {**(defaults or {}), **loaded}
+    for key, default in (defaults or {}).items():
+        if isinstance(default, dict) and isinstance(loaded.get(key), dict):
+            previous[key] = {**default, **loaded[key]}
     for key, value in identity.items():
-        if previous.get(key) != value:
-            raise ValueError(
-                f"--resume: {output_dir} was made with {key}={previous.get(key)!r}, not {value!r}"
-            )
+        made = previous.get(key)
+        if made != value:
+            if isinstance(made, dict) and isinstance(value, dict):  # name the one setting that differs
+                field = next(k for k in {**made, **value} if made.get(k) != value.get(k))
+                key, made, value = f"{key}.{field}", made.get(field), value.get(field)
+            raise ValueError(f"--resume: {output_dir} was made with {key}={made!r}, not {value!r}")
     return previous
 
 

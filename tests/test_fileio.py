@@ -31,3 +31,10 @@ def test_previous_run_starts_resumes_or_replaces_only_what_it_may(tmp_path):
         previous_run(out, resume=True, overwrite=False, **{**rules, "identity": {"fps": 30}})
     older = {**rules, "identity": {"embodiment": "fr3"}, "defaults": {"embodiment": "fr3"}}
     assert previous_run(out, resume=True, overwrite=False, **older)["embodiment"] == "fr3"
+    nested = {"retarget": {"speed": 1.2, "max_joint_acceleration": None}}
+    with_field = {**rules, "identity": nested, "defaults": {"retarget": {"max_joint_acceleration": None}}}
+    (out / "summary.json").write_text(json.dumps({"retarget": {"speed": 1.2}}))  # made before the field
+    assert previous_run(out, resume=True, overwrite=False, **with_field)["retarget"] == nested["retarget"]
+    other = {**with_field, "identity": {"retarget": {"speed": 1.2, "max_joint_acceleration": 7.0}}}
+    with pytest.raises(ValueError, match="was made with retarget.max_joint_acceleration=None, not 7.0"):
+        previous_run(out, resume=True, overwrite=False, **other)

@@ -304,6 +304,8 @@ def test_trained_proxy_rollouts_to_a_dataset_that_resumes(proxy_run, tmp_path):
     common += ["--image_height=48", "--image_width=64", "--video=false", "--keep_failures=true"]
     first = json.loads((out / "summary.json").read_text())
     assert first["attempts_total"] == 2
+    del first["retarget"]["max_joint_acceleration"]  # as a dataset made before the setting existed
+    (out / "summary.json").write_text(json.dumps(first))
     proc = run_cli([*common, "--episodes=3", "--resume=true"], tmp_path)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["attempts_total"] == 3 and summary["attempts"][:2] == first["attempts"]

@@ -192,6 +192,8 @@ def retarget(cfg: RetargetConfig) -> dict:
             what="retargeted dataset",
             summary=SUMMARY,
             identity=identity,
+            # A settings field added since an older dataset was made has the default that kept its behaviour.
+            defaults=json.loads(json.dumps({"retarget": asdict(RetargetSettings())})),
         )
         attempts = [Attempt(**a) for a in previous.get("attempts", [])]
         if len(attempts) >= source.attempts:
