@@ -410,8 +410,10 @@ def _rollout(robot: FrankaFR3, policy, pre, post, features: dict, task: str, tic
     from lerobot.utils.feature_utils import build_dataset_frame
 
     policy.reset()
-    measured_errors, commanded_errors, speeds, inference_s = [], [], [], []
+    measured_errors, commanded_errors, speeds, inference_s, ask_lead = [], [], [], [], []
     previous_sent = previous_measured = None
+    over_step = over_lead = 0  # ticks whose ask is beyond the step clamp / the lead clamp (either may bind)
+    step, lead = robot.config.max_joint_step, robot.config.max_lead
     wall_start, arm_start = time.perf_counter(), robot.controller_time_s
     for k in range(ticks):
         obs = robot.get_observation()
@@ -425,7 +427,12 @@ def _rollout(robot: FrankaFR3, policy, pre, post, features: dict, task: str, tic
         frame = build_dataset_frame(features, obs, prefix="observation")
         action = predict_action(frame, policy, torch.device("cpu"), pre, post, False, task, "franka_fr3")
         inference_s.append(time.perf_counter() - start)
-        sent = robot.send_action(dict(zip(ACTION_NAMES, action.squeeze(0).tolist(), strict=True)))
+        asked = action.squeeze(0).numpy().astype(float)
+        reference = measured if previous_sent is None else previous_sent
+        over_step += int(np.abs(asked[:7] - reference).max() > step + 1e-9)
+        over_lead += int(np.abs(asked[:7] - measured).max() > lead + 1e-9)
+        ask_lead.append(np.abs(asked[:7] - measured).max())
+        sent = robot.send_action(dict(zip(ACTION_NAMES, asked.tolist(), strict=True)))
         previous_sent = np.array([sent[n] for n in ACTION_NAMES[:7]])
         time.sleep(max(0.0, wall_start + (k + 1) / hz - time.perf_counter()))
     rate = (robot.controller_time_s - arm_start) / (time.perf_counter() - wall_start)
@@ -438,6 +445,9 @@ def _rollout(robot: FrankaFR3, policy, pre, post, features: dict, task: str, tic
         "mid_stream_speed": speeds[5:-5],
         "overshoot_measured": over_measured,
         "overshoot_commanded": over_commanded,
+        "ticks_asking_past_step_clamp": over_step,
+        "ticks_asking_past_lead_clamp": over_lead,
+        "ask_ahead_of_measured_rad": ask_lead,
         "inference_ms_median": 1e3 * statistics.median(inference_s),
         "arm_clock_rate": rate,
     }
@@ -505,6 +515,11 @@ def bench_rollout(ip: str, args, work: Path) -> list[dict]:
                 "overshoot_measured_rad_max": max(r["overshoot_measured"] for r in mine),
                 "overshoot_commanded_rad_max": max(r["overshoot_commanded"] for r in mine),
                 "ticks_clamped": clamps[name],
+                "ticks_asking_past_step_clamp": sum(r["ticks_asking_past_step_clamp"] for r in mine),
+                "ticks_asking_past_lead_clamp": sum(r["ticks_asking_past_lead_clamp"] for r in mine),
+                "ask_ahead_of_measured_rad": _stats(
+                    np.concatenate([r["ask_ahead_of_measured_rad"] for r in mine])
+                ),
                 "inference_ms_median": statistics.median(r["inference_ms_median"] for r in mine),
                 "arm_clock_rate_median": statistics.median(r["arm_clock_rate"] for r in mine),
             }
