@@ -479,6 +479,9 @@ def bench_rollout(ip: str, args, work: Path) -> list[dict]:
             path=video, fps=int(dataset.fps), width=width, height=height
         )
     features = {k: v for k, v in dataset.features.items() if k in policy.config.input_features}
+    recorded = dataset.hf_dataset.with_format("numpy")
+    # How far the training data's actions run ahead of its states: the simulated arm's own lag.
+    data_ahead = np.abs(np.stack(recorded["action"])[:, :7] - np.stack(recorded["observation.state"])[:, :7])
     start = dataset[0]["observation.state"].numpy()[:7].astype(float)
     task = dataset.meta.tasks.index[0]
     ticks = round(args.rollout_seconds * dataset.fps)
@@ -505,6 +508,7 @@ def bench_rollout(ip: str, args, work: Path) -> list[dict]:
             {
                 "variant": name,
                 "policy": str(args.rollout_policy),
+                "training_data_action_ahead_of_state_rad": _stats(data_ahead.max(axis=1)),
                 "rollouts": len(mine),
                 "ticks_per_rollout": ticks,
                 "measured_error_rad": _stats(np.concatenate([r["measured"] for r in mine])),
