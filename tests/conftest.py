@@ -12,7 +12,7 @@ if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
 import fcntl  # noqa: E402
 import shutil  # noqa: E402
 import tempfile  # noqa: E402
-from contextlib import contextmanager  # noqa: E402
+from contextlib import ExitStack, contextmanager  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
@@ -99,14 +99,34 @@ def machine_alone():
         yield
 
 
+_NEXT_IS_ALONE = pytest.StashKey[bool]()
+_alone_hold: ExitStack | None = None  # the machine, held from an `alone` test through the ones right after it
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    item.stash[_NEXT_IS_ALONE] = nextitem is not None and nextitem.get_closest_marker("alone") is not None
+    yield
+
+
 @pytest.fixture(autouse=True)
 def _share_the_machine(request):
+    global _alone_hold
     if _LOCKS is None:
         yield
         return
     if request.node.get_closest_marker("alone"):
-        with machine_alone():
+        # Kept until the last of consecutive `alone` tests: released between them, the machine went to the
+        # other worker's next test, which the following one then waited for (19 s in one CI run).
+        if _alone_hold is None:
+            _alone_hold = ExitStack()
+            _alone_hold.enter_context(machine_alone())
+        try:
             yield
+        finally:
+            if not request.node.stash.get(_NEXT_IS_ALONE, False):
+                _alone_hold.close()
+                _alone_hold = None
         return
     with _sharing_the_machine():
         yield

@@ -208,6 +208,23 @@ def test_the_commanded_joints_follow_the_stream_with_and_without_feedforward(ser
         reset.disconnect()
 
 
+@pytest.mark.alone  # its 5 s deadline
+def test_gripper_closes_and_opens(robot):
+    obs = robot.get_observation()
+
+    def width_after(command: float) -> float:
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            _tick(robot, _action(obs, gripper=command))
+            width = robot.get_observation()["gripper.pos"]
+            if (command < 0.04 and width < 0.005) or (command >= 0.04 and width > 0.075):
+                break
+        return width
+
+    assert width_after(0.0) < 0.005
+    assert width_after(0.08) > 0.075
+
+
 def test_a_pause_mid_stream_rests_at_the_last_target_then_the_stream_goes_on(robot):
     """A stream that stops sending for longer than a tick leaves the arm at rest at the last target (each
     target is planned to come to rest there), and picks up again from there."""
@@ -322,23 +339,6 @@ def test_out_of_limit_and_too_large_commands_are_clamped(robot):
     with pytest.raises(ValueError, match="missing"):
         robot.send_action({"fr3_joint1.pos": 0.0})
     robot.move_to(_arm(obs))
-
-
-@pytest.mark.alone  # its 5 s deadline
-def test_gripper_closes_and_opens(robot):
-    obs = robot.get_observation()
-
-    def width_after(command: float) -> float:
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline:
-            _tick(robot, _action(obs, gripper=command))
-            width = robot.get_observation()["gripper.pos"]
-            if (command < 0.04 and width < 0.005) or (command >= 0.04 and width > 0.075):
-                break
-        return width
-
-    assert width_after(0.0) < 0.005
-    assert width_after(0.08) > 0.075
 
 
 def test_wrong_ip_fails_fast_and_cleanly():
