@@ -136,7 +136,7 @@ def _replay_episode(robot: FrankaFR3, actions: np.ndarray, fps: float, arm_clock
         else:
             time.sleep(max(0.0, wall_start + (k + 1) / fps - time.perf_counter()))
     rate = (robot.controller_time_s - arm_start) / (time.perf_counter() - wall_start)
-    over_measured, over_commanded = _overshoot(robot, actions[-1, :7], actions[-1, :7] - actions[-2, :7], 1.5)
+    over_measured, over_commanded = _overshoot(robot, actions[-1, :7], 1.5, actions[-1, :7] - actions[-2, :7])
     return {
         "measured": measured_errors,
         "commanded": commanded_errors,
@@ -155,19 +155,29 @@ REPLAY_VARIANTS = (
 )
 
 
-def _overshoot(robot: FrankaFR3, last: np.ndarray, toward: np.ndarray, seconds: float) -> tuple[float, float]:
+def _overshoot(
+    robot: FrankaFR3, last: np.ndarray, seconds: float, toward: np.ndarray | None = None
+) -> tuple[float, float]:
     """How far the measured and the commanded joints pass the stream's last target ``last`` while the arm
-    settles for ``seconds``, along ``toward`` (per joint: the way it moves to it; 0 for a joint at rest)."""
-    ahead = np.sign(toward) * (np.abs(toward) > 1e-4)
+    settles for ``seconds``, along ``toward`` (per joint: the way it moves to it; 0 for a joint at rest).
+    Without ``toward`` each is judged from its own side: from where it is when the stream ends."""
+    if toward is None:
+        measured_toward, commanded_toward = (
+            last - _arm(robot.get_observation()),
+            last - robot.commanded_joint_positions(),
+        )
+    else:
+        measured_toward = commanded_toward = toward
 
-    def past_last(q: np.ndarray) -> float:
+    def past_last(q: np.ndarray, way: np.ndarray) -> float:
+        ahead = np.sign(way) * (np.abs(way) > 1e-4)
         return float(np.max(ahead * (q - last), initial=0.0))
 
     over_measured = over_commanded = 0.0
     settle_until = time.perf_counter() + seconds
     while time.perf_counter() < settle_until:
-        over_measured = max(over_measured, past_last(_arm(robot.get_observation())))
-        over_commanded = max(over_commanded, past_last(robot.commanded_joint_positions()))
+        over_measured = max(over_measured, past_last(_arm(robot.get_observation()), measured_toward))
+        over_commanded = max(over_commanded, past_last(robot.commanded_joint_positions(), commanded_toward))
         time.sleep(0.002)
     return over_measured, over_commanded
 
@@ -436,9 +446,9 @@ def _rollout(robot: FrankaFR3, policy, pre, post, features: dict, task: str, tic
         previous_sent = np.array([sent[n] for n in ACTION_NAMES[:7]])
         time.sleep(max(0.0, wall_start + (k + 1) / hz - time.perf_counter()))
     rate = (robot.controller_time_s - arm_start) / (time.perf_counter() - wall_start)
-    # A policy's stream ends wherever its last chunk was: the arm, a tick or more behind, moves on to it.
-    toward = previous_sent - robot.commanded_joint_positions()
-    over_measured, over_commanded = _overshoot(robot, previous_sent, toward, 1.5)
+    # A policy's stream ends wherever its last chunk was, and may have turned: the measured joints, far
+    # behind the command, can still be on the other side of the last target; each is judged from its side.
+    over_measured, over_commanded = _overshoot(robot, previous_sent, 1.5)
     return {
         "measured": measured_errors,
         "commanded": commanded_errors,
