@@ -43,6 +43,11 @@ from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
 from lerobot_ag2manip.sim.env import ACTION_NAMES
 
 
+def _arm(values: dict) -> np.ndarray:
+    """The 7 arm joints of an observation or of the action ``send_action`` returns."""
+    return np.array([values[n] for n in ACTION_NAMES[:7]])
+
+
 def _percentile(values, q):
     return float(np.percentile(values, q))
 
@@ -57,7 +62,7 @@ def _plugin_ticks(config: FrankaFR3Config, hz: float, ticks: int) -> tuple[list,
     robot.connect()
     try:
         obs = robot.get_observation()
-        start_q = np.array([obs[n] for n in ACTION_NAMES[:7]])
+        start_q = _arm(obs)
         latencies, periods = [], []
         last = time.perf_counter()
         for k in range(ticks):
@@ -121,12 +126,12 @@ def _replay_episode(robot: FrankaFR3, actions: np.ndarray, fps: float, arm_clock
     wall_start, arm_start = time.perf_counter(), robot.controller_time_s
     for k, action in enumerate(actions):
         obs = robot.get_observation()
-        measured = np.array([obs[n] for n in ACTION_NAMES[:7]])
+        measured = _arm(obs)
         if previous_sent is not None:  # against the target sent one tick earlier
             measured_errors.append(np.abs(measured - previous_sent).max())
             commanded_errors.append(np.abs(robot.commanded_joint_positions() - previous_sent).max())
         sent = robot.send_action(dict(zip(ACTION_NAMES, action.tolist(), strict=True)))
-        previous_sent = np.array([sent[n] for n in ACTION_NAMES[:7]])
+        previous_sent = _arm(sent)
         if previous_measured is not None:  # the arm's fastest joint between ticks
             speeds.append(np.abs(measured - previous_measured).max() * fps)
         previous_measured = measured
@@ -206,7 +211,7 @@ def _final_error(config: FrankaFR3Config, last: np.ndarray) -> float:
     reader.connect()
     obs = reader.get_observation()
     reader.disconnect()
-    return float(np.abs(np.array([obs[n] for n in ACTION_NAMES[:7]]) - last[:7]).max())
+    return float(np.abs(_arm(obs) - last[:7]).max())
 
 
 def bench_replay(ip: str, args, data: dict) -> list[dict]:
@@ -317,10 +322,6 @@ STOP_VARIANTS = (
     ("velocity feed-forward, re-planned every tick", _ReplanningFR3, True),
     ("velocity feed-forward", FrankaFR3, True),
 )
-
-
-def _arm(obs: dict) -> np.ndarray:
-    return np.array([obs[n] for n in ACTION_NAMES[:7]])
 
 
 def _fast_stream(robot: FrankaFR3) -> dict:
@@ -443,7 +444,7 @@ def _rollout(robot: FrankaFR3, policy, pre, post, features: dict, task: str, tic
         over_lead += int(np.abs(asked[:7] - measured).max() > lead + 1e-9)
         ask_lead.append(np.abs(asked[:7] - measured).max())
         sent = robot.send_action(dict(zip(ACTION_NAMES, asked.tolist(), strict=True)))
-        previous_sent = np.array([sent[n] for n in ACTION_NAMES[:7]])
+        previous_sent = _arm(sent)
         time.sleep(max(0.0, wall_start + (k + 1) / hz - time.perf_counter()))
     rate = (robot.controller_time_s - arm_start) / (time.perf_counter() - wall_start)
     # A policy's stream ends wherever its last chunk was, and may have turned: the measured joints, far
@@ -495,13 +496,12 @@ def bench_rollout(ip: str, args, work: Path) -> list[dict]:
     start = dataset[0]["observation.state"].numpy()[:7].astype(float)
     task = dataset.meta.tasks.index[0]
     ticks = round(args.rollout_seconds * dataset.fps)
-    runs = {name: [] for name, _, _ in STOP_VARIANTS if not name.startswith("velocity")}
+    variants = [(name, plugin) for name, plugin, feedforward in STOP_VARIANTS if not feedforward]
+    runs = {name: [] for name, _ in variants}
     clamps = dict.fromkeys(runs, 0)
     for _ in range(args.rollouts):
-        for name, plugin, feedforward in STOP_VARIANTS:
-            if name not in runs:
-                continue
-            robot = plugin(_config(ip, args, velocity_feedforward=feedforward, cameras=cameras))
+        for name, plugin in variants:
+            robot = plugin(_config(ip, args, cameras=cameras))
             robot.connect()
             try:
                 robot.move_to(start)

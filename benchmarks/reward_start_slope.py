@@ -30,7 +30,7 @@ import torch
 from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction
 from lerobot_ag2manip.fileio import write_file
-from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import trunk_map
+from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import EncoderBackbone
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.reward import embed
 from lerobot_ag2manip.sim.tasks import apply_solved_state, register_task_file
@@ -58,9 +58,9 @@ def features(encoder, images: np.ndarray, signal: str) -> torch.Tensor:
         return embed(encoder, images, "fp32")
     if signal == "pixels":
         return torch.as_tensor(images).flatten(1).float() / 255.0
-    x = encoder.preprocess(images)
+    backbone = EncoderBackbone(encoder, spatial_layer=int(signal[-1])).eval()
     with torch.no_grad():
-        return trunk_map(encoder.trunk, (x - encoder.mean) / encoder.std, int(signal[-1])).flatten(1)
+        return backbone(encoder.preprocess(images))
 
 
 SIGNALS = ("embedding", "layer3", "layer4", "pixels")

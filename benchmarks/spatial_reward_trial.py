@@ -18,22 +18,21 @@ import torch
 import lerobot_ag2manip.proxy.reward as reward
 import lerobot_ag2manip.proxy.train as train
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
-from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import trunk_map
+from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import EncoderBackbone
 from lerobot_ag2manip.scripts.learn import main as learn
 
 
 def map_embedding(layer: int):
+    backbones: dict[int, EncoderBackbone] = {}  # per encoder: built once, not at every reward step
+
     def embed(encoder: AgentAgnosticEncoder, images: np.ndarray, precision: str = "fp32") -> torch.Tensor:
+        if id(encoder) not in backbones:
+            backbones[id(encoder)] = EncoderBackbone(encoder, spatial_layer=layer).eval()  # frozen
+        backbone = backbones[id(encoder)]
         bf16 = reward.resolve_precision(precision) == "bf16"
-        encoder.eval()  # frozen, as in the reward's own embed
-        out = []
         with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            for i in range(0, len(images), 64):
-                x = encoder.preprocess(images[i : i + 64])
-                out.append(
-                    trunk_map(encoder.trunk, (x - encoder.mean) / encoder.std, layer).flatten(1).float()
-                )
-        return torch.cat(out)
+            batches = [images[i : i + 64] for i in range(0, len(images), 64)]
+            return torch.cat([backbone(encoder.preprocess(batch)).float() for batch in batches])
 
     return embed
 
