@@ -427,22 +427,19 @@ class FrankaFR3(Robot):
         the robot so it can move again, then raise so the caller knows the command did not execute. The
         aborted motion's target is forgotten: the next one is sent even if it is the same, and disconnect
         does not move an arm that a reflex stopped."""
+        cause = None
         try:
             robot.poll_motion()
+            problem = "robot reported errors" if robot.has_errors else None
         except Exception as err:
-            self._last_sent = self._last_asked = None
-            recovered = robot.recover_from_errors()
-            raise FrankaFR3Error(
-                f"FR3 at {self.config.ip}: motion aborted by libfranka ({err}); "
-                f"error recovery {'succeeded' if recovered else 'FAILED'}"
-            ) from err
-        if robot.has_errors:
-            self._last_sent = self._last_asked = None
-            recovered = robot.recover_from_errors()
-            raise FrankaFR3Error(
-                f"FR3 at {self.config.ip}: robot reported errors; error recovery "
-                f"{'succeeded' if recovered else 'FAILED'}"
-            )
+            problem, cause = f"motion aborted by libfranka ({err})", err
+        if problem is None:
+            return
+        self._last_sent = self._last_asked = None
+        recovered = robot.recover_from_errors()
+        raise FrankaFR3Error(
+            f"FR3 at {self.config.ip}: {problem}; error recovery {'succeeded' if recovered else 'FAILED'}"
+        ) from cause
 
     def _command_gripper(self, width: float) -> None:
         """Post a gripper command when the commanded state changes (each takes hundreds of ms)."""
