@@ -2,7 +2,9 @@
 
 The output keeps the input's episodes, fps, tasks, ``observation.state`` and ``action``; its camera videos
 are the inpainted frames. ``ag2manip_mask.json`` beside the data records the masker, dilation and
-inpainter; ``previews/`` holds before / mask / after pictures of a few frames. Written to a temporary
+inpainter; ``previews/`` holds before / mask / after pictures of a few frames. Masks that the job made itself
+(``person``, ``robot_silhouette``) are kept in the output's ``agent_masks/``, the layout of provided masks, so
+that another job can take them as they are (``masker="provided"``). Written to a temporary
 sibling directory and moved into place when complete.
 
 Resuming: every finished episode's inpainted frames are kept in ``.<output>.episodes/`` beside the output
@@ -17,7 +19,7 @@ import json
 import os
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +28,8 @@ from tqdm import tqdm
 
 from lerobot_ag2manip.datasets.frames import check_dataset_root, decode_episode
 from lerobot_ag2manip.datasets.inpaint import CLASSICAL_INPAINTERS, dilate_masks, load_inpainter
-from lerobot_ag2manip.datasets.recorder import load_agent_masks
+from lerobot_ag2manip.datasets.person import PersonMaskSettings, PersonSegmenter
+from lerobot_ag2manip.datasets.recorder import MASKS_DIR, load_agent_masks, save_agent_masks
 from lerobot_ag2manip.datasets.silhouette import CameraPose, RobotSilhouette
 from lerobot_ag2manip.fileio import (
     file_sha256,
@@ -39,6 +42,8 @@ from lerobot_ag2manip.fileio import (
 )
 
 METADATA = "ag2manip_mask.json"
+MASKERS = ("simulation", "provided", "robot_silhouette", "person")
+MADE_MASKS = ("robot_silhouette", "person")  # the maskers whose masks are kept in the output
 PREVIEWS_DIR = "previews"
 INPAINTERS = CLASSICAL_INPAINTERS  # or "module:factory" for a learned one (see inpaint.load_inpainter)
 
@@ -115,11 +120,13 @@ def make_agent_agnostic(
     inpainter_checkpoint: str | Path | None = None,
     device: str = "cpu",
     resume: bool = False,
+    person: PersonMaskSettings | None = None,
 ) -> dict:
     """Write the agent-agnostic copy of the dataset at ``input_root`` to ``output_dir``; returns a summary.
 
-    ``inpainter`` is one of ``INPAINTERS`` or ``module:factory`` (a learned inpainter loaded from
-    ``inpainter_checkpoint`` onto ``device``); ``resume`` continues an interrupted job on the same input."""
+    ``masker`` is one of ``MASKERS``; ``person`` sets the ``person`` masker's segmenter. ``inpainter`` is one
+    of ``INPAINTERS`` or ``module:factory`` (a learned inpainter loaded from ``inpainter_checkpoint`` onto
+    ``device``); ``resume`` continues an interrupted job on the same input."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     quiet_dataset_writes()
@@ -137,8 +144,10 @@ def make_agent_agnostic(
         if not camera_poses:
             raise ValueError("masker=robot_silhouette needs camera_poses (camera -> CameraPose)")
         get_masks = SilhouetteMasks(camera_poses)
+    elif masker == "person":
+        get_masks = PersonSegmenter(person)
     else:
-        raise ValueError(f"masker={masker!r}: expected 'simulation', 'provided' or 'robot_silhouette'")
+        raise ValueError(f"masker={masker!r}: expected one of {MASKERS}")
     check_dataset_root(input_root, "input")
     info = json.loads((input_root / "meta" / "info.json").read_text())
     repo_id = repo_id or f"local/{input_root.name}"
@@ -164,6 +173,7 @@ def make_agent_agnostic(
         "cameras": keys,
         "source": str(input_root.resolve()),
         "masks_dir": str(Path(masks_dir).resolve()) if masks_dir else None,
+        "person": asdict(person or PersonMaskSettings()) if masker == "person" else None,
     }
     if work.exists():
         shutil.rmtree(work)  # left by an interrupted run: nothing in it was moved into place
@@ -194,13 +204,17 @@ def make_agent_agnostic(
             )
             cached = done.load(ep)
             resumed += cached is not None
-            filled, grown = cached or ({}, {})
+            filled, grown, made = cached or ({}, {}, {})
             for key in keys if cached is None else ():
-                masks = get_masks(ep, key.removeprefix("observation.images."), frames[key], states)
-                grown[key] = dilate_masks(masks, dilation_px)
+                camera = key.removeprefix("observation.images.")
+                made[camera] = get_masks(ep, camera, frames[key], states)
+                grown[key] = dilate_masks(made[camera], dilation_px)
                 filled[key] = fill(frames[key], grown[key])
             if cached is None:
-                done.save(ep, filled, grown)
+                done.save(ep, filled, grown, made)
+            if masker in MADE_MASKS:
+                (work / MASKS_DIR).mkdir(exist_ok=True)
+                save_agent_masks(work / MASKS_DIR / f"episode_{ep:06d}.npz", made)
             for key in keys:
                 masked_fraction.append(float(grown[key].mean()))
                 if ep == 0:
@@ -227,6 +241,7 @@ def make_agent_agnostic(
         "resumed_episodes": resumed,
         "wall_s": time.perf_counter() - start,
         "mean_masked_fraction": float(np.mean(masked_fraction)) if masked_fraction else 0.0,
+        "notes": list(getattr(get_masks, "notes", [])),
     }
     (work / METADATA).write_text(json.dumps(summary, indent=2))
     (work / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -254,22 +269,27 @@ class _EpisodeCache:
     def _path(self, episode: int) -> Path:
         return self.folder / f"episode_{episode:06d}.npz"
 
-    def load(self, episode: int) -> tuple[dict, dict] | None:
+    def load(self, episode: int) -> tuple[dict, dict, dict] | None:
         path = self._path(episode)
         if not path.is_file():
             return None
         with np.load(path) as z:
-            filled = {k.removeprefix("filled/"): z[k] for k in z.files if k.startswith("filled/")}
-            grown = {k.removeprefix("mask/"): z[k] for k in z.files if k.startswith("mask/")}
-        return filled, grown
+            parts = [
+                {k.removeprefix(prefix): z[k] for k in z.files if k.startswith(prefix)}
+                for prefix in ("filled/", "mask/", "made/")
+            ]
+        return tuple(parts)
 
-    def save(self, episode: int, filled: dict, grown: dict) -> None:
+    def save(self, episode: int, filled: dict, grown: dict, made: dict) -> None:
+        """Per camera key the filled frames and grown masks; per camera the masks as the masker made them."""
+
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:  # np.savez would append .npz to a name without it
                 np.savez_compressed(
                     f,
                     **{f"filled/{k}": v for k, v in filled.items()},
                     **{f"mask/{k}": v for k, v in grown.items()},
+                    **{f"made/{k}": v for k, v in made.items()},
                 )
 
         write_file(self._path(episode), write)  # an episode is either complete in the cache or absent

@@ -29,7 +29,7 @@ from tqdm import tqdm
 from lerobot_ag2manip.datasets.frames import load_clips
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.data import SAMPLE_FROM, FrameTupleSampler, augment
-from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder
+from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder
 from lerobot_ag2manip.encoder.objectives import OBJECTIVES, embedding_penalty, tcn_loss, vip_loss
 from lerobot_ag2manip.fileio import write_dir
 
@@ -53,6 +53,9 @@ class PretrainConfig:
         paper_model: use the paper's model (ResNet-50, K = 1024, 256 px) instead of ``encoder``.
         trunk_weights: start the trunk from a local torchvision/timm ResNet state-dict file (default: scratch,
             like the authors).
+        init_encoder: start the whole encoder from a trained one and fine-tune it: ``default`` (the shipped
+            encoder), a local folder or a Hub id. Its architecture, embedding size and image size are the
+            run's: ``--encoder.*`` flags that differ from them are refused.
         steps: optimisation steps.
         batch_size: frame tuples per step (per process).
         lr: Adam learning rate (paper 1e-4).
@@ -82,6 +85,7 @@ class PretrainConfig:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     paper_model: bool = False
     trunk_weights: Path | None = None
+    init_encoder: str | None = None
     steps: int = 2000
     batch_size: int = 16
     lr: float = 1e-4
@@ -130,8 +134,27 @@ class PretrainConfig:
     def fingerprint(self) -> dict:
         """What must not change between a run and its resume."""
         keep = ("datasets", "objective", "camera", "batch_size", "lr", "lambda1", "lambda2", "negatives")
-        keep += ("sample_from",)
+        keep += ("sample_from", "init_encoder")
         return {**{k: str(getattr(self, k)) for k in keep}, "encoder": self.encoder.to_dict()}
+
+
+def initial_encoder(cfg: PretrainConfig) -> AgentAgnosticEncoder | None:
+    """The encoder ``init_encoder`` names, whose settings then become ``cfg.encoder`` (None: from scratch)."""
+    if cfg.init_encoder is None:
+        return None
+    if cfg.trunk_weights:
+        raise ValueError("init_encoder and trunk_weights both set: start from one of them")
+    model = load_encoder(cfg.init_encoder)
+    theirs, ours, default = model.config.to_dict(), cfg.encoder.to_dict(), EncoderConfig().to_dict()
+    changed = sorted(k for k in ours if ours[k] != theirs[k] and ours[k] != default[k])
+    if changed:
+        raise ValueError(
+            f"init_encoder={cfg.init_encoder}: its {changed} are {[theirs[k] for k in changed]}, the "
+            f"--encoder flags ask for {[ours[k] for k in changed]}: drop those flags"
+        )
+    logger.info("starting from encoder %s: %s", cfg.init_encoder, model.config.to_dict())
+    cfg.encoder = model.config
+    return model
 
 
 def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
@@ -141,6 +164,7 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
         torch.set_num_threads(cfg.torch_threads)
     roots = cfg.dataset_roots
     _check_data_kind(cfg.objective, roots)
+    initial = initial_encoder(cfg)
     accelerator = Accelerator()
     out = Path(cfg.output_dir)
     start_step, state = 0, None
@@ -148,7 +172,8 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
         state = _last_checkpoint(out)
         if state is None:
             raise FileNotFoundError(f"--resume: no checkpoint in {out / CHECKPOINTS}")
-        saved = {"sample_from": "all", **state["fingerprint"]}  # checkpoints from before the option
+        # Checkpoints from before these options did not record them.
+        saved = {"sample_from": "all", "init_encoder": "None", **state["fingerprint"]}
         if saved != cfg.fingerprint():
             changed = sorted(k for k in cfg.fingerprint() if saved.get(k) != cfg.fingerprint()[k])
             raise ValueError(f"--resume: {out} was trained with other settings: {changed}")
@@ -159,7 +184,7 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
 
     clips, skipped = load_clips(roots, cfg.camera, cfg.encoder.image_size, progress=progress)
     torch.manual_seed(cfg.seed)
-    model = AgentAgnosticEncoder(cfg.encoder)
+    model = initial or AgentAgnosticEncoder(cfg.encoder)
     if cfg.trunk_weights and state is None:
         model.load_trunk_weights(cfg.trunk_weights)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)

@@ -3,15 +3,17 @@
 ag2manip-mask --input_root=data/push_drawer --output_dir=data/push_drawer_agnostic
 ag2manip-mask --input_root=... --masker=provided --masks_dir=my_masks --inpainter=flow --dilation_px=4
 ag2manip-mask --input_root=... --inpainter=my_adapters/propainter.py:load --inpainter_checkpoint=ckpt.pth
+ag2manip-mask --input_root=data/my_videos --output_dir=data/my_videos_agnostic --masker=person  # real video
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from lerobot_ag2manip.datasets.agent_agnostic import make_agent_agnostic
+from lerobot_ag2manip.datasets.person import PersonMaskSettings
 from lerobot_ag2manip.datasets.silhouette import CameraPose
 from lerobot_ag2manip.scripts import console_script, parse_flags
 from lerobot_ag2manip.sim.tasks import get_task
@@ -30,7 +32,9 @@ class MaskConfig:
             output (copied, they would still show the agent).
         masker: ``simulation`` (masks recorded with the dataset), ``provided`` (``masks_dir``, same layout:
             ``agent_masks/episode_XXXXXX.npz``, per camera a bit-packed (T, H, W) array) or
-            ``robot_silhouette`` (the FR3 rendered from observation.state through calibrated cameras).
+            ``robot_silhouette`` (the FR3 rendered from observation.state through calibrated cameras) or
+            ``person`` (a person's body and hands found in the frames by MediaPipe's models, for real human
+            video with no other input; the masks are kept in the output's ``agent_masks/``).
         masks_dir: folder of provided masks.
         camera_poses: JSON ``{camera: {pos, xyaxes, fovy}}`` in the robot base frame, for robot_silhouette.
         scene_cameras: instead of camera_poses, take the cameras of a simulated task (e.g. ``PushDrawer``).
@@ -38,6 +42,8 @@ class MaskConfig:
         inpainter: ``temporal`` (static cameras), ``flow`` (moving cameras, DIS optical flow), ``spatial``,
             or ``module:factory`` / ``file.py:factory``: a learned one (docs/learned_inpainters.md).
         inpainter_checkpoint: local weights file handed to a learned inpainter's factory.
+        person: the ``person`` masker's settings (``--person.smoothing``, ``--person.hands``, ...; see
+            ``lerobot_ag2manip.datasets.person.PersonMaskSettings``).
         device: where a learned inpainter runs (``cpu``, ``cuda``, ...).
         resume: continue an interrupted job (same input and settings): finished episodes are not redone.
     """
@@ -54,6 +60,7 @@ class MaskConfig:
     dilation_px: int = 2
     inpainter: str = "temporal"
     inpainter_checkpoint: Path | None = None
+    person: PersonMaskSettings = field(default_factory=PersonMaskSettings)
     device: str = "cpu"
     resume: bool = False
 
@@ -82,6 +89,7 @@ def run(cfg: MaskConfig) -> dict:
         inpainter_checkpoint=cfg.inpainter_checkpoint,
         device=cfg.device,
         resume=cfg.resume,
+        person=cfg.person,
     )
     print(json.dumps(summary, indent=2))
     return summary
