@@ -186,6 +186,35 @@ def picture(
     Image.fromarray(page).resize((page.shape[1] * 2, page.shape[0] * 2), Image.NEAREST).save(path)
 
 
+def format_tables(results: dict) -> str:
+    """The markdown tables of BENCHMARKS.md's section, from the results."""
+    header = "| clip | variant | frames with person / hands | keypoints inside mask / body part | "
+    header += "IoU mean / median / p10 | flow-aligned IoU mean / median / p10 | masked |"
+    lines = [header, "|---" * 7 + "|"]
+    for row in results["quality"].values():
+        keypoints = "–"  # no hands tracked, or no body part to hold them
+        if row["frames_with_hands"] and row["variant"] != "hands only":
+            keypoints = f"{row['keypoints_inside_mask']:.3f} / {row['keypoints_inside_body_part']:.3f}"
+        elif row["frames_with_hands"]:
+            keypoints = f"{row['keypoints_inside_mask']:.3f} / –"
+        lines.append(
+            f"| {row['clip'].split('.')[0]} | {row['variant']} | {row['frames_with_person']:.2f} / "
+            f"{row['frames_with_hands']:.2f} | {keypoints} | {row['iou_mean']:.3f} / "
+            f"{row['iou_median']:.3f} / {row['iou_p10']:.3f} | {row['flow_iou_mean']:.3f} / "
+            f"{row['flow_iou_median']:.3f} / {row['flow_iou_p10']:.3f} | {row['masked_fraction']:.3f} |"
+        )
+    lines += ["", "| what | frames/s |", "|---|---|"]
+    lines += [f"| {name} | {fps:.1f} |" for name, fps in results["speed_fps"].items()]
+    rho = results["downstream"]["rho"]
+    variants = list(next(iter(rho.values())))
+    lines += ["", "| encoder | " + " | ".join(variants) + " |", "|---" * (len(variants) + 1) + "|"]
+    for encoder, cells in rho.items():
+        lines.append(
+            f"| {encoder} | " + " | ".join(" / ".join(f"{v:.2f}" for v in cells[k]) for k in variants) + " |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=3)
@@ -230,17 +259,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         results["downstream"] = downstream(Path(tmp), fps=8, size=args.size)
     args.output.write_text(json.dumps(results, indent=2))
-    for key, row in results["quality"].items():
-        print(
-            key,
-            {
-                k: round(v, 3) if isinstance(v, float) else v
-                for k, v in row.items()
-                if k not in ("clip", "variant")
-            },
-        )
-    print(json.dumps(speed, indent=1))
-    print(json.dumps(results["downstream"]["rho"], indent=1))
+    print(format_tables(results))
 
 
 if __name__ == "__main__":

@@ -43,6 +43,7 @@ LONG_MODULES = (
     "test_encoder.py",
     "test_lerobot_integration.py",
     "test_awr_policy.py",
+    "test_person.py",
 )
 
 
