@@ -6,8 +6,11 @@ Measures, in one run on this machine:
      back from ``$AG2MANIP_CACHE/meshes``); each of lerobot-eval's env workers is such a process;
   2. an agent mask of one camera: the shipped ``geom_ids`` (object type compared with a plain int) next to
      the same expression with MuJoCo's pybind enum (numpy then compares pixel by pixel in Python, as the code
-     did before), on the same segmentation render; the RGB render of that camera beside them.
-Interleaved repeats, medians (these machines are noisy).
+     did before), on the same segmentation render; the RGB render of that camera beside them;
+  3. lerobot-eval's env workers: LeRobot's ``make_env`` with an AsyncVectorEnv of N workers (forkserver) and
+     its first reset, in a fresh process, with the forkserver preloading the package (the shipped default)
+     and with the preload emptied (every worker imports everything itself, as before).
+Interleaved repeats, medians (these machines are noisy). ``--sections`` runs some; the JSON keeps the others.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/bench_startup.py --output benchmarks/results_startup.json
 """
@@ -69,6 +72,48 @@ def bench_build(task: str, repeats: int) -> dict:
     }
 
 
+WORKERS = (
+    "import multiprocessing, sys, time\n"
+    "def main():\n"
+    "    from lerobot.envs.factory import make_env\n"
+    "    from lerobot_ag2manip.sim.lerobot_env import Ag2ManipEnvConfig\n"
+    "    if {bare}:\n"
+    "        multiprocessing.set_forkserver_preload([])\n"
+    "    cfg = Ag2ManipEnvConfig(task={task!r}, observation_height=96, observation_width=96)\n"
+    "    start = time.perf_counter()\n"
+    "    envs = make_env(cfg, n_envs={workers}, use_async_envs=True)['ag2manip'][0]\n"
+    "    envs.reset(seed=0)\n"
+    "    print(time.perf_counter() - start)\n"
+    "    envs.close()\n"
+    "if __name__ == '__main__':\n"
+    "    main()\n"
+)
+
+
+def bench_workers(task: str, workers: int, repeats: int) -> dict:
+    """Seconds from ``make_env`` to the first reset of ``workers`` async env workers, preloaded or not."""
+    runs: dict[str, list[float]] = {"preloaded": [], "bare": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "workers.py"  # forkserver workers need a main module they can import
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        for _ in range(repeats):
+            for name in runs:
+                script.write_text(WORKERS.format(task=task, workers=workers, bare=name == "bare"))
+                out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True)
+                if out.returncode:
+                    raise RuntimeError(f"{name} workers failed: {out.stderr[-2000:]}")
+                runs[name].append(float(out.stdout.strip().splitlines()[-1]))
+    medians = {name: statistics.median(v) for name, v in runs.items()}
+    return {
+        "task": task,
+        "workers": workers,
+        "preloaded_s": medians["preloaded"],
+        "bare_s": medians["bare"],
+        "bare_over_preloaded": medians["bare"] / medians["preloaded"],
+        "runs": runs,
+    }
+
+
 def _ms(fn, n: int) -> float:
     fn()
     start = time.perf_counter()
@@ -114,19 +159,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--tasks", default="PushDrawer,PickBag")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--workers", default="2,10", help="lerobot-eval batch sizes of the workers section")
+    parser.add_argument("--sections", default="build,mask,workers")
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_startup.json"))
     args = parser.parse_args()
-    tasks = args.tasks.split(",")
-    results = {
-        "machine": {"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count()},
-        "command": " ".join(sys.argv),
-        "build": [bench_build(task, args.repeats) for task in tasks],
-        "mask": [bench_mask(task, args.repeats) for task in tasks],
-    }
+    tasks, sections = args.tasks.split(","), args.sections.split(",")
+    results = json.loads(args.output.read_text()) if args.output.is_file() else {}
+    machine = {"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+    if "build" in sections:
+        results["build"] = [bench_build(task, args.repeats) for task in tasks]
+    if "mask" in sections:
+        results["mask"] = [bench_mask(task, args.repeats) for task in tasks]
+    if "workers" in sections:
+        counts = [int(n) for n in args.workers.split(",")]
+        results["workers"] = [bench_workers(tasks[0], n, args.repeats) for n in counts]
+    for section in sections:
+        results.setdefault("commands", {})[section] = {"command": " ".join(sys.argv), "machine": machine}
     args.output.write_text(json.dumps(results, indent=2))
-    for row in results["build"]:
+    for row in results.get("workers", []):
+        print(f"{row['workers']} workers: {row['preloaded_s']:.1f} s preloaded, {row['bare_s']:.1f} s bare")
+    for row in results.get("build", []):
         print(f"{row['task']}: scene build {row['cold_s']:.2f} s cold, {row['warm_s']:.2f} s warm")
-    for row in results["mask"]:
+    for row in results.get("mask", []):
         print(
             f"{row['task']}: mask {row['agent_mask_ms']:.1f} ms (geom ids {row['geom_ids_ms']:.2f} ms vs "
             f"enum {row['enum_compare_ms']:.2f} ms), rgb {row['rgb_ms']:.1f} ms"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,6 +14,12 @@ from lerobot_ag2manip.sim import gym_id, register_envs
 from lerobot_ag2manip.sim.env import ACTION_NAMES, parse_cameras
 from lerobot_ag2manip.sim.render import RenderSettings
 from lerobot_ag2manip.sim.tasks import get_task, register_task_file
+
+# lerobot-eval (and lerobot-train's evaluation) runs its env workers in an AsyncVectorEnv with the forkserver
+# context, and every worker forked from the bare server imported lerobot, torch, MuJoCo and this package
+# again: 10 workers took minutes to start on 2 cores. The server imports them once and the workers inherit
+# them (BENCHMARKS.md, "What a process pays before its first step").
+multiprocessing.set_forkserver_preload([__name__])
 
 
 @EnvConfig.register_subclass("ag2manip")
