@@ -232,12 +232,10 @@ class PersonSegmenter:
             hands = self.track_hands(image, tracked, detect) if s.hands and s.max_hands else []
             tracked = hands
             keypoints.append(np.array([h[:, :2] for h in hands], dtype=np.float32).reshape(-1, 21, 2))
-            hand_mask = np.zeros((height, width), dtype=bool)
             for hand in hands:
-                hand_mask |= self.hand_region(hand[:, :2], height, width)
-            if s.body:
-                hand_mask |= _major_parts(previous > s.body_threshold, hand_mask, s.min_body_part)
-            masks[t] = hand_mask
+                masks[t] |= self.hand_region(hand[:, :2], height, width)
+            if s.body:  # the body's parts that touch a hand are kept whatever their size
+                masks[t] |= _major_parts(previous > s.body_threshold, masks[t], s.min_body_part)
         return PersonMasks(masks=masks, body=body, keypoints=keypoints)
 
     def __call__(
