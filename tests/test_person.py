@@ -16,6 +16,7 @@ from lerobot_ag2manip.datasets.recorder import load_agent_masks
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
 from lerobot_ag2manip.encoder.train import PretrainConfig, initial_encoder
+from lerobot_ag2manip.images import write_video
 
 CLIPS = Path(__file__).parent / "data" / "human_video"
 
@@ -32,7 +33,7 @@ def segmenter():
 
 @pytest.fixture(scope="module")
 def real_clip(segmenter):
-    frames = read_clip("mimicplay_vis_1.mp4")  # (146, 120, 120, 3): a hand and forearm at a toaster oven
+    frames = read_clip("mimicplay_vis_1.mp4")[:48]  # (48, 120, 120, 3): a hand and forearm at an oven
     return frames, segmenter.segment(frames)
 
 
@@ -49,8 +50,8 @@ def test_the_person_and_their_hand_are_found_in_a_real_clip(real_clip):
 
 def test_smoothing_steadies_the_mask(segmenter, real_clip):
     frames, smoothed = real_clip
-    raw = PersonSegmenter(PersonMaskSettings(smoothing=0.0)).segment(frames[:60])
-    assert np.mean(smoothed.frame_iou()[:59]) > np.mean(raw.frame_iou())
+    raw = PersonSegmenter(PersonMaskSettings(smoothing=0.0)).segment(frames)
+    assert np.mean(smoothed.frame_iou()) > np.mean(raw.frame_iou())
 
 
 def test_a_clip_with_no_person_gets_an_empty_mask_and_a_note(segmenter):
@@ -89,7 +90,7 @@ def test_real_videos_to_a_fine_tuned_encoder(tmp_path):
     """The README's route for one's own human videos, through the console scripts."""
     videos = tmp_path / "videos"
     videos.mkdir()
-    (videos / "oven.mp4").write_bytes((CLIPS / "mimicplay_vis_2.mp4").read_bytes())
+    write_video(list(read_clip("mimicplay_vis_2.mp4")[:48]), videos / "oven.mp4", fps=8)  # its first 6 s
     converted, agnostic = tmp_path / "converted", tmp_path / "agnostic"
     run_cli(["ag2manip-convert", f"--input={videos}", f"--output_dir={converted}", "--fps=8",
              "--image_height=96", "--image_width=96", "--task=use the toaster oven"], tmp_path)  # fmt: skip
@@ -99,7 +100,7 @@ def test_real_videos_to_a_fine_tuned_encoder(tmp_path):
     assert summary["masker"] == "person" and summary["person"]["smoothing"] == 0.7 and summary["notes"] == []
     assert 0.2 < summary["mean_masked_fraction"] < 0.8, proc.stdout[-2000:]
     dataset = LeRobotDataset("local/converted_agent_agnostic", root=agnostic)
-    assert dataset.num_episodes == 1 and dataset.num_frames > 100
+    assert dataset.num_episodes == 1 and dataset.num_frames == 48
     masks = load_agent_masks(agnostic, 0)[
         "front"
     ]  # the provided layout: another job can take them as they are

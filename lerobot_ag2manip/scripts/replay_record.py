@@ -15,6 +15,7 @@ from pathlib import Path
 
 from lerobot.robots import RobotConfig
 
+from lerobot_ag2manip.cameras import video_file  # noqa: F401  registers the camera type video_file
 from lerobot_ag2manip.datasets.replay_record import read_source, replay_and_record
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config
 from lerobot_ag2manip.scripts import console_script, parse_flags
