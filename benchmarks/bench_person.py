@@ -21,11 +21,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import av
 import cv2
 import numpy as np
 from PIL import Image
 
+from lerobot_ag2manip.datasets.convert import read_video
 from lerobot_ag2manip.datasets.frames import Clip, decode_episode
 from lerobot_ag2manip.datasets.inpaint import dilate_masks
 from lerobot_ag2manip.datasets.person import PersonMasks, PersonMaskSettings, PersonSegmenter
@@ -45,11 +45,6 @@ VARIANTS = {
     "hands only": {"body": False},
     "all body parts": {"min_body_part": 0.0},
 }
-
-
-def read_clip(path: Path) -> np.ndarray:
-    with av.open(str(path)) as container:
-        return np.stack([f.to_ndarray(format="rgb24") for f in container.decode(video=0)])
 
 
 def flow_aligned_iou(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
@@ -225,7 +220,7 @@ def main() -> None:
         "--figure", type=Path, default=Path(__file__).parent.parent / "docs" / "person_masks.png"
     )
     args = parser.parse_args()
-    clips = {name: read_clip(CLIPS / name) for name in NAMES}
+    clips = {name: np.stack(read_video(CLIPS / name)[0]) for name in NAMES}
     results = {
         "settings": vars(args) | {"output": str(args.output), "figure": str(args.figure)},
         "quality": {},

@@ -2,15 +2,16 @@
 then ``ag2manip-convert`` -> ``ag2manip-mask --masker=person`` -> ``ag2manip-pretrain --init_encoder``."""
 
 import json
+import subprocess
 from pathlib import Path
 
-import av
 import numpy as np
 import pytest
 import torch
-from cli import run_cli
+from cli import BIN, run_cli
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_ag2manip.datasets.convert import read_video
 from lerobot_ag2manip.datasets.person import MODEL_FILES, MODELS_DIR, PersonMaskSettings, PersonSegmenter
 from lerobot_ag2manip.datasets.recorder import load_agent_masks
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
@@ -22,8 +23,7 @@ CLIPS = Path(__file__).parent / "data" / "human_video"
 
 
 def read_clip(name: str) -> np.ndarray:
-    with av.open(str(CLIPS / name)) as container:
-        return np.stack([f.to_ndarray(format="rgb24") for f in container.decode(video=0)])
+    return np.stack(read_video(CLIPS / name)[0])
 
 
 @pytest.fixture(scope="module")
@@ -119,3 +119,11 @@ def test_real_videos_to_a_fine_tuned_encoder(tmp_path):
     assert (
         0 < (a - b).abs().max() and torch.nn.functional.cosine_similarity(a, b, dim=0) > 0.999
     )  # fine-tuned
+
+    refused = subprocess.run(  # through the console script: one line, exit code 2, no traceback
+        [str(BIN / "ag2manip-pretrain"), f"--datasets={agnostic}", f"--output_dir={tmp_path / 'other'}",
+         "--init_encoder=default", "--encoder.embedding_dim=32"],
+        capture_output=True, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert refused.stderr.strip().splitlines()[-1].startswith("ag2manip-pretrain: init_encoder=default: its")

@@ -267,13 +267,11 @@ class PersonSegmenter:
         keep = np.flatnonzero(score >= self.settings.palm_score)
         boxes = []
         for i in keep[np.argsort(-score[keep])]:
-            cx, cy = raw[i, 0:2] / _PALM_SIZE + self._anchors[i]
-            bw, bh = raw[i, 2:4] / _PALM_SIZE
-            points = raw[i, 4:18].reshape(7, 2) / _PALM_SIZE + self._anchors[i]
-            to_image = np.array([side, side]), np.array([left, top])
-            (cx, cy), (x0, y0), (x1, y1) = (np.array(p) * to_image[0] - to_image[1] for p in
-                                            ((cx, cy), points[_WRIST], points[_PALM_MIDDLE]))  # fmt: skip
-            box = _shifted_square(cx, cy, bw * side, bh * side, _rotation(x0, y0, x1, y1), 2.6, -0.5)
+            # The box centre and the 7 keypoints, from the detector's square back to the frame's pixels.
+            points = np.vstack([raw[i, 0:2], raw[i, 4:18].reshape(7, 2)]) / _PALM_SIZE + self._anchors[i]
+            (cx, cy), wrist, middle = points[[0, 1 + _WRIST, 1 + _PALM_MIDDLE]] * side - (left, top)
+            bw, bh = raw[i, 2:4] / _PALM_SIZE * side
+            box = _shifted_square(cx, cy, bw, bh, _rotation(*wrist, *middle), 2.6, -0.5)
             if all(_overlap(box, other) < 0.3 for other in boxes):
                 boxes.append(box)
         return boxes
