@@ -22,21 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_ag2manip.fileio import write_file
-from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv
+from lerobot_ag2manip.proxy.env import INTERACTION
 from lerobot_ag2manip.proxy.run import ProxyRun
 from lerobot_ag2manip.proxy.train import EVAL_SEED_OFFSET
 from lerobot_ag2manip.sim.tasks import register_task_file
-
-
-def in_view(env: ProxyEnv) -> bool:
-    """Whether every moving body's centre of mass projects inside the reward camera's (square) image."""
-    m, d = env.model, env.data
-    cam = m.camera(env.camera).id
-    # Camera frame: x right, y up, looking along -z.
-    local = (d.xipos[env.moving_bodies] - d.cam_xpos[cam]) @ d.cam_xmat[cam].reshape(3, 3)
-    depth = -local[:, 2]
-    half = np.tan(np.deg2rad(m.cam_fovy[cam]) / 2)
-    return bool(np.all(depth > 0) and np.all(np.abs(local[:, :2]) <= half * depth[:, None]))
 
 
 def endings(run_dir: Path, episodes: int) -> list[dict]:
@@ -61,7 +50,7 @@ def endings(run_dir: Path, episodes: int) -> list[dict]:
                     "success": bool(info["is_success"]),
                     "distance_to_solved_start": round(gap["start"], 3),
                     "distance_to_solved_end": round(gap["object"], 3),
-                    "in_view_at_end": in_view(env),
+                    "in_view_at_end": env.objects_in_view(),
                 }
             )
     finally:

@@ -262,6 +262,29 @@ def test_rewards_are_batched_per_env_with_each_episodes_own_beta(cache):
     assert not torch.allclose(starts[0], starts[1])  # different seeds, different starts, different beta
 
 
+@pytest.mark.parametrize("unseen", ["worst", "image"])
+def test_a_frame_whose_object_left_the_view_scores_the_worst_reward(cache, unseen):
+    """MoveBasket's basket, lifted off the table out of the reward camera's view, would be scored by a picture
+    that does not show it; under ``unseen="worst"`` the frame gets the floor, -1, and only that frame."""
+    encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
+    grasps = make_env("MoveBasket", cache, render_reward=False).grasps
+    venv = DummyVecEnv([lambda: ProxyEnv("MoveBasket", grasps=grasps) for _ in range(2)])
+    venv.seed(3)
+    wrapped = VisualRewardVecEnv(venv, encoder, venv.envs[0].goal_image(0), "shaped", unseen=unseen)
+    wrapped.reset()
+    gone = venv.envs[1]
+    free = gone.model.joint(gone.task_spec.object_joint).qposadr[0]
+    gone.data.qpos[free : free + 3] = [0.5, 0.0, 3.0]  # 3 m above the table, above every camera's view
+    mujoco.mj_forward(gone.model, gone.data)
+    _, rewards, _, infos = wrapped.step(np.zeros((2, 3)))
+    assert [info["objects_in_view"] for info in infos] == [True, False]
+    assert rewards[0] != -1.0
+    if unseen == "worst":
+        assert rewards[1] == -1.0
+    else:
+        assert -1.0 < rewards[1] < 1e3 and rewards[1] != -1.0
+
+
 def test_trajectory_file_round_trips(tmp_path, cache):
     env = make_env("CloseCabinet", cache, render_reward=False)
     policy, recorder = ScriptedProxy(), TrajectoryRecorder()
@@ -312,6 +335,8 @@ def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, mo
         TrainProxyConfig(reward_precision="fp16")
     with pytest.raises(ValueError, match="torch_threads=0: expected at least 1"):
         TrainProxyConfig(torch_threads=0)
+    with pytest.raises(ValueError, match="unseen='hide': expected one of"):
+        TrainProxyConfig(unseen="hide")
     with pytest.raises(ValueError, match="does not load"):
         train_proxy(
             TrainProxyConfig(encoder=EncoderSettings(str(tmp_path / "nowhere")), output_dir=tmp_path / "o")

@@ -14,7 +14,18 @@ from lerobot_ag2manip.learn.config import LearnConfig
 from lerobot_ag2manip.learn.run import LearnInputError, LearnRun
 from lerobot_ag2manip.learn.task_check import check_task_file
 
-NAMES = ["parses", "compiles", "renders", "start unsolved", "solved state", "goal differs", "grasps"]
+NAMES = [
+    "parses",
+    "compiles",
+    "renders",
+    "start unsolved",
+    "parts clear",
+    "solved state",
+    "goal differs",
+    "grasps",
+]
+# A plate on the table whose top is 2 mm above the drawer floor's underside (0.025 m), wherever it slides.
+INTRUDER = '<geom name="intruder" type="box" size="0.3 0.3 0.005" pos="0.75 0 0.022"/>'
 # Looks straight up into the sky with a 4 degree view.
 BLIND_CAMERA = '<camera name="blind" pos="0.5 0 2" xyaxes="1 0 0 0 -1 0" fovy="4"/>'
 
@@ -61,6 +72,10 @@ BROKEN = {
     "start unsolved": (
         dict(success={"type": "joint_within", "joint": "drawer_slide", "target": 0.0, "tolerance": 0.5}),
         "seed 0 already satisfies",
+    ),
+    "parts clear": (
+        dict(scene_edit=lambda s: s.replace("<worldbody>", "<worldbody>" + INTRUDER)),
+        r"part 'drawer' starts inside another body \(drawer_floor 2\.0 mm into intruder",
     ),
     "solved state": (dict(solved={"joints": {"drawer_slide": 0.2}}), "does not satisfy"),
     "goal differs": (

@@ -12,7 +12,7 @@
     <body name="valve" pos="0.56 -0.08 0">
       <geom name="valve_base" type="cylinder" size="0.06 0.01" pos="0 0 0.01" material="valve_post"/>
       <geom name="valve_post" type="cylinder" size="0.025 0.06" pos="0 0 0.08" material="valve_post"/>
-      <body name="lever" pos="0 0 0.15">
+      <body name="lever" pos="0 0 0.155">
         <joint name="lever_turn" type="hinge" axis="0 0 -1" range="-0.2 1.9" damping="0.4" frictionloss="0.3"
                armature="0.01" limited="true"/>
         <geom name="lever_hub" type="cylinder" size="0.03 0.012" material="valve_lever" mass="0.05"/>

@@ -25,6 +25,8 @@ class ProxyStageSettings:
     Attributes:
         reward: ``shaped`` (the paper's Eq. 4), ``similarity``, ``authors`` or ``oracle`` (a state-based
             diagnostic: the skill is then not learned from the goal image).
+        unseen: how a frame with a moving body out of the camera's view is scored: ``worst`` (-1) or
+            ``image``; see ``TrainProxyConfig``.
         max_minutes: wall-clock budget of PPO, a backstop for a slow or busy machine: ``total_steps`` is
             the budget (the same on every machine), and training stops earlier once the deterministic
             evaluation confirms the skill (``confirm_success_rate``).
@@ -49,6 +51,7 @@ class ProxyStageSettings:
     """
 
     reward: str = TrainProxyConfig.reward
+    unseen: str = TrainProxyConfig.unseen
     max_minutes: float = 20.0
     total_steps: int = 54_000
     learning_factor: float = 2.0

@@ -2,9 +2,9 @@
 
 Each check is one line that says what was found; the first failure stops the checks that need it:
 the file parses, the scene compiles (with the FR3 and with the proxy), every camera renders a picture, the
-start state of every checked seed is unsolved, the solved state satisfies the success predicate and looks
-different from the start (the goal image guides the proxy only by what it shows), and grasps are found on
-the movable bodies.
+start state of every checked seed is unsolved, no moving part starts inside another body, the solved state
+satisfies the success predicate and looks different from the start (the goal image guides the proxy only by
+what it shows), and grasps are found on the movable bodies.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_ag2manip.sim.scene import load_scene_spec, movable_bodies
 from lerobot_ag2manip.sim.tasks import TaskSpec, register_task_file
 
 # A camera whose grey levels vary less than this (std, 0-255) shows nothing: inside a wall, or at the sky.
@@ -21,6 +22,10 @@ MIN_IMAGE_STD = 2.0
 # Pixels that change by more than 10 grey levels between start and solved state, at least this share of
 # one camera's picture (0.2 %: about 20 pixels at 96 x 96).
 MIN_CHANGED_FRACTION = 0.002
+# A moving part this deep (m) inside another body at the start is a modelling error: the contact pushes
+# back and rubs. (Resting contacts settle 0.1-0.2 mm deep; the first TurnLever hub was 2 mm inside its post,
+# and its friction held a quarter turn to 0.6 rad in an episode of full force.)
+MAX_START_PENETRATION = 0.001
 # Time the solved state is held for predicates that need a duration (lifted and held).
 SOLVED_HOLD_S = 5.0
 
@@ -104,6 +109,18 @@ def check_task_file(
         checks.append(Check("start unsolved", True, f"seeds 0-{seeds - 1}"))
 
         env.reset(seed=0)
+        inside = _parts_inside(env.model, env.data, spec)
+        if inside:
+            part, geom, other, depth = inside[0]
+            return failed(
+                "parts clear",
+                f"part {part!r} starts inside another body ({geom} {1000 * depth:.1f} mm into {other}, "
+                f"more than {1000 * MAX_START_PENETRATION:.0f} mm): the contact rubs and brakes it; move it "
+                "clear, or exclude the pair in the MJCF (<contact><exclude body1=... body2=.../></contact>)",
+            )
+        checks.append(Check("parts clear", True, "no moving part starts inside another body"))
+
+        env.reset(seed=0)
         env.set_solved_state()
         if not _holds(env, SOLVED_HOLD_S):
             return failed(
@@ -136,6 +153,25 @@ def check_task_file(
     proxy.close()
     checks.append(Check("grasps", True, f"{len(proxy.grasps)} on {bodies}"))
     return checks
+
+
+def _parts_inside(model, data, spec: TaskSpec) -> list[tuple[str, str, str, float]]:
+    """(part, its geom, the other geom, depth in m) of every contact deeper than ``MAX_START_PENETRATION``
+    that involves one of the task scene's moving bodies (not the robot's), deepest first."""
+    scene = load_scene_spec(spec.scene).compile()
+    parts = {model.body(scene.body(b).name).id for b in movable_bodies(scene)}
+    found = []
+    for i in range(data.ncon):
+        contact = data.contact[i]
+        if -contact.dist <= MAX_START_PENETRATION:
+            continue
+        for mine, other in ((contact.geom1, contact.geom2), (contact.geom2, contact.geom1)):
+            body = int(model.geom_bodyid[mine])
+            if body in parts:
+                names = [model.geom(g).name or f"geom {g}" for g in (mine, other)]
+                found.append((model.body(body).name, *names, float(-contact.dist)))
+                break
+    return sorted(found, key=lambda row: -row[3])
 
 
 def _holds(env, seconds: float) -> bool:

@@ -14,7 +14,7 @@ from pathlib import Path
 from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default
 from lerobot_ag2manip.fileio import file_sha256
 from lerobot_ag2manip.proxy.env import ProxySettings
-from lerobot_ag2manip.proxy.reward import DEFAULT_PRECISION, PRECISIONS, PROXY_REWARDS
+from lerobot_ag2manip.proxy.reward import DEFAULT_PRECISION, PRECISIONS, PROXY_REWARDS, UNSEEN
 
 
 @dataclass
@@ -59,6 +59,11 @@ class TrainProxyConfig:
         reward: ``shaped`` (the paper's Eq. 4, default), ``similarity`` (the ablation), ``authors`` (the
             public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
         alpha: Eq. 4's bonus factor.
+        unseen: how a frame is scored in which a moving body has left the reward camera's view: ``worst``
+            (the transform's floor, -1; default) or ``image`` (by its picture, like any other). A block
+            carried off the table looks a third of the way to the goal from the left camera (it is gone
+            from where it started), and PPO climbed that share on the novel PushBlock (BENCHMARKS.md,
+            "New tasks").
         reward_precision: the encoder's: ``fp32`` (default), ``bf16`` autocast or ``auto`` (bf16 where the
             CPU computes it natively, fp32 elsewhere: emulated bf16 is about 6.6x slower). The two give
             slightly different rewards, so PPO takes another course: fp32 is the default because it takes
@@ -105,6 +110,7 @@ class TrainProxyConfig:
     encoder: EncoderSettings = field(default_factory=EncoderSettings)
     reward: str = "shaped"
     alpha: float = 3.0
+    unseen: str = "worst"
     reward_precision: str = DEFAULT_PRECISION
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/proxy")
@@ -130,6 +136,8 @@ class TrainProxyConfig:
             raise ValueError(f"reward={self.reward!r}: expected one of {PROXY_REWARDS}")
         if self.reward_precision not in PRECISIONS:
             raise ValueError(f"reward_precision={self.reward_precision!r}: expected one of {PRECISIONS}")
+        if self.unseen not in UNSEEN:
+            raise ValueError(f"unseen={self.unseen!r}: expected one of {UNSEEN}")
         if self.total_steps <= 0 or self.eval_episodes <= 0:
             raise ValueError(
                 f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0"
@@ -151,7 +159,7 @@ class TrainProxyConfig:
         """What a resumed run must share with the checkpoint it continues (budgets, evaluation and outputs
         may change; the task, the reward and the learner may not)."""
         goal = None if self.goal_image is None else file_sha256(self.goal_image)
-        keep = ("task", "camera", "seed", "reward", "alpha")
+        keep = ("task", "camera", "seed", "reward", "alpha", "unseen")
         return {
             **{k: getattr(self, k) for k in keep},
             "encoder": self.encoder.path,

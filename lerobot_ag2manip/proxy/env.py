@@ -333,6 +333,7 @@ class ProxyEnv(gym.Env):
             "object_state": self.object_state(),
             "solved_state": self._solved_state,
             "start_state": self._start_state,
+            "objects_in_view": self.objects_in_view(),
         }
         if self.render_reward:
             static = self.reuse_static_frames and self._rendered_poses is not None
@@ -401,6 +402,17 @@ class ProxyEnv(gym.Env):
         """Task-space object state the oracle compares: joint values (articulated) or the centre of mass of
         each free body (m)."""
         return self.objects.task_space(self.data)
+
+    def objects_in_view(self) -> bool:
+        """Whether every moving body's centre of mass projects inside the reward camera's (square) image:
+        the reward cannot judge what it does not see."""
+        m, d = self.model, self.data
+        cam = m.camera(self.camera).id
+        # Camera frame: x right, y up, looking along -z.
+        local = (d.xipos[self.moving_bodies] - d.cam_xpos[cam]) @ d.cam_xmat[cam].reshape(3, 3)
+        depth = -local[:, 2]
+        half = np.tan(np.deg2rad(m.cam_fovy[cam]) / 2)
+        return bool(np.all(depth > 0) and np.all(np.abs(local[:, :2]) <= half * depth[:, None]))
 
     def sphere_position(self) -> np.ndarray:
         return self.data.xpos[self.proxy_body].copy()

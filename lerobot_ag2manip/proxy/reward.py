@@ -6,6 +6,11 @@ one forward pass and applies ``visual_reward`` toward the goal embedding, with b
 episode's own start image. An env whose objects did not move since its last image sends ``None`` and its
 last embedding is reused (while the sphere explores, most frames are the start image again).
 
+A frame in which a moving body has left the reward camera's view is scored as the worst the transform
+gives (``unseen="worst"``, -1 for ``shaped`` and ``authors``): the picture of a block carried off the table
+looks closer to the goal than its start does (the block is gone from where it started), and PPO climbed that
+share instead of finding the goal (the novel PushBlock, BENCHMARKS.md "New tasks").
+
 ``reward="oracle"`` is a diagnostic only: the same Eq. 4 transform applied to the object's task-space state
 (joint values, free-body centres) against the solved state, with no image involved.
 """
@@ -21,6 +26,8 @@ from lerobot_ag2manip.encoder.objectives import REWARDS, check_goal_differs, vis
 
 PROXY_REWARDS = (*REWARDS, "oracle")
 PRECISIONS = ("auto", "bf16", "fp32")
+UNSEEN = ("worst", "image")
+UNSEEN_REWARD = -1.0  # the infimum of the shaped and the authors' transforms (progress -> -inf)
 DEFAULT_PRECISION = "fp32"  # the same course of PPO on every CPU kind measured (TrainProxyConfig)
 
 
@@ -57,6 +64,8 @@ class VisualRewardVecEnv(VecEnvWrapper):
         precision: ``fp32`` (default), ``bf16`` (autocast; 1.35-2.15x the fp32 encoder rate on an AVX-512
             BF16 CPU, BENCHMARKS.md "Speed" of the proxy agent) or ``auto`` (bf16 where the CPU has it
             natively, see ``resolve_precision``).
+        unseen: ``worst`` (a frame with a moving body out of the camera's view scores ``UNSEEN_REWARD``) or
+            ``image`` (scored by its picture like any other); see ``score_unseen``.
     """
 
     def __init__(
@@ -67,10 +76,14 @@ class VisualRewardVecEnv(VecEnvWrapper):
         reward: str = "shaped",
         alpha: float = 3.0,
         precision: str = DEFAULT_PRECISION,
+        unseen: str = "worst",
     ):
         super().__init__(venv)
         if reward not in PROXY_REWARDS:
             raise ValueError(f"reward={reward!r}: expected one of {PROXY_REWARDS}")
+        if unseen not in UNSEEN:
+            raise ValueError(f"unseen={unseen!r}: expected one of {UNSEEN}")
+        self.unseen = unseen
         self.precision = resolve_precision(precision)
         self.reward, self.alpha = reward, alpha
         self.encoder = encoder
@@ -106,7 +119,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
             z = self.z_last
             kind = self.encoder.config.similarity
             rewards = visual_reward(z, self.z_start, self.z_goal.expand_as(z), self.reward, self.alpha, kind)
-            rewards = rewards.numpy()
+            rewards = score_unseen(rewards.numpy(), infos, self.reward, self.unseen)
             done = np.flatnonzero(dones)
             if done.size:  # auto-reset envs start a new episode: their beta changes
                 starts = np.stack(self.venv.env_method("start_image", indices=done.tolist()))
@@ -116,6 +129,16 @@ class VisualRewardVecEnv(VecEnvWrapper):
             info.pop("reward_image", None)  # the monitor and the rollout buffer need not carry images
             info["reward"] = float(r)
         return obs, rewards.astype(np.float32), dones, infos
+
+
+def score_unseen(rewards: np.ndarray, infos: list[dict], reward: str, unseen: str) -> np.ndarray:
+    """(N,) the visual ``rewards`` of N ``ProxyEnv`` step infos, with the frames whose objects left the
+    reward camera's view scored ``UNSEEN_REWARD`` under ``unseen="worst"`` (``similarity``, the ablation,
+    has no floor: its frames keep their scores)."""
+    if unseen == "image" or reward not in ("shaped", "authors"):
+        return rewards
+    unseen_frames = np.array([not info["objects_in_view"] for info in infos])
+    return np.where(unseen_frames, np.float32(UNSEEN_REWARD), rewards).astype(rewards.dtype)
 
 
 def oracle_rewards(infos: list[dict], alpha: float) -> np.ndarray:

@@ -29,7 +29,7 @@ from lerobot_ag2manip.images import read_goal_image, write_video
 from lerobot_ag2manip.proxy.config import TrainProxyConfig
 from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv
 from lerobot_ag2manip.proxy.grasps import draw_grasps
-from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, embed, oracle_rewards
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, embed, oracle_rewards, score_unseen
 from lerobot_ag2manip.proxy.trajectory import TrajectoryRecorder
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
@@ -219,7 +219,13 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
     probe.close()
 
     venv = VisualRewardVecEnv(
-        make_envs(cfg, image_size, grasps), encoder, goal, cfg.reward, cfg.alpha, cfg.reward_precision
+        make_envs(cfg, image_size, grasps),
+        encoder,
+        goal,
+        cfg.reward,
+        cfg.alpha,
+        cfg.reward_precision,
+        cfg.unseen,
     )
     venv = VecMonitor(venv, info_keywords=("is_success",))
     history: list[dict] = []
@@ -369,7 +375,8 @@ def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.n
     z = embed(encoder, np.stack(images), cfg.reward_precision)
     z0 = embed(encoder, env.start_image()[None], cfg.reward_precision).expand_as(z)
     kind = encoder.config.similarity
-    return visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha, kind).numpy()
+    rewards = visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha, kind).numpy()
+    return score_unseen(rewards, infos, cfg.reward, cfg.unseen)
 
 
 def _save_grasp_picture(env: ProxyEnv, cfg: TrainProxyConfig, path: Path) -> None:
