@@ -19,7 +19,7 @@ from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings, TrainProxyConfig
 from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
-from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, reach_rewards
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
 from lerobot_ag2manip.proxy.train import CONFIRM_GAP, LEARNING_WINDOW, TrainingProgress, train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
@@ -285,6 +285,23 @@ def test_a_frame_whose_object_left_the_view_scores_the_worst_reward(cache, unsee
         assert -1.0 < rewards[1] < 1e3 and rewards[1] != -1.0
 
 
+def test_the_reach_term_is_potential_based_and_ends_at_the_attachment(cache):
+    """gamma Phi(s') - Phi(s), Phi = -c x the gap to the nearest region: positive while the scripted sphere
+    closes in, zero once attached, and with gamma = 1 its sum over the reach is c x the gap it closed."""
+    env = make_env("PushDrawer", cache, render_reward=False)
+    env.reset(seed=0)
+    policy, infos = ScriptedProxy(), []
+    for _ in range(40):
+        infos.append(env.step(policy.act(env))[-1])
+    attached = next(t for t, info in enumerate(infos) if info["phase"] == INTERACTION)
+    reach = reach_rewards(infos, 2.0, 1.0)
+    first_gap = infos[0]["reach_gap"][0]
+    assert first_gap > 0.2 and infos[attached]["reach_gap"][1] == 0.0
+    assert reach[: attached + 1].sum() == pytest.approx(2.0 * first_gap, rel=1e-5)
+    assert (reach[:attached] > 0).mean() > 0.8 and np.all(reach[attached + 1 :] == 0)
+    assert np.all(reach_rewards(infos, 0.0, 0.99) == 0)
+
+
 def test_trajectory_file_round_trips(tmp_path, cache):
     env = make_env("CloseCabinet", cache, render_reward=False)
     policy, recorder = ScriptedProxy(), TrajectoryRecorder()
@@ -337,6 +354,8 @@ def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, mo
         TrainProxyConfig(torch_threads=0)
     with pytest.raises(ValueError, match="unseen='hide': expected one of"):
         TrainProxyConfig(unseen="hide")
+    with pytest.raises(ValueError, match="reach_shaping=-1.0: expected >= 0"):
+        TrainProxyConfig(reach_shaping=-1.0)
     with pytest.raises(ValueError, match="does not load"):
         train_proxy(
             TrainProxyConfig(encoder=EncoderSettings(str(tmp_path / "nowhere")), output_dir=tmp_path / "o")

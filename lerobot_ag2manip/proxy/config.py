@@ -64,6 +64,10 @@ class TrainProxyConfig:
             carried off the table looks a third of the way to the goal from the left camera (it is gone
             from where it started), and PPO climbed that share on the novel PushBlock (BENCHMARKS.md,
             "New tasks").
+        reach_shaping: c of a potential-based reward term for the reach, gamma Phi(s') - Phi(s) with Phi = -c
+            times how far (m) the sphere is outside the nearest interactable region (0 once attached): it
+            slopes the reach, where the picture does not change, and leaves the optimal policies as they
+            are. 0 (default) is off.
         reward_precision: the encoder's: ``fp32`` (default), ``bf16`` autocast or ``auto`` (bf16 where the
             CPU computes it natively, fp32 elsewhere: emulated bf16 is about 6.6x slower). The two give
             slightly different rewards, so PPO takes another course: fp32 is the default because it takes
@@ -111,6 +115,7 @@ class TrainProxyConfig:
     reward: str = "shaped"
     alpha: float = 3.0
     unseen: str = "worst"
+    reach_shaping: float = 0.0
     reward_precision: str = DEFAULT_PRECISION
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/proxy")
@@ -138,6 +143,8 @@ class TrainProxyConfig:
             raise ValueError(f"reward_precision={self.reward_precision!r}: expected one of {PRECISIONS}")
         if self.unseen not in UNSEEN:
             raise ValueError(f"unseen={self.unseen!r}: expected one of {UNSEEN}")
+        if not self.reach_shaping >= 0:
+            raise ValueError(f"reach_shaping={self.reach_shaping}: expected >= 0 (0 = off)")
         if self.total_steps <= 0 or self.eval_episodes <= 0:
             raise ValueError(
                 f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0"
@@ -159,7 +166,7 @@ class TrainProxyConfig:
         """What a resumed run must share with the checkpoint it continues (budgets, evaluation and outputs
         may change; the task, the reward and the learner may not)."""
         goal = None if self.goal_image is None else file_sha256(self.goal_image)
-        keep = ("task", "camera", "seed", "reward", "alpha", "unseen")
+        keep = ("task", "camera", "seed", "reward", "alpha", "unseen", "reach_shaping")
         return {
             **{k: getattr(self, k) for k in keep},
             "encoder": self.encoder.path,

@@ -308,6 +308,7 @@ class ProxyEnv(gym.Env):
             raise ValueError(f"proxy action {action.tolist()}: expected finite numbers")
         action = np.clip(action, -1.0, 1.0)
         m, d, s = self.model, self.data, self.settings
+        gap_before = self.reach_gap()
         entered = False
         if self.phase == EXPLORATION:
             self._target = np.clip(
@@ -334,6 +335,7 @@ class ProxyEnv(gym.Env):
             "solved_state": self._solved_state,
             "start_state": self._start_state,
             "objects_in_view": self.objects_in_view(),
+            "reach_gap": (gap_before, self.reach_gap()),
         }
         if self.render_reward:
             static = self.reuse_static_frames and self._rendered_poses is not None
@@ -402,6 +404,12 @@ class ProxyEnv(gym.Env):
         """Task-space object state the oracle compares: joint values (articulated) or the centre of mass of
         each free body (m)."""
         return self.objects.task_space(self.data)
+
+    def reach_gap(self) -> float:
+        """How far (m) the sphere's centre is outside the nearest interactable region; 0 once attached."""
+        if self.phase == INTERACTION:
+            return 0.0
+        return max(self._nearest_grasp()[1] - self.settings.interact_radius, 0.0)
 
     def objects_in_view(self) -> bool:
         """Whether every moving body's centre of mass projects inside the reward camera's (square) image:

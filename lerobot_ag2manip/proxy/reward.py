@@ -11,6 +11,10 @@ gives (``unseen="worst"``, -1 for ``shaped`` and ``authors``): the picture of a 
 looks closer to the goal than its start does (the block is gone from where it started), and PPO climbed that
 share instead of finding the goal (the novel PushBlock, BENCHMARKS.md "New tasks").
 
+``reach_shaping`` (c, off by default) adds the potential-based term gamma Phi(s') - Phi(s) with Phi = -c times
+how far the sphere is outside the nearest interactable region (``ProxyEnv.reach_gap``): a slope during the
+reach, where the picture does not change, that leaves the optimal policies as they are (Ng et al., 1999).
+
 ``reward="oracle"`` is a diagnostic only: the same Eq. 4 transform applied to the object's task-space state
 (joint values, free-body centres) against the solved state, with no image involved.
 """
@@ -66,6 +70,8 @@ class VisualRewardVecEnv(VecEnvWrapper):
             natively, see ``resolve_precision``).
         unseen: ``worst`` (a frame with a moving body out of the camera's view scores ``UNSEEN_REWARD``) or
             ``image`` (scored by its picture like any other); see ``score_unseen``.
+        reach_shaping: c of the reach's potential-based term (0: none); see ``reach_rewards``.
+        gamma: PPO's discount, which the potential-based term must use.
     """
 
     def __init__(
@@ -77,6 +83,8 @@ class VisualRewardVecEnv(VecEnvWrapper):
         alpha: float = 3.0,
         precision: str = DEFAULT_PRECISION,
         unseen: str = "worst",
+        reach_shaping: float = 0.0,
+        gamma: float = 0.99,
     ):
         super().__init__(venv)
         if reward not in PROXY_REWARDS:
@@ -84,6 +92,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
         if unseen not in UNSEEN:
             raise ValueError(f"unseen={unseen!r}: expected one of {UNSEEN}")
         self.unseen = unseen
+        self.reach_shaping, self.gamma = reach_shaping, gamma
         self.precision = resolve_precision(precision)
         self.reward, self.alpha = reward, alpha
         self.encoder = encoder
@@ -125,6 +134,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
                 starts = np.stack(self.venv.env_method("start_image", indices=done.tolist()))
                 self.z_start[done] = self._embed(starts)
                 self.z_last[done] = self.z_start[done]
+        rewards = rewards + reach_rewards(infos, self.reach_shaping, self.gamma)
         for info, r in zip(infos, rewards, strict=True):
             info.pop("reward_image", None)  # the monitor and the rollout buffer need not carry images
             info["reward"] = float(r)
@@ -139,6 +149,13 @@ def score_unseen(rewards: np.ndarray, infos: list[dict], reward: str, unseen: st
         return rewards
     unseen_frames = np.array([not info["objects_in_view"] for info in infos])
     return np.where(unseen_frames, np.float32(UNSEEN_REWARD), rewards).astype(rewards.dtype)
+
+
+def reach_rewards(infos: list[dict], coefficient: float, gamma: float) -> np.ndarray:
+    """(N,) gamma Phi(s') - Phi(s) with Phi = -``coefficient`` x the reach gap (m), of N ``ProxyEnv`` step
+    infos (zeros when ``coefficient`` is 0)."""
+    gaps = np.array([info["reach_gap"] for info in infos], dtype=np.float64).reshape(len(infos), 2)
+    return (coefficient * (gaps[:, 0] - gamma * gaps[:, 1])).astype(np.float32)
 
 
 def oracle_rewards(infos: list[dict], alpha: float) -> np.ndarray:

@@ -29,7 +29,13 @@ from lerobot_ag2manip.images import read_goal_image, write_video
 from lerobot_ag2manip.proxy.config import TrainProxyConfig
 from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv
 from lerobot_ag2manip.proxy.grasps import draw_grasps
-from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, embed, oracle_rewards, score_unseen
+from lerobot_ag2manip.proxy.reward import (
+    VisualRewardVecEnv,
+    embed,
+    oracle_rewards,
+    reach_rewards,
+    score_unseen,
+)
 from lerobot_ag2manip.proxy.trajectory import TrajectoryRecorder
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
 
@@ -226,6 +232,8 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
         cfg.alpha,
         cfg.reward_precision,
         cfg.unseen,
+        cfg.reach_shaping,
+        cfg.ppo.gamma,
     )
     venv = VecMonitor(venv, info_keywords=("is_success",))
     history: list[dict] = []
@@ -370,13 +378,14 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
 
 
 def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.ndarray:
+    reach = reach_rewards(infos, cfg.reach_shaping, cfg.ppo.gamma)
     if cfg.reward == "oracle":
-        return oracle_rewards(infos, cfg.alpha)
+        return oracle_rewards(infos, cfg.alpha) + reach
     z = embed(encoder, np.stack(images), cfg.reward_precision)
     z0 = embed(encoder, env.start_image()[None], cfg.reward_precision).expand_as(z)
     kind = encoder.config.similarity
     rewards = visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha, kind).numpy()
-    return score_unseen(rewards, infos, cfg.reward, cfg.unseen)
+    return score_unseen(rewards, infos, cfg.reward, cfg.unseen) + reach
 
 
 def _save_grasp_picture(env: ProxyEnv, cfg: TrainProxyConfig, path: Path) -> None:
