@@ -262,27 +262,31 @@ def test_rewards_are_batched_per_env_with_each_episodes_own_beta(cache):
     assert not torch.allclose(starts[0], starts[1])  # different seeds, different starts, different beta
 
 
-@pytest.mark.parametrize("unseen", ["worst", "image"])
-def test_a_frame_whose_object_left_the_view_scores_the_worst_reward(cache, unseen):
-    """MoveBasket's basket, lifted off the table out of the reward camera's view, would be scored by a picture
-    that does not show it; under ``unseen="worst"`` the frame gets the floor, -1, and only that frame."""
+@pytest.mark.parametrize("out_of_bounds", ["worst", "image"])
+def test_a_frame_whose_object_left_the_bounds_scores_the_worst_reward(cache, out_of_bounds):
+    """MoveBasket's basket, lifted out of the workspace and the reward camera's view, or carried in view to
+    the far end of the table, would be scored by a picture that does not show it where a robot could act;
+    under ``out_of_bounds="worst"`` such a frame gets the floor, -1, and only such a frame."""
     encoder = random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=0)
     grasps = make_env("MoveBasket", cache, render_reward=False).grasps
-    venv = DummyVecEnv([lambda: ProxyEnv("MoveBasket", grasps=grasps) for _ in range(2)])
+    venv = DummyVecEnv([lambda: ProxyEnv("MoveBasket", grasps=grasps) for _ in range(3)])
     venv.seed(3)
-    wrapped = VisualRewardVecEnv(venv, encoder, venv.envs[0].goal_image(0), "shaped", unseen=unseen)
+    wrapped = VisualRewardVecEnv(
+        venv, encoder, venv.envs[0].goal_image(0), "shaped", out_of_bounds=out_of_bounds
+    )
     wrapped.reset()
-    gone = venv.envs[1]
-    free = gone.model.joint(gone.task_spec.object_joint).qposadr[0]
-    gone.data.qpos[free : free + 3] = [0.5, 0.0, 3.0]  # 3 m above the table, above every camera's view
-    mujoco.mj_forward(gone.model, gone.data)
-    _, rewards, _, infos = wrapped.step(np.zeros((2, 3)))
-    assert [info["objects_in_view"] for info in infos] == [True, False]
+    for env, place in zip(venv.envs[1:], ([0.5, 0.0, 3.0], [1.3, 0.0, 0.05]), strict=True):
+        free = env.model.joint(env.task_spec.object_joint).qposadr[0]
+        env.data.qpos[free : free + 3] = place  # 3 m above the table; on the far end, 0.3 m past the box
+        mujoco.mj_forward(env.model, env.data)
+    _, rewards, _, infos = wrapped.step(np.zeros((3, 3)))
+    assert [info["objects_in_bounds"] for info in infos] == [True, False, False]
+    assert [env.objects_in_view() for env in venv.envs] == [True, False, True]
     assert rewards[0] != -1.0
-    if unseen == "worst":
-        assert rewards[1] == -1.0
+    if out_of_bounds == "worst":
+        assert np.all(rewards[1:] == -1.0)
     else:
-        assert -1.0 < rewards[1] < 1e3 and rewards[1] != -1.0
+        assert np.all(rewards[1:] > -1.0)
 
 
 def test_the_reach_term_is_potential_based_and_ends_at_the_attachment(cache):
@@ -352,8 +356,8 @@ def test_bad_inputs_are_refused_before_training(tmp_path, cache, encoder_dir, mo
         TrainProxyConfig(reward_precision="fp16")
     with pytest.raises(ValueError, match="torch_threads=0: expected at least 1"):
         TrainProxyConfig(torch_threads=0)
-    with pytest.raises(ValueError, match="unseen='hide': expected one of"):
-        TrainProxyConfig(unseen="hide")
+    with pytest.raises(ValueError, match="out_of_bounds='hide': expected one of"):
+        TrainProxyConfig(out_of_bounds="hide")
     with pytest.raises(ValueError, match="reach_shaping=-1.0: expected >= 0"):
         TrainProxyConfig(reach_shaping=-1.0)
     with pytest.raises(ValueError, match="does not load"):

@@ -25,8 +25,8 @@ class ProxyStageSettings:
     Attributes:
         reward: ``shaped`` (the paper's Eq. 4), ``similarity``, ``authors`` or ``oracle`` (a state-based
             diagnostic: the skill is then not learned from the goal image).
-        unseen: how a frame with a moving body out of the camera's view is scored: ``worst`` (-1) or
-            ``image``; see ``TrainProxyConfig``.
+        out_of_bounds: how a frame with a moving body out of the workspace or the camera's view is scored:
+            ``worst`` (-1) or ``image``; see ``TrainProxyConfig``.
         reach_shaping: c of the reach's potential-based reward term (0: off); see ``TrainProxyConfig``.
         max_minutes: wall-clock budget of PPO, a backstop for a slow or busy machine: ``total_steps`` is
             the budget (the same on every machine), and training stops earlier once the deterministic
@@ -52,7 +52,7 @@ class ProxyStageSettings:
     """
 
     reward: str = TrainProxyConfig.reward
-    unseen: str = TrainProxyConfig.unseen
+    out_of_bounds: str = TrainProxyConfig.out_of_bounds
     reach_shaping: float = TrainProxyConfig.reach_shaping
     max_minutes: float = 20.0
     total_steps: int = 54_000

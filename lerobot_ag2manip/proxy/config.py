@@ -14,7 +14,7 @@ from pathlib import Path
 from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default
 from lerobot_ag2manip.fileio import file_sha256
 from lerobot_ag2manip.proxy.env import ProxySettings
-from lerobot_ag2manip.proxy.reward import DEFAULT_PRECISION, PRECISIONS, PROXY_REWARDS, UNSEEN
+from lerobot_ag2manip.proxy.reward import DEFAULT_PRECISION, OUT_OF_BOUNDS, PRECISIONS, PROXY_REWARDS
 
 
 @dataclass
@@ -59,11 +59,11 @@ class TrainProxyConfig:
         reward: ``shaped`` (the paper's Eq. 4, default), ``similarity`` (the ablation), ``authors`` (the
             public code's transform) or ``oracle`` (a state-based diagnostic, never a result).
         alpha: Eq. 4's bonus factor.
-        unseen: how a frame is scored in which a moving body has left the reward camera's view: ``worst``
-            (the transform's floor, -1; default) or ``image`` (by its picture, like any other). A block
-            carried off the table looks a third of the way to the goal from the left camera (it is gone
-            from where it started), and PPO climbed that share on the novel PushBlock (BENCHMARKS.md,
-            "New tasks").
+        out_of_bounds: how a frame is scored in which a moving body has left the proxy's workspace box or
+            the reward camera's view: ``worst`` (the transform's floor, -1; default) or ``image`` (by its
+            picture, like any other). A block carried off the table, or far down it, looks a third of the
+            way to the goal from the left camera (it is gone from where it started), and PPO climbed that
+            share on the novel PushBlock (BENCHMARKS.md, "New tasks").
         reach_shaping: c of a potential-based reward term for the reach, gamma Phi(s') - Phi(s) with Phi = -c
             times how far (m) the sphere is outside the nearest interactable region (0 once attached): it
             slopes the reach, where the picture does not change, and leaves the optimal policies as they
@@ -114,7 +114,7 @@ class TrainProxyConfig:
     encoder: EncoderSettings = field(default_factory=EncoderSettings)
     reward: str = "shaped"
     alpha: float = 3.0
-    unseen: str = "worst"
+    out_of_bounds: str = "worst"
     reach_shaping: float = 0.0
     reward_precision: str = DEFAULT_PRECISION
     goal_image: Path | None = None
@@ -141,8 +141,8 @@ class TrainProxyConfig:
             raise ValueError(f"reward={self.reward!r}: expected one of {PROXY_REWARDS}")
         if self.reward_precision not in PRECISIONS:
             raise ValueError(f"reward_precision={self.reward_precision!r}: expected one of {PRECISIONS}")
-        if self.unseen not in UNSEEN:
-            raise ValueError(f"unseen={self.unseen!r}: expected one of {UNSEEN}")
+        if self.out_of_bounds not in OUT_OF_BOUNDS:
+            raise ValueError(f"out_of_bounds={self.out_of_bounds!r}: expected one of {OUT_OF_BOUNDS}")
         if not self.reach_shaping >= 0:
             raise ValueError(f"reach_shaping={self.reach_shaping}: expected >= 0 (0 = off)")
         if self.total_steps <= 0 or self.eval_episodes <= 0:
@@ -166,7 +166,7 @@ class TrainProxyConfig:
         """What a resumed run must share with the checkpoint it continues (budgets, evaluation and outputs
         may change; the task, the reward and the learner may not)."""
         goal = None if self.goal_image is None else file_sha256(self.goal_image)
-        keep = ("task", "camera", "seed", "reward", "alpha", "unseen", "reach_shaping")
+        keep = ("task", "camera", "seed", "reward", "alpha", "out_of_bounds", "reach_shaping")
         return {
             **{k: getattr(self, k) for k in keep},
             "encoder": self.encoder.path,

@@ -334,7 +334,7 @@ class ProxyEnv(gym.Env):
             "object_state": self.object_state(),
             "solved_state": self._solved_state,
             "start_state": self._start_state,
-            "objects_in_view": self.objects_in_view(),
+            "objects_in_bounds": self.objects_in_bounds(),
             "reach_gap": (gap_before, self.reach_gap()),
         }
         if self.render_reward:
@@ -410,6 +410,13 @@ class ProxyEnv(gym.Env):
         if self.phase == INTERACTION:
             return 0.0
         return max(self._nearest_grasp()[1] - self.settings.interact_radius, 0.0)
+
+    def objects_in_bounds(self) -> bool:
+        """Whether every moving body's centre of mass is inside the workspace box (where the robot reaches)
+        and in the reward camera's view."""
+        centres = self.data.xipos[self.moving_bodies]
+        inside = np.all((centres >= self.workspace_low) & (centres <= self.workspace_high))
+        return bool(inside) and self.objects_in_view()
 
     def objects_in_view(self) -> bool:
         """Whether every moving body's centre of mass projects inside the reward camera's (square) image:

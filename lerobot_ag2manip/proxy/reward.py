@@ -6,10 +6,11 @@ one forward pass and applies ``visual_reward`` toward the goal embedding, with b
 episode's own start image. An env whose objects did not move since its last image sends ``None`` and its
 last embedding is reused (while the sphere explores, most frames are the start image again).
 
-A frame in which a moving body has left the reward camera's view is scored as the worst the transform
-gives (``unseen="worst"``, -1 for ``shaped`` and ``authors``): the picture of a block carried off the table
-looks closer to the goal than its start does (the block is gone from where it started), and PPO climbed that
-share instead of finding the goal (the novel PushBlock, BENCHMARKS.md "New tasks").
+A frame in which a moving body has left the bounds (the proxy's workspace box, or the reward camera's view)
+is scored as the worst the transform gives (``out_of_bounds="worst"``, -1 for ``shaped`` and ``authors``):
+the picture of a block carried off the table, or far down it, looks closer to the goal than its start does
+(the block is gone from where it started), and PPO climbed that share instead of finding the goal (the
+novel PushBlock, BENCHMARKS.md "New tasks"); no robot could reach such a state anyway.
 
 ``reach_shaping`` (c, off by default) adds the potential-based term gamma Phi(s') - Phi(s) with Phi = -c times
 how far the sphere is outside the nearest interactable region (``ProxyEnv.reach_gap``): a slope during the
@@ -30,8 +31,8 @@ from lerobot_ag2manip.encoder.objectives import REWARDS, check_goal_differs, vis
 
 PROXY_REWARDS = (*REWARDS, "oracle")
 PRECISIONS = ("auto", "bf16", "fp32")
-UNSEEN = ("worst", "image")
-UNSEEN_REWARD = -1.0  # the infimum of the shaped and the authors' transforms (progress -> -inf)
+OUT_OF_BOUNDS = ("worst", "image")
+OUT_OF_BOUNDS_REWARD = -1.0  # the infimum of the shaped and the authors' transforms (progress -> -inf)
 DEFAULT_PRECISION = "fp32"  # the same course of PPO on every CPU kind measured (TrainProxyConfig)
 
 
@@ -68,8 +69,8 @@ class VisualRewardVecEnv(VecEnvWrapper):
         precision: ``fp32`` (default), ``bf16`` (autocast; 1.35-2.15x the fp32 encoder rate on an AVX-512
             BF16 CPU, BENCHMARKS.md "Speed" of the proxy agent) or ``auto`` (bf16 where the CPU has it
             natively, see ``resolve_precision``).
-        unseen: ``worst`` (a frame with a moving body out of the camera's view scores ``UNSEEN_REWARD``) or
-            ``image`` (scored by its picture like any other); see ``score_unseen``.
+        out_of_bounds: ``worst`` (a frame with a moving body out of bounds scores ``OUT_OF_BOUNDS_REWARD``)
+            or ``image`` (scored by its picture like any other); see ``score_out_of_bounds``.
         reach_shaping: c of the reach's potential-based term (0: none); see ``reach_rewards``.
         gamma: PPO's discount, which the potential-based term must use.
     """
@@ -82,16 +83,16 @@ class VisualRewardVecEnv(VecEnvWrapper):
         reward: str = "shaped",
         alpha: float = 3.0,
         precision: str = DEFAULT_PRECISION,
-        unseen: str = "worst",
+        out_of_bounds: str = "worst",
         reach_shaping: float = 0.0,
         gamma: float = 0.99,
     ):
         super().__init__(venv)
         if reward not in PROXY_REWARDS:
             raise ValueError(f"reward={reward!r}: expected one of {PROXY_REWARDS}")
-        if unseen not in UNSEEN:
-            raise ValueError(f"unseen={unseen!r}: expected one of {UNSEEN}")
-        self.unseen = unseen
+        if out_of_bounds not in OUT_OF_BOUNDS:
+            raise ValueError(f"out_of_bounds={out_of_bounds!r}: expected one of {OUT_OF_BOUNDS}")
+        self.out_of_bounds = out_of_bounds
         self.reach_shaping, self.gamma = reach_shaping, gamma
         self.precision = resolve_precision(precision)
         self.reward, self.alpha = reward, alpha
@@ -128,7 +129,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
             z = self.z_last
             kind = self.encoder.config.similarity
             rewards = visual_reward(z, self.z_start, self.z_goal.expand_as(z), self.reward, self.alpha, kind)
-            rewards = score_unseen(rewards.numpy(), infos, self.reward, self.unseen)
+            rewards = score_out_of_bounds(rewards.numpy(), infos, self.reward, self.out_of_bounds)
             done = np.flatnonzero(dones)
             if done.size:  # auto-reset envs start a new episode: their beta changes
                 starts = np.stack(self.venv.env_method("start_image", indices=done.tolist()))
@@ -141,14 +142,16 @@ class VisualRewardVecEnv(VecEnvWrapper):
         return obs, rewards.astype(np.float32), dones, infos
 
 
-def score_unseen(rewards: np.ndarray, infos: list[dict], reward: str, unseen: str) -> np.ndarray:
-    """(N,) the visual ``rewards`` of N ``ProxyEnv`` step infos, with the frames whose objects left the
-    reward camera's view scored ``UNSEEN_REWARD`` under ``unseen="worst"`` (``similarity``, the ablation,
-    has no floor: its frames keep their scores)."""
-    if unseen == "image" or reward not in ("shaped", "authors"):
+def score_out_of_bounds(
+    rewards: np.ndarray, infos: list[dict], reward: str, out_of_bounds: str
+) -> np.ndarray:
+    """(N,) the visual ``rewards`` of N ``ProxyEnv`` step infos, with the frames whose objects left the bounds
+    (``ProxyEnv.objects_in_bounds``) scored ``OUT_OF_BOUNDS_REWARD`` under ``out_of_bounds="worst"``
+    (``similarity``, the ablation, has no floor: its frames keep their scores)."""
+    if out_of_bounds == "image" or reward not in ("shaped", "authors"):
         return rewards
-    unseen_frames = np.array([not info["objects_in_view"] for info in infos])
-    return np.where(unseen_frames, np.float32(UNSEEN_REWARD), rewards).astype(rewards.dtype)
+    outside = np.array([not info["objects_in_bounds"] for info in infos])
+    return np.where(outside, np.float32(OUT_OF_BOUNDS_REWARD), rewards).astype(rewards.dtype)
 
 
 def reach_rewards(infos: list[dict], coefficient: float, gamma: float) -> np.ndarray:

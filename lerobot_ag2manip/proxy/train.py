@@ -34,7 +34,7 @@ from lerobot_ag2manip.proxy.reward import (
     embed,
     oracle_rewards,
     reach_rewards,
-    score_unseen,
+    score_out_of_bounds,
 )
 from lerobot_ag2manip.proxy.trajectory import TrajectoryRecorder
 from lerobot_ag2manip.sim.render import CameraRenderer, RenderSettings
@@ -231,7 +231,7 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
         cfg.reward,
         cfg.alpha,
         cfg.reward_precision,
-        cfg.unseen,
+        cfg.out_of_bounds,
         cfg.reach_shaping,
         cfg.ppo.gamma,
     )
@@ -385,7 +385,7 @@ def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.n
     z0 = embed(encoder, env.start_image()[None], cfg.reward_precision).expand_as(z)
     kind = encoder.config.similarity
     rewards = visual_reward(z, z0, z_goal.expand_as(z), cfg.reward, cfg.alpha, kind).numpy()
-    return score_unseen(rewards, infos, cfg.reward, cfg.unseen) + reach
+    return score_out_of_bounds(rewards, infos, cfg.reward, cfg.out_of_bounds) + reach
 
 
 def _save_grasp_picture(env: ProxyEnv, cfg: TrainProxyConfig, path: Path) -> None:
