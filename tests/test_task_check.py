@@ -23,6 +23,7 @@ NAMES = [
     "solved state",
     "goal differs",
     "grasps",
+    "proxy can solve it",
 ]
 # A plate on the table whose top is 2 mm above the drawer floor's underside (0.025 m), wherever it slides.
 INTRUDER = '<geom name="intruder" type="box" size="0.3 0.3 0.005" pos="0.75 0 0.022"/>'
@@ -36,7 +37,7 @@ def test_a_valid_task_passes_every_check(own_task, own_task_cache):
     checks = check_task_file(own_task, cache_dir=own_task_cache / "grasps")
     assert [c.name for c in checks] == NAMES
     assert all(c.ok for c in checks), [c.line() for c in checks]
-    assert "drawer" in checks[-1].detail  # the grasps lie on the drawer
+    assert "drawer" in checks[-2].detail  # the grasps lie on the drawer
 
 
 EXAMPLES = sorted((Path(__file__).parent.parent / "examples" / "tasks").glob("*.yaml"))
@@ -86,6 +87,13 @@ BROKEN = {
         "looks like the start",
     ),
     "grasps": (dict(scene_edit=_drawer_as_a_block), "no interactable region found"),
+    # 10 N against 2000 N s/m: 5 mm/s, 4 cm of the drawer's 20 in the proxy's 5 s.
+    "proxy can solve it": (
+        dict(
+            scene_edit=lambda s: s.replace('damping="8" frictionloss="1"', 'damping="2000" frictionloss="1"')
+        ),
+        r"from none of the \d+ grasps does the scripted proxy .* \(best: \d+ % of the way\)",
+    ),
 }
 
 

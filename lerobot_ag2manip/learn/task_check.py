@@ -4,7 +4,8 @@ Each check is one line that says what was found; the first failure stops the che
 the file parses, the scene compiles (with the FR3 and with the proxy), every camera renders a picture, the
 start state of every checked seed is unsolved, no moving part starts inside another body, the solved state
 satisfies the success predicate and looks different from the start (the goal image guides the proxy only by
-what it shows), and grasps are found on the movable bodies.
+what it shows), grasps are found on the movable bodies, and a scripted proxy solves the task from one of them
+within the proxy's episode (the ceiling of what PPO can learn there).
 """
 
 from __future__ import annotations
@@ -150,9 +151,44 @@ def check_task_file(
     except Exception as err:  # noqa: BLE001 - no interactable region, a grasp on an unknown body
         return failed("grasps", _one_line(err))
     bodies = sorted({g.body for g in proxy.grasps})
-    proxy.close()
     checks.append(Check("grasps", True, f"{len(proxy.grasps)} on {bodies}"))
+    try:
+        solved = _scripted_solution(proxy)
+    finally:
+        proxy.close()
+    if isinstance(solved, float):
+        steps = proxy.settings.episode_steps
+        return failed(
+            "proxy can solve it",
+            f"from none of the {len(proxy.grasps)} grasps does the scripted proxy (straight to the grasp, "
+            f"then full force toward the solved state) solve it within the proxy's {steps} steps (best: "
+            f"{100 * solved:.0f} % of the way): friction, damping, a stop or a collision holds the part "
+            "back, or the episode is too short for it",
+        )
+    grasp, steps = solved
+    checks.append(
+        Check("proxy can solve it", True, f"the scripted proxy, from grasp {grasp}, in {steps} steps")
+    )
     return checks
+
+
+def _scripted_solution(proxy) -> tuple[int, int] | float:
+    """(grasp, steps to success) of the first grasp from which the scripted proxy solves reset 0 (the state
+    the grasps were found in), else the largest share of the way to the solved state any grasp reached."""
+    from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
+
+    best = 0.0
+    for grasp in range(len(proxy.grasps)):
+        infos = run_scripted_episode(proxy, seed=0, policy=ScriptedProxy(grasp=grasp))
+        steps = next((t + 1 for t, info in enumerate(infos) if info["is_success"]), None)
+        if steps is not None:
+            return grasp, steps
+        start, end = (
+            np.linalg.norm(infos[-1][key] - infos[-1]["solved_state"])
+            for key in ("start_state", "object_state")
+        )
+        best = max(best, 1.0 - end / max(start, 1e-9))
+    return best
 
 
 def _parts_inside(model, data, spec: TaskSpec) -> list[tuple[str, str, str, float]]:
