@@ -66,7 +66,11 @@ def stopped_at(summary: dict) -> str:
         return "completed"
     stages = summary.get("stages", {})
     unfinished = [name for name, stage in stages.items() if stage.get("status") != "done"]
-    return unfinished[0] if unfinished else (summary.get("failure") or "unknown").split(":")[0] + " (gate)"
+    if unfinished:
+        return unfinished[0]
+    if summary.get("failure") is None and summary.get("config", {}).get("stop_after"):
+        return f"{summary['config']['stop_after']} (--stop_after)"
+    return (summary.get("failure") or "unknown").split(":")[0] + " (gate)"
 
 
 def cell(task: str, seed: int, run: dict) -> dict:

@@ -10,13 +10,17 @@ from lerobot_ag2manip.fileio import normal_scheduling
 BIN = Path(sys.executable).parent
 
 
-def run_cli(cmd: list[str], cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess:
+def run_cli(
+    cmd: list[str], cwd: Path, timeout: float = 600, check: bool = True
+) -> subprocess.CompletedProcess:
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "WANDB_MODE": "disabled"}
     normal_scheduling()  # a video encoded in this process must not make the child real-time
     proc = subprocess.run(
         [str(BIN / cmd[0]), *cmd[1:]], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
     )
-    assert proc.returncode == 0, f"{cmd[0]} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    assert proc.returncode == 0 or not check, (
+        f"{cmd[0]} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    )
     return proc
 
 

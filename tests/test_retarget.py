@@ -4,6 +4,7 @@ lerobot-replay on franky-sim."""
 
 import json
 import os
+import shutil
 from collections import Counter
 from dataclasses import replace
 
@@ -314,3 +315,15 @@ def test_trained_proxy_rollouts_to_a_dataset_that_resumes(proxy_run, tmp_path):
     assert summary["proxy_successes"] >= 1 and summary["episodes"] == summary["proxy_successes"]
     loss = 100 * (summary["proxy_successes"] - summary["retargeted_successes"]) / 3
     assert summary["loss_points"] == pytest.approx(loss, abs=0.01)
+    # The dataset is keyed by the proxy's content, not its path: a copied run resumes it, a changed one not.
+    moved = tmp_path / "moved" / "proxy"
+    shutil.copytree(proxy_run, moved)
+    elsewhere = [a.replace(f"--input={proxy_run}", f"--input={moved}") for a in common]
+    run_cli([*elsewhere, "--episodes=4", "--resume=true"], tmp_path)
+    resumed = json.loads((out / "summary.json").read_text())
+    assert resumed["attempts_total"] == 4 and resumed["attempts"][:3] == summary["attempts"]
+    assert resumed["input"] == str(moved.resolve())
+    with open(moved / "vecnormalize.pkl", "ab") as f:  # other observation statistics: another policy
+        f.write(b"\0")
+    proc = run_cli([*elsewhere, "--episodes=5", "--resume=true"], tmp_path, check=False)
+    assert proc.returncode == 2 and "was made with input_sha256=" in proc.stderr, proc.stderr[-500:]

@@ -15,6 +15,7 @@ from there, attempt by attempt (attempt ``i`` always uses the same seed).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import shutil
@@ -34,7 +35,13 @@ from lerobot_ag2manip.datasets.recorder import (
     save_goal_images,
 )
 from lerobot_ag2manip.errors import Ag2ManipError
-from lerobot_ag2manip.fileio import partial_dir, previous_run, quiet_dataset_writes, swap_into_place
+from lerobot_ag2manip.fileio import (
+    file_sha256,
+    partial_dir,
+    previous_run,
+    quiet_dataset_writes,
+    swap_into_place,
+)
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.execute import FAILURE_REASONS, ExecutionCheck, JointTrajectoryPlayer
 from lerobot_ag2manip.retarget.planner import Retargeter, RetargetPlan, RetargetSettings
@@ -151,6 +158,12 @@ class _Source:
             raise ValueError(f"--input={path} is a {self.task} trajectory: expected --task={cfg.task}")
         self.seed = cfg.seed
 
+    def fingerprint(self, path: Path) -> str:
+        """SHA-256 of what the attempts come from (a run's policy and its observation statistics, or the one
+        trajectory file): a copied or moved proxy run resumes its dataset, a retrained one does not."""
+        files = [path / "policy.zip", path / "vecnormalize.pkl"] if self.run is not None else [path]
+        return hashlib.sha256("".join(file_sha256(f) for f in files).encode()).hexdigest()
+
     def trajectory_for(self, attempt: int) -> ProxyTrajectory:
         if self.run is None:
             return self.trajectory
@@ -170,7 +183,7 @@ def retarget(cfg: RetargetConfig) -> dict:
     repo_id = cfg.repo_id or f"local/ag2manip_{task}_retargeted"
     identity = {
         "task": task,
-        "input": str(Path(cfg.input).resolve()),
+        "input_sha256": source.fingerprint(Path(cfg.input)),
         "seed": cfg.seed,
         "cameras": list(cams),
         "image_height": cfg.image_height,
@@ -193,7 +206,10 @@ def retarget(cfg: RetargetConfig) -> dict:
             summary=SUMMARY,
             identity=identity,
             # A settings field added since an older dataset was made has the default that kept its behaviour.
-            defaults=json.loads(json.dumps({"retarget": asdict(RetargetSettings())})),
+            # (Datasets made before input_sha256 was recorded were keyed by the input's path alone.)
+            defaults=json.loads(
+                json.dumps({"retarget": asdict(RetargetSettings()), "input_sha256": identity["input_sha256"]})
+            ),
         )
         attempts = [Attempt(**a) for a in previous.get("attempts", [])]
         if len(attempts) >= source.attempts:
@@ -236,7 +252,15 @@ def retarget(cfg: RetargetConfig) -> dict:
                 # A finished dataset in place: a killed run resumes from here, at most a chunk later.
                 elapsed = time.perf_counter() - started
                 summary = _finish(
-                    work, out, dataset, record_env, identity, repo_id, attempts, previous, elapsed
+                    work,
+                    out,
+                    dataset,
+                    record_env,
+                    identity | {"input": str(Path(cfg.input).resolve())},
+                    repo_id,
+                    attempts,
+                    previous,
+                    elapsed,
                 )
                 previous, started, since_checkpoint = summary, time.perf_counter(), 0
                 if not last:
