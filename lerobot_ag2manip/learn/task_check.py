@@ -25,7 +25,7 @@ MIN_IMAGE_STD = 2.0
 MIN_CHANGED_FRACTION = 0.002
 # A moving part this deep (m) inside another body at the start is a modelling error: the contact pushes
 # back and rubs. (Resting contacts settle 0.1-0.2 mm deep; the first TurnLever hub was 2 mm inside its post,
-# and its friction held a quarter turn to 0.6 rad in an episode of full force.)
+# and even the oracle reward's proxy turned the lever a third of its quarter turn.)
 MAX_START_PENETRATION = 0.001
 # Time the solved state is held for predicates that need a duration (lifted and held).
 SOLVED_HOLD_S = 5.0
