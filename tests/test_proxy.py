@@ -21,7 +21,16 @@ from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, Proxy
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
 from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, reach_rewards
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
-from lerobot_ag2manip.proxy.train import CONFIRM_GAP, LEARNING_WINDOW, TrainingProgress, train_proxy
+from lerobot_ag2manip.proxy.train import (
+    CHECKPOINT,
+    CONFIRM_GAP,
+    LEARNING_WINDOW,
+    LEGACY_IDENTITY,
+    RUN_IDENTITY,
+    TrainingProgress,
+    check_resumable,
+    train_proxy,
+)
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, TrajectoryRecorder
 from lerobot_ag2manip.sim.scene import ASSETS_DIR, GRIPPER_MAX_WIDTH
 from lerobot_ag2manip.sim.tasks import register_task_file, task_names
@@ -445,6 +454,13 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
         ):
             train_proxy(TrainProxyConfig(**{**common, "total_steps": 20000, **change}))
     assert (out / "goal.png").read_bytes() == goal  # refused before anything was overwritten
+    # A checkpoint from before out_of_bounds and reach_shaping were recorded scored every frame by its image.
+    identity_file = out / CHECKPOINT / RUN_IDENTITY
+    legacy = {k: v for k, v in json.loads(identity_file.read_text()).items() if k not in LEGACY_IDENTITY}
+    identity_file.write_text(json.dumps(legacy))
+    with pytest.raises(ValueError, match=r"this one changes \['out_of_bounds'\]"):
+        check_resumable(out / CHECKPOINT, TrainProxyConfig(**common).run_identity())
+    check_resumable(out / CHECKPOINT, TrainProxyConfig(**common, out_of_bounds="image").run_identity())
     with pytest.raises(ValueError, match="checkpoint_every=0: expected >= 1"):
         TrainProxyConfig(**{**common, "checkpoint_every": 0})
     with pytest.raises(ValueError, match=r"confirm_success_rate=0: expected in \(0, 1\]"):

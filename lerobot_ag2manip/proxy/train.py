@@ -142,6 +142,9 @@ class TrainingProgress(BaseCallback):
         return None
 
 
+LEGACY_IDENTITY = {"out_of_bounds": "image", "reach_shaping": 0.0}
+
+
 def save_checkpoint(model: PPO, out: Path, history: list[dict], identity: dict) -> None:
     tmp, final = partial_dir(out / CHECKPOINT), out / CHECKPOINT
     tmp.mkdir(parents=True, exist_ok=True)
@@ -160,7 +163,8 @@ def check_resumable(checkpoint: Path, identity: dict) -> None:
             f"--resume: {checkpoint} has no {RUN_IDENTITY} (a run from before it was recorded): its task and "
             "reward cannot be checked; pass --resume=false or another --output_dir"
         )
-    previous = json.loads(file.read_text())
+    # Fields recorded since, at the values that kept the older runs' behaviour.
+    previous = {**LEGACY_IDENTITY, **json.loads(file.read_text())}
     changed = sorted(k for k in identity if previous.get(k) != identity[k])
     if changed:
         was = ", ".join(f"{k}={previous.get(k)!r}" for k in changed)
