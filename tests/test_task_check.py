@@ -13,6 +13,7 @@ from own_task import write_own_task
 from lerobot_ag2manip.learn.config import LearnConfig
 from lerobot_ag2manip.learn.run import LearnInputError, LearnRun
 from lerobot_ag2manip.learn.task_check import check_task_file
+from lerobot_ag2manip.proxy.env import ProxySettings
 
 NAMES = [
     "parses",
@@ -38,6 +39,21 @@ def test_a_valid_task_passes_every_check(own_task, own_task_cache):
     assert [c.name for c in checks] == NAMES
     assert all(c.ok for c in checks), [c.line() for c in checks]
     assert "drawer" in checks[-2].detail  # the grasps lie on the drawer
+
+
+def test_the_scripted_proxy_is_checked_with_the_proxy_settings_learn_runs(
+    own_task, own_task_cache, monkeypatch
+):
+    """Five steps are too few to reach the drawer, in the checker and in ag2manip-learn with the same flag."""
+    short = ProxySettings(episode_steps=5)
+    checks = check_task_file(own_task, seeds=1, cache_dir=own_task_cache / "grasps", proxy_settings=short)
+    assert [c.ok for c in checks] == [True] * (len(NAMES) - 1) + [False]
+    assert "within the proxy's 5 steps" in checks[-1].detail
+    monkeypatch.setenv("AG2MANIP_CACHE", str(own_task_cache))
+    config = LearnConfig(task_file=own_task, output_dir=own_task.parent / "short_run")
+    config.proxy.agent = short
+    with pytest.raises(LearnInputError, match="fails the check 'proxy can solve it'.*5 steps"):
+        LearnRun(config)
 
 
 EXAMPLES = sorted((Path(__file__).parent.parent / "examples" / "tasks").glob("*.yaml"))

@@ -87,7 +87,8 @@ class LearnRun:
             raise FileNotFoundError(f"task_file={path} does not exist: expected a task YAML")
         # Checked before any work; a rerun of a started run (state/ exists) has its stages to compare.
         fresh = not any((self.out / "state").glob("*.json"))
-        failure = next((check for check in check_task_file(path) if not check.ok), None) if fresh else None
+        checks = check_task_file(path, proxy_settings=self.cfg.proxy.agent) if fresh else []
+        failure = next((check for check in checks if not check.ok), None)
         if failure is not None:
             raise ValueError(
                 f"task_file={path} fails the check '{failure.name}': {failure.detail} "

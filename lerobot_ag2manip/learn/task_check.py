@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
 from lerobot_ag2manip.sim.scene import load_scene_spec, movable_bodies
 from lerobot_ag2manip.sim.tasks import TaskSpec, register_task_file
 
@@ -42,7 +43,11 @@ class Check:
 
 
 def check_task_file(
-    path: str | Path, seeds: int = 5, image_size: int = 96, cache_dir: str | Path | None = None
+    path: str | Path,
+    seeds: int = 5,
+    image_size: int = 96,
+    cache_dir: str | Path | None = None,
+    proxy_settings: ProxySettings | None = None,
 ) -> list[Check]:
     """Run the checks in order; stops after the first failure (later checks need what it found).
 
@@ -51,8 +56,9 @@ def check_task_file(
         seeds: reset seeds (0 .. seeds-1) whose start states must all be unsolved.
         image_size: side of the rendered pictures.
         cache_dir: where detected grasps are kept (default ``$AG2MANIP_CACHE/grasps``).
+        proxy_settings: the proxy agent and its episode the scripted proxy is checked with (default: the
+            defaults; ``ag2manip-learn`` passes its ``--proxy.agent``).
     """
-    from lerobot_ag2manip.proxy.env import ProxyEnv
     from lerobot_ag2manip.sim.env import Ag2ManipEnv
 
     path = Path(path)
@@ -147,7 +153,9 @@ def check_task_file(
     checks.append(Check("goal differs", True, f"pixels that change: {shares}"))
 
     try:
-        proxy = ProxyEnv(spec.name, spec.cameras[0], render_reward=False, cache_dir=cache_dir)
+        proxy = ProxyEnv(
+            spec.name, spec.cameras[0], settings=proxy_settings, render_reward=False, cache_dir=cache_dir
+        )
     except Exception as err:  # noqa: BLE001 - no interactable region, a grasp on an unknown body
         return failed("grasps", _one_line(err))
     bodies = sorted({g.body for g in proxy.grasps})
