@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
-from lerobot_ag2manip.sim.scene import load_scene_spec, movable_bodies
+from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, load_scene_spec, movable_bodies
 from lerobot_ag2manip.sim.tasks import TaskSpec, register_task_file
 
 # A camera whose grey levels vary less than this (std, 0-255) shows nothing: inside a wall, or at the sky.
@@ -159,7 +159,12 @@ def check_task_file(
     except Exception as err:  # noqa: BLE001 - no interactable region, a grasp on an unknown body
         return failed("grasps", _one_line(err))
     bodies = sorted({g.body for g in proxy.grasps})
-    checks.append(Check("grasps", True, f"{len(proxy.grasps)} on {bodies}"))
+    # How much play the 8 cm hand leaves around a grasp: what a policy's placement error must stay within.
+    narrow, wide = (100 * f([g.width for g in proxy.grasps]) for f in (min, max))
+    hand = 100 * GRIPPER_MAX_WIDTH
+    play = f"{hand - wide:.1f}-{hand - narrow:.1f} cm of play"
+    detail = f"{narrow:.1f}-{wide:.1f} cm wide in the {hand:.0f} cm hand ({play})"
+    checks.append(Check("grasps", True, f"{len(proxy.grasps)} on {bodies}, {detail}"))
     try:
         solved = _scripted_solution(proxy)
     finally:
