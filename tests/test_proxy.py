@@ -291,11 +291,8 @@ def test_a_frame_whose_object_left_the_bounds_scores_the_worst_reward(cache, out
     _, rewards, _, infos = wrapped.step(np.zeros((3, 3)))
     assert [info["objects_in_bounds"] for info in infos] == [True, False, False]
     assert [env.objects_in_view() for env in venv.envs] == [True, False, True]
-    assert rewards[0] != -1.0
-    if out_of_bounds == "worst":
-        assert np.all(rewards[1:] == -1.0)
-    else:
-        assert np.all(rewards[1:] > -1.0)
+    assert rewards[0] > -1.0  # the shaped transform's floor is never reached by a picture
+    assert (rewards[1:] == -1.0).tolist() == [out_of_bounds == "worst"] * 2
 
 
 def test_the_reach_term_is_potential_based_and_ends_at_the_attachment(cache):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_ag2manip.proxy.env import ProxyEnv, ProxySettings
+from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, load_scene_spec, movable_bodies
 from lerobot_ag2manip.sim.tasks import TaskSpec, register_task_file
 
@@ -188,8 +189,6 @@ def check_task_file(
 def _scripted_solution(proxy) -> tuple[int, int] | float:
     """(grasp, steps to success) of the first grasp from which the scripted proxy solves reset 0 (the state
     the grasps were found in), else the largest share of the way to the solved state any grasp reached."""
-    from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
-
     best = 0.0
     for grasp in range(len(proxy.grasps)):
         infos = run_scripted_episode(proxy, seed=0, policy=ScriptedProxy(grasp=grasp))

@@ -167,7 +167,8 @@ class ProxyEnv(gym.Env):
         grasps: interactable regions; ``None`` detects them (cached per scene and ``grasp_seed``).
         grasp_seed: reset seed of the scene state the grasps are detected in.
         grasp_settings: how grasps are detected.
-        render_reward: render the reward image into ``info["reward_image"]`` at every step.
+        render_reward: render the reward image into ``info["reward_image"]`` at every step, and say in
+            ``info["objects_in_bounds"]`` whether the objects are still in bounds (``objects_in_bounds``).
         reuse_static_frames: when no object moved since the last reward image (every moving body within
             ``STATIC_TOLERANCE``; the sphere is not in the image), put ``None`` in ``info["reward_image"]``
             instead of rendering the same picture again: the reward wrapper reuses its last embedding.
@@ -238,6 +239,8 @@ class ProxyEnv(gym.Env):
         self.renderer = CameraRenderer(
             m, [camera], RenderSettings(image_size, image_size), agent_geoms=[self.proxy_geom]
         )
+        self._camera_id = m.camera(camera).id
+        self._half_view = float(np.tan(np.deg2rad(m.cam_fovy[self._camera_id]) / 2))  # of a square image
         self.workspace_low = np.asarray(s.workspace_low, dtype=float)
         self.workspace_high = np.asarray(s.workspace_high, dtype=float)
         self.grasp_settings = grasp_settings or GraspSettings()
@@ -255,6 +258,7 @@ class ProxyEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), dtype=np.float32)
         self.phase, self.grasp_index, self.t = EXPLORATION, -1, 0
         self.attach_distance = float("nan")
+        self._gap = 0.0  # reach_gap() after the last step (or reset)
         self._target = np.zeros(3)
         self._start_image: np.ndarray | None = None
         self._solved_state = self._start_state = np.zeros(0)
@@ -293,6 +297,7 @@ class ProxyEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._reset_state(self.np_random)
+        self._gap = self.reach_gap()
         self.success.reset(self.model, self.data)
         self._solved_state = self._solved_object_state()
         self._start_state = self.object_state()
@@ -308,7 +313,7 @@ class ProxyEnv(gym.Env):
             raise ValueError(f"proxy action {action.tolist()}: expected finite numbers")
         action = np.clip(action, -1.0, 1.0)
         m, d, s = self.model, self.data, self.settings
-        gap_before = self.reach_gap()
+        gap_before = self._gap
         entered = False
         if self.phase == EXPLORATION:
             self._target = np.clip(
@@ -324,6 +329,7 @@ class ProxyEnv(gym.Env):
             )
             mujoco.mj_step(m, d, nstep=self.n_substeps)
         self.t += 1
+        self._gap = self.reach_gap()
         self._is_success = self.success(m, d, self.control_dt)
         truncated = self.t >= s.episode_steps
         info = {
@@ -334,8 +340,7 @@ class ProxyEnv(gym.Env):
             "object_state": self.object_state(),
             "solved_state": self._solved_state,
             "start_state": self._start_state,
-            "objects_in_bounds": self.objects_in_bounds(),
-            "reach_gap": (gap_before, self.reach_gap()),
+            "reach_gap": (gap_before, self._gap),
         }
         if self.render_reward:
             static = self.reuse_static_frames and self._rendered_poses is not None
@@ -343,6 +348,7 @@ class ProxyEnv(gym.Env):
                 static and np.abs(self._moving_body_poses() - self._rendered_poses).max() <= STATIC_TOLERANCE
             )
             info["reward_image"] = None if static else self._render_reward_image()
+            info["objects_in_bounds"] = self.objects_in_bounds()
         return self._observation(), 0.0, False, truncated, info
 
     def render(self) -> np.ndarray:
@@ -421,13 +427,11 @@ class ProxyEnv(gym.Env):
     def objects_in_view(self) -> bool:
         """Whether every moving body's centre of mass projects inside the reward camera's (square) image:
         the reward cannot judge what it does not see."""
-        m, d = self.model, self.data
-        cam = m.camera(self.camera).id
+        d, cam = self.data, self._camera_id
         # Camera frame: x right, y up, looking along -z.
         local = (d.xipos[self.moving_bodies] - d.cam_xpos[cam]) @ d.cam_xmat[cam].reshape(3, 3)
         depth = -local[:, 2]
-        half = np.tan(np.deg2rad(m.cam_fovy[cam]) / 2)
-        return bool(np.all(depth > 0) and np.all(np.abs(local[:, :2]) <= half * depth[:, None]))
+        return bool(np.all(depth > 0) and np.all(np.abs(local[:, :2]) <= self._half_view * depth[:, None]))
 
     def sphere_position(self) -> np.ndarray:
         return self.data.xpos[self.proxy_body].copy()

@@ -133,7 +133,7 @@ class _Source:
     """Where trajectories come from: a trained proxy run (rollouts) or a single file."""
 
     def __init__(self, cfg: RetargetConfig):
-        path = Path(cfg.input)
+        path = self.path = Path(cfg.input)
         self.run = None
         if path.is_dir():
             from lerobot_ag2manip.proxy.run import ProxyRun
@@ -158,9 +158,10 @@ class _Source:
             raise ValueError(f"--input={path} is a {self.task} trajectory: expected --task={cfg.task}")
         self.seed = cfg.seed
 
-    def fingerprint(self, path: Path) -> str:
+    def fingerprint(self) -> str:
         """SHA-256 of what the attempts come from (a run's policy and its observation statistics, or the one
         trajectory file): a copied or moved proxy run resumes its dataset, a retrained one does not."""
+        path = self.path
         files = [path / "policy.zip", path / "vecnormalize.pkl"] if self.run is not None else [path]
         return hashlib.sha256("".join(file_sha256(f) for f in files).encode()).hexdigest()
 
@@ -183,7 +184,7 @@ def retarget(cfg: RetargetConfig) -> dict:
     repo_id = cfg.repo_id or f"local/ag2manip_{task}_retargeted"
     identity = {
         "task": task,
-        "input_sha256": source.fingerprint(Path(cfg.input)),
+        "input_sha256": source.fingerprint(),
         "seed": cfg.seed,
         "cameras": list(cams),
         "image_height": cfg.image_height,
@@ -194,6 +195,7 @@ def retarget(cfg: RetargetConfig) -> dict:
         "retarget": asdict(cfg.retarget),
     }
     identity = json.loads(json.dumps(identity))  # as summary.json holds it (tuples become lists)
+    with_input = identity | {"input": str(source.path.resolve())}  # the summary also says where it came from
     check_env = Ag2ManipEnv(task, obs_type="agent_pos", control_hz=cfg.fps, action_bounds="clip")
     record_env = Ag2ManipEnv(task, cams, cfg.image_height, cfg.image_width, control_hz=cfg.fps)
     work = partial_dir(out)
@@ -256,7 +258,7 @@ def retarget(cfg: RetargetConfig) -> dict:
                     out,
                     dataset,
                     record_env,
-                    identity | {"input": str(Path(cfg.input).resolve())},
+                    with_input,
                     repo_id,
                     attempts,
                     previous,
