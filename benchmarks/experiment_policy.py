@@ -59,6 +59,7 @@ DEMO_LEVERS = ("default", "demos50", "demos100", "demos200")  # the levers of th
 # name -> {"episodes": N, "policy": PolicyStageSettings fields, "flags": --policy.* flags}
 LEVERS = {
     "default": {},
+    "demos40": {"episodes": 40},
     "demos50": {"episodes": 50},
     "demos100": {"episodes": 100},
     "demos200": {"episodes": 200},

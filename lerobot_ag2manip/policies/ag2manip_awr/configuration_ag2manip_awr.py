@@ -64,6 +64,11 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         relative_actions: predict the chunk as offsets from the current state (the action and the state
             must be the same quantities, as the FR3's joint targets and joint positions are); ``False``
             predicts absolute actions.
+        absolute_action_dims: with ``relative_actions``, the action dimensions still predicted as absolute
+            values (negative indices count from the end; ``[-1]`` is the gripper of the FR3 and of LeRobot's
+            arms, whose gripper comes last). A gripper's width is a command to close, not a position to
+            track: as an offset from the measured width, a held object that slips opens the command
+            further. Applies to a policy trained with it; a checkpoint keeps the split it was trained with.
         state_noise: while training, add Gaussian noise of this std (in units of each state dimension's
             dataset std) to the state the head reads, with the recorded actions as targets: the policy sees
             the arm off its demonstrated path and learns the way back (with relative actions, an offset
@@ -127,6 +132,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     random_shift: int = 0
     image_feature_dim: int = 256
     relative_actions: bool = True
+    absolute_action_dims: list[int] = field(default_factory=list)
     state_noise: float = 0.0
     use_object_state: bool = False
     hidden_dim: int = 512
@@ -232,6 +238,12 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
             raise ValueError(
                 f"relative_actions needs actions shaped like observation.state ({self.action_feature.shape} "
                 f"vs {self.robot_state_feature.shape}); pass --policy.relative_actions=false"
+            )
+        action_dim = self.action_feature.shape[0]
+        if any(not -action_dim <= d < action_dim for d in self.absolute_action_dims):
+            raise ValueError(
+                f"absolute_action_dims={self.absolute_action_dims}: the action has {action_dim} dimensions "
+                f"(indices {-action_dim} to {action_dim - 1})"
             )
         if self.action_limits == "fr3" and self.action_feature.shape != (8,):
             raise ValueError(

@@ -199,10 +199,14 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
             self.register_buffer(
                 name, torch.zeros(self.action_dim) if "mean" in name else torch.ones(self.action_dim)
             )
+        # 1 where the action is an offset from the state, 0 where it is absolute. Set when training starts
+        # and saved with the weights, so that a checkpoint from before the split loads as all-relative.
+        self.register_buffer("relative_mask", torch.ones(self.action_dim))
         if config.relative_actions and dataset_stats is not None:
             for prefix, key in (("state", OBS_STATE), ("action", ACTION)):
                 getattr(self, f"{prefix}_mean").copy_(torch.as_tensor(dataset_stats[key]["mean"]).float())
                 getattr(self, f"{prefix}_std").copy_(torch.as_tensor(dataset_stats[key]["std"]).float())
+            self.relative_mask[config.absolute_action_dims] = 0.0
         object_dim = config.env_state_feature.shape[0] if config.use_object_state else 0
         layers, width = [], len(self.image_keys) * config.image_feature_dim + state_dim + object_dim
         for _ in range(config.n_layers):
@@ -322,7 +326,7 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         out = out.view(-1, self.config.chunk_size, self.action_dim)
         if self.config.relative_actions:  # the current state, in normalised action units, plus the offsets
             current = (state * self.state_std + self.state_mean - self.action_mean) / self.action_std
-            out = out + current.unsqueeze(1)
+            out = out + (current * self.relative_mask).unsqueeze(1)
         return out
 
     def image_features(self, batch: dict[str, Tensor], key: str) -> Tensor:
