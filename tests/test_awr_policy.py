@@ -532,3 +532,35 @@ def test_state_noise_moves_the_training_state_only(demos):
     for wrong in (-0.1, 1.5):
         with pytest.raises(ValueError, match=f"state_noise={wrong}: expected 0"):
             make_config(demos, state_noise=wrong)
+
+
+def test_absolute_action_dims_do_not_follow_the_state(demos, tmp_path):
+    """Under relative actions, the dimensions in ``absolute_action_dims`` (the gripper) are predicted as
+    values: with the head's output held at zero, a change of the state moves the joints' chunk (offsets
+    from the state) and not the gripper's. The split is saved with the weights; a checkpoint without it
+    loads as all-relative, as it was trained."""
+    from safetensors.torch import load_file, save_file
+
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    pre, _ = make_pre_post_processors(make_config(demos), dataset_stats=meta.stats)
+    batch = training_batch(demos, meta, pre)
+    shifted = {**batch, "observation.state": batch["observation.state"] + 1.0}
+    moves = {}
+    for dims in ([], [-1]):
+        policy = make_policy(make_config(demos, weighting="uniform", absolute_action_dims=dims), ds_meta=meta)
+        policy.eval()
+        torch.nn.init.zeros_(policy.head[-1].weight)  # the head adds nothing: the chunk is the offset base
+        torch.nn.init.zeros_(policy.head[-1].bias)
+        change = policy.predict_normalized_chunk(shifted) - policy.predict_normalized_chunk(batch)
+        moves[len(dims)] = change.abs().amax(dim=(0, 1))  # (action_dim,)
+    assert torch.all(moves[0] > 0.1)  # all-relative: every dimension follows the state
+    assert torch.all(moves[1][:7] > 0.1) and moves[1][7] == 0
+    assert policy.relative_mask.tolist() == [1.0] * 7 + [0.0]
+    policy.save_pretrained(tmp_path / "split")
+    assert type(policy).from_pretrained(tmp_path / "split").relative_mask.tolist() == [1.0] * 7 + [0.0]
+    weights = load_file(tmp_path / "split" / "model.safetensors")
+    del weights["relative_mask"]  # a checkpoint from before the split
+    save_file(weights, tmp_path / "split" / "model.safetensors")
+    assert type(policy).from_pretrained(tmp_path / "split").relative_mask.tolist() == [1.0] * 8
+    with pytest.raises(ValueError, match=r"absolute_action_dims=\[8\]: the action has 8 dimensions"):
+        make_policy(make_config(demos, absolute_action_dims=[8]), ds_meta=meta)
