@@ -75,6 +75,7 @@ LEVERS = {
     "scratch": {"flags": {"vision_backbone": "resnet18", "freeze_backbone": "false"}},
     "encoder96": {"flags": {"encoder_image_size": 96}},
     "absolute": {"flags": {"relative_actions": "false"}},
+    "absgrip": {"flags": {"absolute_action_dims": "[-1]"}},  # the gripper's width absolute, the joints relative
     "statenoise": {"flags": {"state_noise": 0.2}},  # ag2manip-learn's default since 2026-12-17
     "nonoise": {"flags": {"state_noise": 0.0}},  # the default before (the "default" cells of earlier rounds)
     "statenoise5": {"flags": {"state_noise": 0.5}},
