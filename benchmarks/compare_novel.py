@@ -1,0 +1,98 @@
+"""Policy success of ``experiment_novel`` results side by side: per task, each variant's mean ± std over the
+seeds, its per-seed cells and its paired gain over the first variant; then the mean over the tasks. A seed
+that has no policy in a variant's results (stopped at a gate, or not run there) counts 0 %, shown as "—".
+
+    .venv/bin/python benchmarks/compare_novel.py --seeds=0,1,2 \\
+        --variants=relative=benchmarks/results_novel_demos40.json,\\
+absolute=benchmarks/results_novel_absgrip.json \\
+        --output=benchmarks/results_novel_gripper.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_ag2manip.fileio import write_file
+
+
+def policy_cells(results: dict, seeds: list[int]) -> dict[str, list[float | None]]:
+    """task -> the policy success % per seed (None: no evaluated policy)."""
+    tasks = sorted({run["task"] for run in results["runs"].values()})
+    out = {}
+    for task in tasks:
+        row = []
+        for seed in seeds:
+            run = results["runs"].get(f"{task}/{seed}")
+            success = None if run is None else run.get("policy_success")
+            row.append(None if success is None else round(100 * success, 1))
+        out[task] = row
+    return out
+
+
+def compare(variants: dict[str, dict], seeds: list[int]) -> dict:
+    cells = {name: policy_cells(results, seeds) for name, results in variants.items()}
+    first = next(iter(cells))
+    tasks = sorted(set().union(*(c.keys() for c in cells.values())))
+    rows = {}
+    for task in tasks:
+        rows[task] = {}
+        base = np.array([x or 0.0 for x in cells[first].get(task, [None] * len(seeds))])
+        for name, table in cells.items():
+            per_seed = table.get(task, [None] * len(seeds))
+            values = np.array([x or 0.0 for x in per_seed])
+            rows[task][name] = {
+                "per_seed": per_seed,
+                "mean": round(float(values.mean()), 1),
+                "std": round(float(values.std()), 1),
+                "paired_gain": [round(float(g), 1) for g in values - base],
+            }
+    means = {name: round(float(np.mean([rows[t][name]["mean"] for t in tasks])), 1) for name in cells}
+    return {"seeds": seeds, "variants": list(cells), "tasks": rows, "mean_over_tasks": means}
+
+
+def format_table(summary: dict) -> str:
+    names = summary["variants"]
+    variants = " | ".join(f"{n} (per seed)" for n in names)
+    header = f"| task | {variants} | paired gain, {names[-1]} |"
+    lines = [header, "|" + "---|" * (len(names) + 2)]
+    for task, row in summary["tasks"].items():
+        cells = [
+            f"{row[n]['mean']} ± {row[n]['std']} ("
+            + " / ".join("—" if x is None else f"{x:g}" for x in row[n]["per_seed"])
+            + ")"
+            for n in names
+        ]
+        gain = " / ".join(f"{g:+g}" for g in row[names[-1]]["paired_gain"])
+        lines.append(f"| {task} | " + " | ".join(cells) + f" | {gain} |")
+    means = " | ".join(f"**{summary['mean_over_tasks'][n]}**" for n in names)
+    lines.append(f"| **mean over the tasks** | {means} | |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--variants", required=True, help="name=results.json, comma-separated, the baseline first"
+    )
+    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--output", type=Path, required=True)
+    args = parser.parse_args()
+    variants = {}
+    for item in args.variants.split(","):
+        name, _, path = item.partition("=")
+        if not path or not Path(path).is_file():
+            raise SystemExit(f"--variants: {item!r} is not name=<an existing experiment_novel results JSON>")
+        variants[name] = json.loads(Path(path).read_text())
+    summary = compare(variants, [int(s) for s in args.seeds.split(",")])
+    write_file(args.output, lambda tmp: tmp.write_text(json.dumps(summary, indent=2)))
+    table = format_table(summary)
+    args.output.with_suffix(".md").write_text(table + "\n")
+    print(table)
+
+
+if __name__ == "__main__":
+    main()

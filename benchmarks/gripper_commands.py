@@ -1,0 +1,107 @@
+"""What the policy's gripper command does once it has closed, read from ``lerobot-eval``'s traced episodes of
+``ag2manip-learn`` runs (``<work_dir>/<task>/seed<k>/eval/episodes/*.json``), per variant and task:
+
+- *reopened*: after closing (the command first below ``CLOSED`` m), the command rose more than ``REOPEN`` m
+  above its lowest value so far, before the episode's last ``TAIL`` steps (a release at the very end is
+  what a finished demonstration may do);
+- *below the demonstrations*: the command went more than ``REOPEN`` m under the smallest width any
+  demonstration of the run's dataset commands (fingers that closed on nothing and ran on);
+
+each counted over all episodes and over the failed ones.
+
+    .venv/bin/python benchmarks/gripper_commands.py \\
+        --variants=relative=outputs/novel_demos40,absolute=outputs/novel_absgrip \\
+        --output=benchmarks/results_gripper_commands.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lerobot_ag2manip.fileio import write_file
+
+CLOSED = 0.07  # m: below the open hand's 0.08
+REOPEN = 0.01  # m
+TAIL = 10  # steps
+
+
+def smallest_demo_command(dataset: Path) -> float:
+    frames = pd.concat(pd.read_parquet(f) for f in sorted((dataset / "data").rglob("*.parquet")))
+    return float(np.stack(frames["action"].to_numpy())[:, -1].min())
+
+
+def episode_flags(trace: dict, floor: float) -> tuple[bool, bool]:
+    command = np.asarray(trace["gripper_command"], dtype=float)
+    closed = np.flatnonzero(command < CLOSED)
+    if len(closed) == 0:
+        return False, False
+    held = command[closed[0] : max(closed[0] + 1, len(command) - TAIL)]
+    reopened = bool(np.any(held - np.minimum.accumulate(held) > REOPEN))
+    return reopened, bool(command[closed[0] :].min() < floor - REOPEN)
+
+
+def variant_counts(work_dir: Path) -> dict:
+    out: dict[str, dict] = {}
+    for episodes in sorted(work_dir.glob("*/seed*/eval/episodes")):
+        run = episodes.parent.parent
+        task = run.parent.name
+        floor = smallest_demo_command(run / "dataset")
+        counts = out.setdefault(task, {"episodes": 0, "failed": 0, "reopened": 0, "reopened_failed": 0,
+                                       "below_demos": 0, "below_demos_failed": 0, "runs": []})  # fmt: skip
+        counts["runs"].append(run.name)
+        for path in sorted(episodes.glob("episode_seed*.json")):
+            record = json.loads(path.read_text())
+            reopened, below = episode_flags(record["trace"], floor)
+            failed = not record["success"]
+            counts["episodes"] += 1
+            counts["failed"] += failed
+            counts["reopened"] += reopened
+            counts["reopened_failed"] += reopened and failed
+            counts["below_demos"] += below
+            counts["below_demos_failed"] += below and failed
+    return out
+
+
+def format_table(results: dict) -> str:
+    lines = [
+        "| task | variant | runs | episodes | failed | reopened (of them failed) | below the demonstrations "
+        "(of them failed) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    tasks = sorted({task for counts in results.values() for task in counts})
+    for task in tasks:
+        for name, counts in results.items():
+            c = counts.get(task)
+            if c is None:
+                continue
+            lines.append(
+                f"| {task} | {name} | {len(c['runs'])} | {c['episodes']} | {c['failed']} | "
+                f"{c['reopened']} ({c['reopened_failed']}) | {c['below_demos']} ({c['below_demos_failed']}) |"
+            )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--variants", required=True, help="name=work_dir, comma-separated")
+    parser.add_argument("--output", type=Path, required=True)
+    args = parser.parse_args()
+    results = {}
+    for item in args.variants.split(","):
+        name, _, path = item.partition("=")
+        if not path or not Path(path).is_dir():
+            raise SystemExit(f"--variants: {item!r} is not name=<an experiment_novel work directory>")
+        results[name] = variant_counts(Path(path))
+    write_file(args.output, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
+    table = format_table(results)
+    args.output.with_suffix(".md").write_text(table + "\n")
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
