@@ -1,13 +1,12 @@
 """What the policy's gripper command does once it has closed, read from ``lerobot-eval``'s traced episodes of
-``ag2manip-learn`` runs (``<work_dir>/<task>/seed<k>/eval/episodes/*.json``), per variant and task:
+``ag2manip-learn`` runs (``<work_dir>/<task>/seed<k>/eval/episodes/*.json``), per variant and task, over the
+failed episodes:
 
-- *reopened*: after closing (the command first below ``CLOSED`` m), the command rose more than ``REOPEN`` m
-  above its lowest value so far, before the episode's last ``TAIL`` steps (a release at the very end is
-  what a finished demonstration may do);
+- *let go*: after closing (the command first below ``CLOSED`` m), the command rose more than ``REOPEN`` m
+  above its lowest value so far while the progress toward the goal was ``MOVED`` or more (a release of a
+  part already on its way);
 - *below the demonstrations*: the command went more than ``REOPEN`` m under the smallest width any
-  demonstration of the run's dataset commands (fingers that closed on nothing and ran on);
-
-each counted over all episodes and over the failed ones.
+  demonstration of the run's dataset commands (fingers that closed on nothing and ran on).
 
     .venv/bin/python benchmarks/gripper_commands.py \\
         --variants=relative=outputs/novel_demos40,absolute=outputs/novel_absgrip \\
@@ -27,7 +26,7 @@ from lerobot_ag2manip.fileio import write_file
 
 CLOSED = 0.07  # m: below the open hand's 0.08
 REOPEN = 0.01  # m
-TAIL = 10  # steps
+MOVED = 0.2  # progress toward the goal image
 
 
 def smallest_demo_command(dataset: Path) -> float:
@@ -36,53 +35,51 @@ def smallest_demo_command(dataset: Path) -> float:
 
 
 def episode_flags(trace: dict, floor: float) -> tuple[bool, bool]:
+    """(let go, below the demonstrations) of one episode's trace."""
     command = np.asarray(trace["gripper_command"], dtype=float)
+    progress = np.asarray(trace["progress"], dtype=float)
     closed = np.flatnonzero(command < CLOSED)
     if len(closed) == 0:
         return False, False
-    held = command[closed[0] : max(closed[0] + 1, len(command) - TAIL)]
-    reopened = bool(np.any(held - np.minimum.accumulate(held) > REOPEN))
-    return reopened, bool(command[closed[0] :].min() < floor - REOPEN)
+    held = command[closed[0] :]
+    rises = np.flatnonzero(held - np.minimum.accumulate(held) > REOPEN)
+    let_go = bool(len(rises) and progress[closed[0] + rises[0]] >= MOVED)
+    return let_go, bool(held.min() < floor - REOPEN)
 
 
 def variant_counts(work_dir: Path) -> dict:
     out: dict[str, dict] = {}
     for episodes in sorted(work_dir.glob("*/seed*/eval/episodes")):
         run = episodes.parent.parent
-        task = run.parent.name
         floor = smallest_demo_command(run / "dataset")
-        counts = out.setdefault(task, {"episodes": 0, "failed": 0, "reopened": 0, "reopened_failed": 0,
-                                       "below_demos": 0, "below_demos_failed": 0, "runs": []})  # fmt: skip
+        counts = out.setdefault(
+            run.parent.name, {"runs": [], "episodes": 0, "failed": 0, "let_go": 0, "below_demos": 0}
+        )
         counts["runs"].append(run.name)
         for path in sorted(episodes.glob("episode_seed*.json")):
             record = json.loads(path.read_text())
-            reopened, below = episode_flags(record["trace"], floor)
-            failed = not record["success"]
             counts["episodes"] += 1
-            counts["failed"] += failed
-            counts["reopened"] += reopened
-            counts["reopened_failed"] += reopened and failed
+            if record["success"]:
+                continue
+            let_go, below = episode_flags(record["trace"], floor)
+            counts["failed"] += 1
+            counts["let_go"] += let_go
             counts["below_demos"] += below
-            counts["below_demos_failed"] += below and failed
     return out
 
 
 def format_table(results: dict) -> str:
     lines = [
-        "| task | variant | runs | episodes | failed | reopened (of them failed) | below the demonstrations "
-        "(of them failed) |",
+        "| task | variant | runs | episodes | failed | failed, let go | failed, below the demonstrations |",
         "|---|---|---|---|---|---|---|",
     ]
-    tasks = sorted({task for counts in results.values() for task in counts})
-    for task in tasks:
+    for task in sorted({task for counts in results.values() for task in counts}):
         for name, counts in results.items():
-            c = counts.get(task)
-            if c is None:
-                continue
-            lines.append(
-                f"| {task} | {name} | {len(c['runs'])} | {c['episodes']} | {c['failed']} | "
-                f"{c['reopened']} ({c['reopened_failed']}) | {c['below_demos']} ({c['below_demos_failed']}) |"
-            )
+            if (c := counts.get(task)) is not None:
+                lines.append(
+                    f"| {task} | {name} | {len(c['runs'])} | {c['episodes']} | {c['failed']} | "
+                    f"{c['let_go']} | {c['below_demos']} |"
+                )
     return "\n".join(lines)
 
 
