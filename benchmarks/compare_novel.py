@@ -5,7 +5,7 @@ that has no policy in a variant's results (stopped at a gate, or not run there) 
     .venv/bin/python benchmarks/compare_novel.py --seeds=0,1,2 \\
         --variants=relative=benchmarks/results_novel_demos40.json,\\
 absolute=benchmarks/results_novel_absgrip.json \\
-        --output=benchmarks/results_novel_gripper.json
+        --output=benchmarks/results_novel_gripper.json --figure=docs/novel_gripper.png
 """
 
 from __future__ import annotations
@@ -14,9 +14,13 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
+import matplotlib
 
-from lerobot_ag2manip.fileio import write_file
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from lerobot_ag2manip.fileio import write_file  # noqa: E402
 
 
 def policy_cells(results: dict, seeds: list[int]) -> dict[str, list[float | None]]:
@@ -73,6 +77,27 @@ def format_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def plot(summary: dict, path: Path) -> None:
+    """Bars of each variant's mean per task (and over the tasks), its seeds as dots."""
+    names, tasks = summary["variants"], list(summary["tasks"])
+    width = 0.8 / len(names)
+    fig, ax = plt.subplots(figsize=(1.6 * (len(tasks) + 1) + 1, 3.2))
+    for i, name in enumerate(names):
+        x = np.arange(len(tasks) + 1) + (i - (len(names) - 1) / 2) * width
+        means = [summary["tasks"][t][name]["mean"] for t in tasks] + [summary["mean_over_tasks"][name]]
+        ax.bar(x, means, width, label=name)
+        for xi, task in zip(x, tasks, strict=False):
+            seeds = [v or 0.0 for v in summary["tasks"][task][name]["per_seed"]]
+            ax.plot([xi] * len(seeds), seeds, "k.", markersize=4)
+    ax.set_xticks(np.arange(len(tasks) + 1), [*tasks, "mean"])
+    ax.set_ylabel("policy success %")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    write_file(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -80,6 +105,7 @@ def main() -> None:
     )
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--output", type=Path, required=True)
+    parser.add_argument("--figure", type=Path, help="a bar chart of the table (PNG)")
     args = parser.parse_args()
     variants = {}
     for item in args.variants.split(","):
@@ -91,6 +117,8 @@ def main() -> None:
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(summary, indent=2)))
     table = format_table(summary)
     args.output.with_suffix(".md").write_text(table + "\n")
+    if args.figure:
+        plot(summary, args.figure)
     print(table)
 
 

@@ -42,7 +42,7 @@ from lerobot_ag2manip.learn.commands import (
     policy_torch_threads,
     policy_train_args,
 )
-from lerobot_ag2manip.learn.config import EvalStageSettings, PolicyStageSettings
+from lerobot_ag2manip.learn.config import EvalStageSettings, LearnConfig, PolicyStageSettings
 from lerobot_ag2manip.learn.lerobot_jobs import (
     EVAL_MODULE,
     TRAIN_MODULE,
@@ -54,11 +54,13 @@ from lerobot_ag2manip.learn.pipeline import failure_causes
 from lerobot_ag2manip.sim.diagnosis import CAUSES, describe_drops
 
 BIN = Path(sys.executable).parent
-DEFAULT_EPISODES = 20  # ag2manip-learn's --episodes
-DEMO_LEVERS = ("default", "demos50", "demos100", "demos200")  # the levers of the demonstrations picture
+DEFAULT_EPISODES = LearnConfig.episodes  # ag2manip-learn's --episodes (40 since 2026-12-24)
+# the levers of the demonstrations picture
+DEMO_LEVERS = ("default", "demos20", "demos40", "demos50", "demos100", "demos200")
 # name -> {"episodes": N, "policy": PolicyStageSettings fields, "flags": --policy.* flags}
 LEVERS = {
     "default": {},
+    "demos20": {"episodes": 20},  # the default before 2026-12-24 (the "default" cells until then)
     "demos40": {"episodes": 40},
     "demos50": {"episodes": 50},
     "demos100": {"episodes": 100},
@@ -75,7 +77,8 @@ LEVERS = {
     "scratch": {"flags": {"vision_backbone": "resnet18", "freeze_backbone": "false"}},
     "encoder96": {"flags": {"encoder_image_size": 96}},
     "absolute": {"flags": {"relative_actions": "false"}},
-    "absgrip": {"flags": {"absolute_action_dims": "[-1]"}},  # the gripper's width absolute, the joints relative
+    "absgrip": {"policy": {"absolute_action_dims": [-1]}},  # the gripper absolute: the default since 12-24
+    "relgrip": {"policy": {"absolute_action_dims": []}},  # every dimension relative, the default before
     "statenoise": {"flags": {"state_noise": 0.2}},  # ag2manip-learn's default since 2026-12-17
     "nonoise": {"flags": {"state_noise": 0.0}},  # the default before (the "default" cells of earlier rounds)
     "statenoise5": {"flags": {"state_noise": 0.5}},

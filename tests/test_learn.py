@@ -129,7 +129,7 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
         LearnConfig(stop_after="deploy")
     for wrong in (0, 21):
         with pytest.raises(ValueError, match=f"min_episodes={wrong}: expected 1 to episodes=20"):
-            LearnConfig(min_episodes=wrong)
+            LearnConfig(episodes=20, min_episodes=wrong)
     with pytest.raises(ValueError, match="proxy.check_every=-1: expected >= 0"):
         ProxyStageSettings(check_every=-1)
     with pytest.raises(ValueError, match="proxy.reward_precision='fp16': expected one of"):
@@ -175,24 +175,24 @@ def _parsed(command: str) -> LearnConfig:
 
 def test_too_few_retargeted_episodes_stop_before_the_policy_with_the_commands_that_continue(tmp_path):
     cfg = LearnConfig(task="PickBag", output_dir=tmp_path / "my run", seed=3)
-    assert cfg.min_episodes == 10  # half of --episodes=20
-    retargeted = {"episodes": 1, "attempts_total": 60}
+    assert cfg.min_episodes == 20  # half of --episodes=40
+    retargeted = {"episodes": 1, "attempts_total": 120}
     retargeted |= {"proxy_success_rate": 0.1, "retargeted_success_rate": 0.02}
     with pytest.raises(StageError) as caught:
         check_enough_episodes(cfg, retargeted)
     message = str(caught.value)
     assert "\n" not in message and message.startswith(
-        "retarget: 1 of the 20 FR3 episodes asked for after 60 proxy rollouts (proxy success 10%, FR3 2%), "
-        "fewer than --min_episodes=10"
+        "retarget: 1 of the 40 FR3 episodes asked for after 120 proxy rollouts (proxy success 10%, FR3 2%), "
+        "fewer than --min_episodes=20"
     )
     more, better, these = (_parsed(c) for c in re.findall(r"ag2manip-learn [^;]+", message))
     for parsed in (more, better, these):  # the same run otherwise: its folder, task and seed
         assert (parsed.output_dir, parsed.task, parsed.seed) == (cfg.output_dir, "PickBag", 3)
-    assert (more.max_attempts, more.proxy.total_steps, more.min_episodes) == (120, 54_000, 10)
-    assert (better.max_attempts, better.proxy.total_steps, better.proxy.max_minutes) == (60, 108_000, 40)
-    assert (these.max_attempts, these.min_episodes) == (60, 1)
+    assert (more.max_attempts, more.proxy.total_steps, more.min_episodes) == (240, 54_000, 20)
+    assert (better.max_attempts, better.proxy.total_steps, better.proxy.max_minutes) == (120, 108_000, 40)
+    assert (these.max_attempts, these.min_episodes) == (120, 1)
     check_enough_episodes(these, retargeted)  # the third command goes on with the one episode
-    check_enough_episodes(cfg, {**retargeted, "episodes": 10})
+    check_enough_episodes(cfg, {**retargeted, "episodes": 20})
 
 
 def test_the_policy_trains_on_one_torch_thread_unless_its_flags_unfreeze_the_backbone():
@@ -429,6 +429,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
         policy["lr_schedule"] == PolicyStageSettings().lr_schedule == "cosine"
     )  # not the policy config's constant
     assert policy["n_action_steps"] == PolicyStageSettings().n_action_steps == policy["chunk_size"] == 10
+    assert policy["absolute_action_dims"] == PolicyStageSettings().absolute_action_dims == [-1]  # the gripper
     assert list((out / "eval" / "videos").rglob("*.mp4"))
     page = (out / "report.html").read_text()
     assert "lerobot-rollout" in page and "--robot.type=franka_fr3" in page and summary["checkpoint"] in page

@@ -41,6 +41,7 @@ def policy_train_args(
         f"--policy.chunk_size={policy.chunk_size}",
         f"--policy.n_action_steps={policy.n_action_steps}",
         f"--policy.state_noise={policy.state_noise}",
+        f"--policy.absolute_action_dims=[{','.join(map(str, policy.absolute_action_dims))}]",
         "--policy.push_to_hub=false",
         f"--policy.device={device}",
         f"--steps={policy.steps}",

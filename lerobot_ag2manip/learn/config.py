@@ -7,7 +7,11 @@ import shlex
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import LR_SCHEDULES, Ag2ManipAWRConfig
+from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import (
+    ABSOLUTE_ACTION_DIMS,
+    LR_SCHEDULES,
+    Ag2ManipAWRConfig,
+)
 from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings, TrainProxyConfig
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import PRECISIONS, PROXY_REWARDS
@@ -118,6 +122,11 @@ class PolicyStageSettings:
             arm that is off its demonstrations, at its start or on its way. 0.2 gained on every task
             measured, most where small errors decide (BENCHMARKS, "The arm's start, and
             ``--policy.state_noise``").
+        absolute_action_dims: the action dimensions predicted as values, not as offsets from the state: the
+            gripper's (``ag2manip_awr``'s default; ``[]`` is every dimension relative, as before
+            2026-12-24). A width command relative to the measured width slipped open during a pull and
+            ran on to 0 on a missed grasp; absolute, it gained on every novel task (BENCHMARKS, "The
+            gripper's command").
         save_freq: steps between checkpoints (a killed run resumes from the last one).
         num_workers: data-loader processes.
         seed: lerobot-train's seed.
@@ -133,6 +142,7 @@ class PolicyStageSettings:
     chunk_size: int = Ag2ManipAWRConfig.chunk_size
     n_action_steps: int = 10
     state_noise: float = 0.2
+    absolute_action_dims: list[int] = field(default_factory=lambda: list(ABSOLUTE_ACTION_DIMS))
     save_freq: int = 1000
     num_workers: int = 2
     seed: int = 1000
@@ -202,7 +212,10 @@ class LearnConfig:
             ``provenance.json``).
         output_dir: every stage's output, ``summary.json`` and ``report.html``.
         seed: seed of the proxy's PPO and of the retargeting rollouts.
-        episodes: FR3 episodes wanted in the retargeted dataset.
+        episodes: FR3 episodes wanted in the retargeted dataset. 40 since 2026-12-24: with the gripper's
+            command absolute, the four built-in tasks scored 96-100 % at 3 seeds with 40, and the four
+            novel tasks of ``examples/tasks`` 58.7 % over the four, where 20 gave 48.3 (BENCHMARKS, "The
+            gripper's command"); retargeting takes about a minute more.
         max_attempts: proxy rollouts tried at most to get them (default 3 x ``episodes``).
         min_episodes: the gate before the policy: fewer retargeted episodes than this stop the loop with the
             command that continues it (default: half of ``episodes``, rounded up; 1 trains on whatever
@@ -224,7 +237,7 @@ class LearnConfig:
     encoder: EncoderSettings = field(default_factory=EncoderSettings)
     output_dir: Path = Path("outputs/learn")
     seed: int = 0
-    episodes: int = 20
+    episodes: int = 40
     max_attempts: int | None = None
     min_episodes: int | None = None
     device: str = "cpu"

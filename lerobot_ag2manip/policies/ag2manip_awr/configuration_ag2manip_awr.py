@@ -16,6 +16,7 @@ WEIGHTINGS = ("awr", "uniform")
 NORMALIZATIONS = ("episode", "dataset")
 ACTION_LIMITS = ("fr3", "none")
 LR_SCHEDULES = ("constant", "cosine")
+ABSOLUTE_ACTION_DIMS = (-1,)  # the gripper, last in the FR3's actions and in LeRobot's arms'
 
 
 @PreTrainedConfig.register_subclass("ag2manip_awr")
@@ -65,10 +66,11 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
             must be the same quantities, as the FR3's joint targets and joint positions are); ``False``
             predicts absolute actions.
         absolute_action_dims: with ``relative_actions``, the action dimensions still predicted as absolute
-            values (negative indices count from the end; ``[-1]`` is the gripper of the FR3 and of LeRobot's
-            arms, whose gripper comes last). A gripper's width is a command to close, not a position to
-            track: as an offset from the measured width, a held object that slips opens the command
-            further. Applies to a policy trained with it; a checkpoint keeps the split it was trained with.
+            values (negative indices count from the end). The default, ``[-1]``, is the gripper of the FR3
+            and of LeRobot's arms, whose gripper comes last: a gripper's width is a command to close, not a
+            position to track. As an offset from the measured width, a held object that slips opens the
+            command further, and fingers that close on nothing run on to 0. ``[]`` keeps every dimension
+            relative (the behaviour before 2026-12-24). A checkpoint keeps the split it was trained with.
         state_noise: while training, add Gaussian noise of this std (in units of each state dimension's
             dataset std) to the state the head reads, with the recorded actions as targets: the policy sees
             the arm off its demonstrated path and learns the way back (with relative actions, an offset
@@ -132,7 +134,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     random_shift: int = 0
     image_feature_dim: int = 256
     relative_actions: bool = True
-    absolute_action_dims: list[int] = field(default_factory=list)
+    absolute_action_dims: list[int] = field(default_factory=lambda: list(ABSOLUTE_ACTION_DIMS))
     state_noise: float = 0.0
     use_object_state: bool = False
     hidden_dim: int = 512
