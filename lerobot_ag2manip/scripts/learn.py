@@ -2,7 +2,7 @@
 
 ag2manip-learn --task=PushDrawer --output_dir=outputs/learn_push_drawer
 ag2manip-learn --task=PickBag --goal_image=my_goal.png --camera=left --encoder.path=enc/ours/encoder \
-  --output_dir=outputs/learn_pick_bag [--episodes=20] [--proxy.total_steps=54000] [--policy.steps=3000]
+  --output_dir=outputs/learn_pick_bag [--episodes=40] [--proxy.total_steps=54000] [--policy.steps=3000]
 ag2manip-learn --task_file=my_task.yaml --output_dir=outputs/learn_my_task
 
 Stages: goal image -> proxy skill (PPO) -> FR3 dataset (retargeting) -> agent-agnostic copy ->
