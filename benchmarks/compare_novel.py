@@ -98,6 +98,17 @@ def plot(summary: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def named_paths(text: str, exists, expected: str) -> dict[str, Path]:
+    """``--variants``'s ``name=path,...`` as name -> path, each path passing ``exists`` (else one line)."""
+    out = {}
+    for item in text.split(","):
+        name, _, path = item.partition("=")
+        if not path or not exists(Path(path)):
+            raise SystemExit(f"--variants: {item!r} is not name=<{expected}>")
+        out[name] = Path(path)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -107,12 +118,8 @@ def main() -> None:
     parser.add_argument("--output", type=Path, required=True)
     parser.add_argument("--figure", type=Path, help="a bar chart of the table (PNG)")
     args = parser.parse_args()
-    variants = {}
-    for item in args.variants.split(","):
-        name, _, path = item.partition("=")
-        if not path or not Path(path).is_file():
-            raise SystemExit(f"--variants: {item!r} is not name=<an existing experiment_novel results JSON>")
-        variants[name] = json.loads(Path(path).read_text())
+    paths = named_paths(args.variants, Path.is_file, "an existing experiment_novel results JSON")
+    variants = {name: json.loads(path.read_text()) for name, path in paths.items()}
     summary = compare(variants, [int(s) for s in args.seeds.split(",")])
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(summary, indent=2)))
     table = format_table(summary)

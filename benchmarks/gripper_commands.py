@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from compare_novel import named_paths
 
 from lerobot_ag2manip.fileio import write_file
 
@@ -88,12 +89,8 @@ def main() -> None:
     parser.add_argument("--variants", required=True, help="name=work_dir, comma-separated")
     parser.add_argument("--output", type=Path, required=True)
     args = parser.parse_args()
-    results = {}
-    for item in args.variants.split(","):
-        name, _, path = item.partition("=")
-        if not path or not Path(path).is_dir():
-            raise SystemExit(f"--variants: {item!r} is not name=<an experiment_novel work directory>")
-        results[name] = variant_counts(Path(path))
+    paths = named_paths(args.variants, Path.is_dir, "an experiment_novel work directory")
+    results = {name: variant_counts(path) for name, path in paths.items()}
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
     table = format_table(results)
     args.output.with_suffix(".md").write_text(table + "\n")
