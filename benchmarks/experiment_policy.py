@@ -189,13 +189,14 @@ def peer_train_args(
     ]  # fmt: skip
 
 
-def _awr_train_args(policy, dataset, agnostic, repo_id, encoder, learn, work, out, name):
+def _awr_train_args(policy, dataset, agnostic, camera, repo_id, encoder, learn, work, out, name):
     args = policy_train_args(
         policy,
         dataset=dataset,
         repo_id=repo_id,
         encoder=encoder,
         progress_root=agnostic,
+        progress_camera=camera,
         goal_image=learn / "goal" / "policy.png",
         device="cpu",
         output_dir=out / "train",
@@ -227,7 +228,7 @@ def run_cell(
         train_args, threads = peer_train_args(settings["peer"], plain, repo_id, policy, out / "train"), None
     else:
         train_args, threads = _awr_train_args(
-            policy, dataset, agnostic, repo_id, encoder, learn, work, out, name
+            policy, dataset, agnostic, summary["camera"], repo_id, encoder, learn, work, out, name
         )
     tag = f"{task}_{name}_{seed}"
     print(f"[run ] train {task}/{name}/{seed}", flush=True)
@@ -236,7 +237,7 @@ def run_cell(
         out / "train" / "checkpoints" / "last" / "pretrained_model",
         task=task,
         task_file=None,
-        camera=summary["camera"],
+        cameras=summary.get("policy_cameras", [summary["camera"]]),  # older runs: the one camera
         image_size=summary["config"]["image_size"],
         ev=ev,
         device="cpu",

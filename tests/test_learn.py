@@ -18,6 +18,7 @@ import draccus
 import gymnasium as gym
 import numpy as np
 import pytest
+import yaml
 from cli import BIN, run_cli
 from PIL import Image
 
@@ -25,7 +26,7 @@ from lerobot_ag2manip.encoder import modeling_encoder
 from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, load_encoder
 from lerobot_ag2manip.fileio import quiet_dataset_writes
 from lerobot_ag2manip.images import read_goal_image
-from lerobot_ag2manip.learn.commands import policy_torch_threads
+from lerobot_ag2manip.learn.commands import deploy_command, policy_eval_args, policy_torch_threads
 from lerobot_ag2manip.learn.config import (
     STAGES,
     EvalStageSettings,
@@ -111,6 +112,7 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
     refused("unknown task 'OpenFridge'", task="OpenFridge")
     refused("task_file=.*missing.yaml does not exist", task_file=tmp_path / "missing.yaml")
     refused("unknown camera 'top' for task PushDrawer: expected one of", camera="top")
+    refused("unknown camera 'top' for task PushDrawer: expected one of", policy_cameras="left,top")
     refused("goal image .*nothing.png does not exist", goal_image=tmp_path / "nothing.png")
     (tmp_path / "text.png").write_text("hello")
     refused("text.png cannot be read as an image", goal_image=tmp_path / "text.png")
@@ -125,6 +127,8 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
     assert (tmp_path / "out" / "dataset").is_dir()
     with pytest.raises(ValueError, match="max_attempts=1: expected at least episodes=2"):
         LearnConfig(episodes=2, max_attempts=1)
+    with pytest.raises(ValueError, match="policy_cameras='right': expected the reward camera 'left' among"):
+        LearnConfig(policy_cameras="right")
     with pytest.raises(ValueError, match="stop_after='deploy': expected one of"):
         LearnConfig(stop_after="deploy")
     for wrong in (0, 21):
@@ -221,6 +225,21 @@ def test_the_command_of_a_config_parses_back_to_it(tmp_path):
     assert "--task=" not in command and "--episodes=50" in command and "--seed=" not in command
     assert vars(_parsed(command)) == vars(cfg)
     assert "--max_attempts" not in learn_command(LearnConfig(episodes=50))  # 3 x episodes by default
+
+
+def test_policy_cameras_reach_the_recording_the_evaluation_and_the_arm(tmp_path):
+    assert LearnConfig().policy_camera_names == ("left",)
+    cfg = LearnConfig(policy_cameras="right, left")
+    assert cfg.policy_camera_names == ("left", "right")  # the reward camera first: it gives the progress
+    args = policy_eval_args(
+        "ckpt", task="PushDrawer", task_file=None, cameras=cfg.policy_camera_names, image_size=96,
+        ev=EvalStageSettings(), device="cpu", output_dir=tmp_path, job_name="j",
+    )  # fmt: skip
+    assert "--env.camera=left,right" in args
+    flags = shlex.split(deploy_command("ckpt", cfg.policy_camera_names, 96, "open it"))
+    cameras = next(f for f in flags if f.startswith("--robot.cameras=")).split("=", 1)[1]
+    opened = yaml.safe_load(cameras)  # the mapping lerobot-rollout's --robot.cameras parses
+    assert list(opened) == ["left", "right"] and [c["index_or_path"] for c in opened.values()] == [0, 1]
 
 
 def test_stop_after_runs_the_stages_up_to_it(tmp_path, capsys):

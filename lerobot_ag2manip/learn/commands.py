@@ -4,6 +4,7 @@ arm (``lerobot-rollout``, ``ag2manip-replay-record``); the studies of the policy
 from __future__ import annotations
 
 import shlex
+from collections.abc import Sequence
 from pathlib import Path
 
 from lerobot_ag2manip.learn.config import EvalStageSettings, PolicyStageSettings
@@ -19,6 +20,7 @@ def policy_train_args(
     repo_id: str,
     encoder: Path,
     progress_root: Path,
+    progress_camera: str,
     goal_image: Path,
     device: str,
     output_dir: Path,
@@ -33,6 +35,7 @@ def policy_train_args(
         "--policy.type=ag2manip_awr",
         f"--policy.encoder_path={encoder}",
         f"--policy.progress_root={progress_root}",
+        f"--policy.progress_camera={progress_camera}",
         f"--policy.goal_image={goal_image}",
         f"--policy.weighting={policy.weighting}",
         f"--policy.awr_temperature={policy.awr_temperature}",
@@ -74,7 +77,7 @@ def policy_eval_args(
     *,
     task: str,
     task_file: Path | None,
-    camera: str,
+    cameras: Sequence[str],
     image_size: int,
     ev: EvalStageSettings,
     device: str,
@@ -88,7 +91,7 @@ def policy_eval_args(
         "--env.type=ag2manip",
         f"--env.task={task}",
         *([f"--env.task_file={Path(task_file).resolve()}"] if task_file else []),
-        f"--env.camera={camera}",
+        f"--env.camera={','.join(cameras)}",
         f"--env.observation_height={image_size}",
         f"--env.observation_width={image_size}",
         f"--eval.n_episodes={ev.episodes}",
@@ -102,24 +105,25 @@ def policy_eval_args(
     ]
 
 
-def _fr3_flags(camera: str, size: int) -> str:
-    return (
-        f'--robot.type=franka_fr3 --robot.ip=172.16.0.2 --robot.cameras="{{{camera}: {{type: opencv, '
-        f'index_or_path: 0, width: {size}, height: {size}, fps: 30}}}}"'
+def _fr3_flags(cameras: Sequence[str], size: int) -> str:
+    opencv = ", ".join(
+        f"{camera}: {{type: opencv, index_or_path: {index}, width: {size}, height: {size}, fps: 30}}"
+        for index, camera in enumerate(cameras)
     )
+    return f'--robot.type=franka_fr3 --robot.ip=172.16.0.2 --robot.cameras="{{{opencv}}}"'
 
 
-def deploy_command(checkpoint: str, camera: str, image_size: int, description: str) -> str:
+def deploy_command(checkpoint: str, cameras: Sequence[str], image_size: int, description: str) -> str:
     """``lerobot-rollout`` of the trained policy on the FR3."""
     return (
-        f"lerobot-rollout --strategy.type=base --policy.path={checkpoint} {_fr3_flags(camera, image_size)} "
+        f"lerobot-rollout --strategy.type=base --policy.path={checkpoint} {_fr3_flags(cameras, image_size)} "
         f'--task="{description}" --duration=30'
     )
 
 
-def replay_record_command(dataset: Path, output_dir: Path, camera: str, image_size: int) -> str:
+def replay_record_command(dataset: Path, output_dir: Path, cameras: Sequence[str], image_size: int) -> str:
     """``ag2manip-replay-record`` of the retargeted episodes on the FR3: a dataset of its real cameras."""
     return (
         f"ag2manip-replay-record --dataset_root={dataset} --output_dir={output_dir} "
-        f"{_fr3_flags(camera, image_size)}"
+        f"{_fr3_flags(cameras, image_size)}"
     )

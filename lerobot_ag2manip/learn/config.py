@@ -206,6 +206,9 @@ class LearnConfig:
         camera: the camera the reward and the policy see (one of the task's cameras). ``left`` by default:
             the one camera from which the proxy learned all four tasks in the Table I analog (front: a
             lift toward the camera barely changes the image, PickBag and MoveBasket were not learned).
+        policy_cameras: the cameras recorded into the FR3 dataset and seen by the policy, comma-separated
+            (unset: ``camera`` alone). ``camera`` must be among them: its agent-agnostic frames give the
+            progress toward the goal image that weights the policy's samples; the others are seen only.
         image_size: side of the policy's camera images (px) in the dataset and in evaluation.
         encoder: ``--encoder.path``, a saved encoder (``ag2manip-pretrain``'s ``encoder/``) or a Hub id;
             unset or ``default``: the shipped one (``lerobot_ag2manip/encoder/default``, see its
@@ -233,6 +236,7 @@ class LearnConfig:
     task_file: Path | None = None
     goal_image: Path | None = None
     camera: str = "left"
+    policy_cameras: str | None = None
     image_size: int = 96
     encoder: EncoderSettings = field(default_factory=EncoderSettings)
     output_dir: Path = Path("outputs/learn")
@@ -258,10 +262,21 @@ class LearnConfig:
             raise ValueError(f"stop_after={self.stop_after!r}: expected one of {STAGES}")
         if self.max_attempts < self.episodes:
             raise ValueError(f"max_attempts={self.max_attempts}: expected at least episodes={self.episodes}")
+        if self.policy_cameras is not None and self.camera not in self.policy_camera_names:
+            raise ValueError(
+                f"policy_cameras={self.policy_cameras!r}: expected the reward camera {self.camera!r} among "
+                "them (its frames give the progress that weights the policy's samples)"
+            )
         if self.min_episodes is None:
             self.min_episodes = -(-self.episodes // 2)
         if not 1 <= self.min_episodes <= self.episodes:
             raise ValueError(f"min_episodes={self.min_episodes}: expected 1 to episodes={self.episodes}")
+
+    @property
+    def policy_camera_names(self) -> tuple[str, ...]:
+        """The cameras the dataset records and the policy sees: ``camera`` first, then the others."""
+        names = [c.strip() for c in (self.policy_cameras or self.camera).split(",") if c.strip()]
+        return tuple(dict.fromkeys([self.camera, *names] if self.camera in names else names))
 
 
 def learn_command(cfg: LearnConfig, **overrides) -> str:

@@ -190,6 +190,8 @@ def _retarget(run: LearnRun, number: int) -> None:
         "image_size": cfg.image_size,
         "retarget": asdict(cfg.retarget),
     }
+    if cfg.policy_camera_names != (cfg.camera,):  # keyed only when set, so that older runs still resume
+        settings["cameras"] = list(cfg.policy_camera_names)
     stage = run.open("retarget", settings, ["dataset"], budgets=("episodes", "max_attempts"))
 
     def work(resume: bool) -> dict:
@@ -234,7 +236,7 @@ def _retarget_until_enough(run: LearnRun) -> dict:
             episodes=attempts,
             task=run.task,
             seed=cfg.seed,
-            cameras=cfg.camera,
+            cameras=",".join(cfg.policy_camera_names),
             image_height=cfg.image_size,
             image_width=cfg.image_size,
             resume=summary is not None,
@@ -263,6 +265,7 @@ def _mask(run: LearnRun, number: int) -> None:
                 run.dirs["dataset"],
                 out,
                 repo_id=run.stages["retarget"].result["repo_id"],
+                cameras=[run.cfg.camera],  # only the progress is read from the agent-agnostic copy
                 resume=resume,
                 **settings,
             )
@@ -290,6 +293,7 @@ def _train(run: LearnRun, number: int) -> None:
                 repo_id=run.stages["retarget"].result["repo_id"],
                 encoder=run.encoder_dir,
                 progress_root=run.dirs["dataset_agnostic"],
+                progress_camera=cfg.camera,
                 goal_image=run.dirs["goal"] / "policy.png",
                 device=cfg.device,
                 output_dir=train_dir,
@@ -340,7 +344,7 @@ def _eval(run: LearnRun, number: int) -> None:
             run.stages["train"].result["checkpoint"],
             task=run.task,
             task_file=cfg.task_file,
-            camera=cfg.camera,
+            cameras=cfg.policy_camera_names,
             image_size=cfg.image_size,
             ev=ev,
             device=cfg.device,

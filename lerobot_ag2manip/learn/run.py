@@ -60,7 +60,8 @@ class LearnRun:
                     "choose another"
                 )
             self.spec = self._task()
-            self.spec.check_camera(cfg.camera)
+            for camera in cfg.policy_camera_names:
+                self.spec.check_camera(camera)
             self.encoder_dir, self.encoder = self._encoder()
             # Read here so that a bad file fails before any work (and is warned about once per size).
             self.user_goal = {}
@@ -152,6 +153,7 @@ def run_summary(run: LearnRun, wall_s: float, failure: str | None) -> dict:
         "task": run.task,
         "task_file": str(cfg.task_file) if cfg.task_file else None,
         "camera": cfg.camera,
+        "policy_cameras": list(cfg.policy_camera_names),
         "goal_image": str(cfg.goal_image) if cfg.goal_image else "rendered",
         "encoder": {
             "path": str(run.encoder_dir),
@@ -169,11 +171,13 @@ def run_summary(run: LearnRun, wall_s: float, failure: str | None) -> dict:
         "failure_causes": (evaluation.result.get("failures") or {}).get("causes") if evaluation else None,
         "eval_info": evaluation.result.get("eval_info") if evaluation else None,
         "checkpoint": checkpoint,
-        "deploy_command": deploy_command(checkpoint, cfg.camera, cfg.image_size, run.spec.description)
+        "deploy_command": deploy_command(
+            checkpoint, cfg.policy_camera_names, cfg.image_size, run.spec.description
+        )
         if checkpoint
         else None,
         "replay_record_command": replay_record_command(
-            run.dirs["dataset"], run.out / "fr3_recorded", cfg.camera, cfg.image_size
+            run.dirs["dataset"], run.out / "fr3_recorded", cfg.policy_camera_names, cfg.image_size
         )
         if retarget is not None and retarget.status == "done"
         else None,
