@@ -564,3 +564,32 @@ def test_absolute_action_dims_do_not_follow_the_state(demos, tmp_path):
     assert type(policy).from_pretrained(tmp_path / "split").relative_mask.tolist() == [1.0] * 8
     with pytest.raises(ValueError, match=r"absolute_action_dims=\[8\]: the action has 8 dimensions"):
         make_policy(make_config(demos, absolute_action_dims=[8]), ds_meta=meta)
+
+
+def test_temporal_ensembling_executes_the_weighted_mean_of_the_chunks_planned_for_the_step(demos):
+    """With ``temporal_ensemble_coeff`` the policy predicts at every step and executes, for step t, the mean
+    of what the chunks of steps t, t-1, ... planned for t, the oldest weighted most (exp(-m i), i = 0 the
+    oldest); ``reset`` forgets the chunks."""
+    meta = LeRobotDatasetMetadata("local/data", root=demos / "data")
+    m = 0.5
+    policy = make_policy(
+        make_config(demos, weighting="uniform", temporal_ensemble_coeff=m, n_action_steps=1), ds_meta=meta
+    )
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=meta.stats)
+    batches = [training_batch(demos, meta, pre, frames=(f,)) for f in range(0, 2 * CHUNK * 3, 3)]
+    chunks = [policy.predict_action_chunk(b) for b in batches]  # (1, CHUNK, action_dim) each
+    policy.reset()
+    for t, batch in enumerate(batches):
+        executed = policy.select_action(batch)
+        planned = [(chunks[s][:, t - s], t - s) for s in range(max(0, t - CHUNK + 1), t + 1)]  # (action, age)
+        oldest = max(age for _, age in planned)
+        weights = [np.exp(-m * (oldest - age)) for _, age in planned]
+        expected = sum(w * a for w, (a, _) in zip(weights, planned, strict=True)) / sum(weights)
+        torch.testing.assert_close(executed, expected)
+        if t == 0:
+            torch.testing.assert_close(executed, chunks[0][:, 0])  # one chunk: its first action
+    assert not torch.allclose(chunks[0][:, 1], chunks[1][:, 0])  # the ensemble above averaged distinct plans
+    policy.reset()
+    torch.testing.assert_close(policy.select_action(batches[5]), chunks[5][:, 0])
+    with pytest.raises(ValueError, match="temporal_ensemble_coeff=0.01 needs n_action_steps=1"):
+        make_config(demos, temporal_ensemble_coeff=0.01, n_action_steps=4)

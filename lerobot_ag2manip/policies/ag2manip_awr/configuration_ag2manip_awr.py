@@ -39,6 +39,10 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         n_obs_steps: observation steps per sample (1: the current frame).
         chunk_size: actions predicted per call; also the advantage horizon k.
         n_action_steps: actions executed from each predicted chunk before the policy is queried again.
+        temporal_ensemble_coeff: m of ACT's temporal ensembling (unset: off). With it the policy predicts a
+            chunk at every step and executes the weighted mean of what each of the last ``chunk_size``
+            chunks planned for that step, weights exp(-m i) with i = 0 for the oldest (ACT uses 0.01).
+            Needs ``n_action_steps=1``; an evaluation-time setting (training is the same).
         normalization_mapping: per feature type; images are left in [0, 1] (the backbones normalise them).
         vision_backbone: ``encoder`` (the agent-agnostic encoder's trunk and head, from ``backbone_path``
             or else ``encoder_path``) or ``resnet18`` (a torchvision ResNet-18 trained from scratch).
@@ -112,6 +116,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     n_obs_steps: int = 1
     chunk_size: int = 10
     n_action_steps: int = 5
+    temporal_ensemble_coeff: float | None = None
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -169,6 +174,11 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         if not 1 <= self.n_action_steps <= self.chunk_size:
             raise ValueError(
                 f"n_action_steps={self.n_action_steps}: expected between 1 and chunk_size={self.chunk_size}"
+            )
+        if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
+            raise ValueError(
+                f"temporal_ensemble_coeff={self.temporal_ensemble_coeff} needs n_action_steps=1 (a chunk "
+                f"every step), got n_action_steps={self.n_action_steps}"
             )
         choices = {
             "vision_backbone": BACKBONES,

@@ -310,6 +310,8 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
 
     def reset(self):
         self._action_queue: deque[Tensor] = deque([], maxlen=self.config.n_action_steps)
+        # Temporal ensembling: the last chunk_size chunks, newest first (chunk j was predicted j steps ago).
+        self._chunks: deque[Tensor] = deque([], maxlen=self.config.chunk_size)
 
     # -- network ----------------------------------------------------------------------------------------
 
@@ -352,8 +354,16 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """One action (B, action_dim) per call; a new chunk is predicted when the queue runs out."""
+        """One action (B, action_dim) per call; a new chunk is predicted when the queue runs out, or at every
+        call with ``temporal_ensemble_coeff``."""
         self.eval()
+        coeff = self.config.temporal_ensemble_coeff
+        if coeff is not None:
+            self._chunks.appendleft(self.predict_normalized_chunk(batch))
+            planned = torch.stack([chunk[:, j] for j, chunk in enumerate(self._chunks)])  # (n, B, action_dim)
+            age = torch.arange(len(planned) - 1, -1, -1, device=planned.device)  # 0: the oldest chunk
+            weights = torch.exp(-coeff * age.float())
+            return (weights[:, None, None] * planned).sum(0) / weights.sum()
         if not self._action_queue:
             chunk = self.predict_normalized_chunk(batch)[:, : self.config.n_action_steps]
             self._action_queue.extend(chunk.transpose(0, 1))  # n_action_steps x (B, action_dim)
