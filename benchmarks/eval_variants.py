@@ -19,11 +19,17 @@ import statistics
 import time
 from pathlib import Path
 
-from lerobot_ag2manip.fileio import write_file
-from lerobot_ag2manip.learn.commands import EPISODES_DIR, policy_eval_args
-from lerobot_ag2manip.learn.config import EvalStageSettings
-from lerobot_ag2manip.learn.lerobot_jobs import EVAL_MODULE, child_env, run_module
-from lerobot_ag2manip.learn.pipeline import failure_causes
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from lerobot_ag2manip.fileio import write_file  # noqa: E402
+from lerobot_ag2manip.learn.commands import EPISODES_DIR, policy_eval_args  # noqa: E402
+from lerobot_ag2manip.learn.config import EvalStageSettings  # noqa: E402
+from lerobot_ag2manip.learn.lerobot_jobs import EVAL_MODULE, child_env, run_module  # noqa: E402
+from lerobot_ag2manip.learn.pipeline import failure_causes  # noqa: E402
 
 AS_TRAINED = "as_trained"
 
@@ -101,6 +107,25 @@ def table(cells: list[dict], variants: list[str]) -> dict:
     return rows
 
 
+def figure(cells: list[dict], variants: list[str], path: Path) -> None:
+    """Bars per run (task / seed), one per variant."""
+    runs = list(dict.fromkeys(c["run"] for c in cells))
+    success = {(c["run"], c["variant"]): c["success"] for c in cells}
+    labels = [f"{Path(r).parent.name}\n{Path(r).name}" for r in runs]
+    width = 0.8 / len(variants)
+    fig, ax = plt.subplots(figsize=(1.1 * len(runs) + 2, 3.2))
+    for k, name in enumerate(variants):
+        x = np.arange(len(runs)) + (k - (len(variants) - 1) / 2) * width
+        ax.bar(x, [success[(r, name)] for r in runs], width, label=name)
+    ax.set_xticks(np.arange(len(runs)), labels, fontsize=8)
+    ax.set_ylabel("policy success %")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    write_file(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -111,6 +136,7 @@ def main() -> None:
         help="a name and its lerobot-eval flags (one string); repeat for more",
     )  # fmt: skip
     parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_eval_variants.json"))
+    parser.add_argument("--figure", type=Path, help="a bar picture of every run's variants (PNG)")
     args = parser.parse_args()
     runs = [Path(p) for p in args.runs.split(",")]
     variants = dict(args.variant)
@@ -126,6 +152,8 @@ def main() -> None:
         "cells": cells,
     }
     write_file(args.output, lambda p: p.write_text(json.dumps(result, indent=2)))
+    if args.figure:
+        figure(cells, [AS_TRAINED, *variants], args.figure)
     for name, row in result["table"].items():
         gain = f"{row['mean_gain']:+.1f}"
         print(f"{name:>16}: {row['mean_success']:5.1f} % (per run {row['per_run']}, gain {gain})")
