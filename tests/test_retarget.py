@@ -127,7 +127,7 @@ def test_grasp_choice_follows_the_whole_path(trajectories):
 
 
 def test_candidates_near_home_and_held_as_before_are_preferred():
-    near = Candidate(0, False, "grasp", 0.003, 0.0, 1.0, 0.0, 0.0, 4.0, True)
+    near = Candidate(0, False, "grasp", 0.003, 0.0, 1.0, 0.0, 0.0, 4.0, 0.0, True)
     far = replace(near, grasp=1, max_position_error=0.001, home_distance_rad=6.0)  # 2 mm better, 2 rad away
     settings = RetargetSettings()
     assert near.cost(settings) < far.cost(settings)

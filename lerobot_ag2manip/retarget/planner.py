@@ -40,6 +40,7 @@ _FLIP = Pose(np.zeros(3), np.diag([-1.0, -1.0, 1.0]))
 PUSH_CLEARANCE = 0.013
 # A robot geom pressed this far (m) into something it may not touch is a collision.
 PENETRATION = 0.003
+TILT_COST = 0.0
 
 
 @dataclass
@@ -82,6 +83,10 @@ class RetargetSettings:
             detected grasp) and ``push`` (closed fingers against the surface in front of it). Free objects
             are always grasped.
         screen_points: waypoints of the object's path checked per grasp when screening.
+        tilt_cost: mm of IK error that one radian of a free body's grasp approach away from straight down
+            weighs. Held from above, the fingers close in free space over the body; a grasp low on the
+            side brings the fingertips down beside it, millimetres above the table it stands on. Doors
+            and drawers are held where their handle is, and pay nothing.
     """
 
     pregrasp_distance: float = 0.10
@@ -105,6 +110,7 @@ class RetargetSettings:
     home_posture_cost: float = 10.0
     same_hold_cost: float = 5.0
     screen_points: int = 6
+    tilt_cost: float = TILT_COST
     holds: tuple[str, ...] = ("grasp", "push")
 
     def __post_init__(self):
@@ -130,6 +136,7 @@ class RetargetSettings:
             "retreat_distance",
             "home_posture_cost",
             "same_hold_cost",
+            "tilt_cost",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"retarget {name}={getattr(self, name)}: expected >= 0")
@@ -161,6 +168,7 @@ class Candidate:
     penetration_m: float
     lever_m: float  # horizontal distance of a free body's centre of mass from the grasp (0 otherwise)
     home_distance_rad: float  # summed |joint - home|, averaged over the screened waypoints
+    tilt_rad: float  # a free body's grasp approach away from straight down (0 otherwise)
     reachable: bool
 
     @property
@@ -170,13 +178,15 @@ class Candidate:
     def cost(self, settings: RetargetSettings, preferred_hold: tuple[int, bool, str] | None = None) -> float:
         """mm of IK error, a penalty for ending within 0.25 rad of a joint limit, mm of lever (a parallel
         gripper holds a free body against the torque of its weight by pad friction only), the distance
-        from the home posture and a hold other than ``preferred_hold``, weighed by ``settings``."""
+        from the home posture, a hold other than ``preferred_hold`` and the approach's tilt, weighed by
+        ``settings``."""
         return (
             1000 * self.max_position_error
             + 40 * max(0.0, 0.25 - self.joint_limit_margin)
             + 1000 * self.lever_m
             + settings.home_posture_cost * self.home_distance_rad
             + settings.same_hold_cost * (preferred_hold is not None and self.hold != preferred_hold)
+            + settings.tilt_cost * self.tilt_rad
         )
 
 
@@ -300,10 +310,11 @@ class Retargeter:
                     if not reachable:
                         break  # one missed waypoint rules the candidate out
                 lever = path.lever(grasp_pose.pos) if path.free else 0.0
+                # the approach axis is the TCP's z; straight down is world -z
+                tilt = float(np.arccos(np.clip(-grasp_pose.rot[2, 2], -1.0, 1.0))) if path.free else 0.0
+                home_rad = float(np.mean(home))
                 out.append(
-                    Candidate(
-                        index, flipped, mode, pos, rot, margin, depth, lever, float(np.mean(home)), reachable
-                    )
+                    Candidate(index, flipped, mode, pos, rot, margin, depth, lever, home_rad, tilt, reachable)
                 )
         reachable = sorted((c for c in out if c.reachable), key=lambda c: c.cost(s, self.preferred_hold))
         if not reachable and must_reach:
