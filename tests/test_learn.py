@@ -288,6 +288,11 @@ def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_r
         learn(LearnConfig(task="PickBag", output_dir=out, proxy=proxy))
     summary = json.loads((out / "summary.json").read_text())
     assert not summary["completed"] and summary["failure"].startswith("proxy: none of 1")
+    assert "(the last of 2 runs from fresh PPO seeds)" in summary["failure"]
+    # One restart by default, from a fresh PPO seed; the failed run is kept beside.
+    assert summary["stages"]["proxy"]["tries"] == 2 and summary["stages"]["proxy"]["ppo_seed"] == 1000
+    assert summary["stages"]["proxy"]["failed_tries"] == [{"seed": 0, "steps": 300, "eval_success_rate": 0.0}]
+    assert (out / "proxy_tries" / "try_0" / "policy.zip").is_file()
     assert list(summary["stages"]) == ["goal", "proxy"] and summary["success"]["proxy"] == 0.0
     assert summary["success"]["policy"] is None and summary["checkpoint"] is None
     page = (out / "report.html").read_text()
@@ -305,6 +310,18 @@ def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_r
     reached = [row["iteration"] for row in history if row["reach_rate"] > 0]
     assert stages["proxy"]["iterations"] == 2
     assert stages["proxy"]["last_reach_iteration"] == (reached[-1] if reached else None)
+    # More restarts given to a failed proxy go on with the next PPO seed; the runs before are kept.
+    proxy.restarts = 2
+    with pytest.raises(StageError, match="the last of 3 runs"):
+        learn(LearnConfig(task="PickBag", output_dir=out, proxy=proxy))
+    stages = json.loads((out / "summary.json").read_text())["stages"]
+    assert stages["proxy"]["ppo_seed"] == 2000 and [t["seed"] for t in stages["proxy"]["failed_tries"]] == [
+        0,
+        1000,
+    ]
+    assert stages["proxy"]["failed_tries"][1]["steps"] == 600
+    with pytest.raises(ValueError, match="proxy.restarts=-1: expected >= 0"):
+        ProxyStageSettings(restarts=-1)
 
 
 def test_a_proxy_that_stopped_reaching_the_object_says_since_when():

@@ -50,7 +50,14 @@ class ProxyStageSettings:
         confirm_success_rate: see ``max_minutes``; below it PPO goes on.
         check_every: PPO iterations between deterministic evaluations once a training episode succeeded,
             whatever the training success (0 = only at ``stop_success_rate``).
-        eval_episodes: deterministic evaluation episodes; none succeeding stops the run here.
+        eval_episodes: deterministic evaluation episodes; none succeeding stops the run here, after
+            ``restarts``.
+        restarts: how many times PPO starts over, from a fresh network and PPO seed (``--seed`` + 1000 k for
+            the k-th restart), when none of a run's evaluation episodes succeeded; the failed runs are kept
+            in ``proxy_tries/``. PPO's course is a matter of its seed: PushBlock's proxy fails at seed 1,
+            its training episodes no longer reaching the block after iteration 13, and learns at seeds 0 and
+            2. A proxy that succeeds on its first run is the same with any value (it is not in the stage's
+            key); a larger value given to a failed run continues with the next restart.
         agent: the proxy agent and its episode (``--proxy.agent.episode_steps``, ...).
         ppo: PPO hyper-parameters (``--proxy.ppo.n_envs``, ...).
     """
@@ -66,6 +73,7 @@ class ProxyStageSettings:
     confirm_success_rate: float = TrainProxyConfig.confirm_success_rate
     check_every: int = TrainProxyConfig.check_every
     eval_episodes: int = TrainProxyConfig.eval_episodes
+    restarts: int = 1
     agent: ProxySettings = field(default_factory=ProxySettings)
     ppo: PPOSettings = field(default_factory=PPOSettings)
 
@@ -87,10 +95,13 @@ class ProxyStageSettings:
             )
         if not self.learning_factor >= 1:
             raise ValueError(f"proxy.learning_factor={self.learning_factor}: expected >= 1 (1 = off)")
+        if self.restarts < 0:
+            raise ValueError(f"proxy.restarts={self.restarts}: expected >= 0 (0 = one run only)")
 
     def train_proxy_fields(self) -> dict:
         """These settings as ``TrainProxyConfig`` fields (of the same names; ``agent`` is its ``proxy``)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "agent"} | {
+        own = ("agent", "restarts")
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in own} | {
             "proxy": self.agent
         }
 

@@ -17,9 +17,11 @@ def proxy_failure(cfg: LearnConfig, result: dict) -> str:
         reached = "; no training episode ever reached the object"
     elif last != iterations:
         reached = f"; no training episode reached the object after iteration {last} of {iterations}"
+    tries = result.get("tries", 1)
+    restarts = f" (the last of {tries} runs from fresh PPO seeds)" if tries > 1 else ""
     return (
         f"proxy: none of {result['eval_episodes']} evaluation episodes succeeded after {result['steps']} PPO "
-        f"steps{reached}: the skill was not learned from this goal image; to train it longer: "
+        f"steps{restarts}{reached}: the skill was not learned from this goal image; to train it longer: "
         f"{longer_proxy_command(cfg)} (or another --camera or --seed)"
     )
 

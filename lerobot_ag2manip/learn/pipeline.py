@@ -41,6 +41,9 @@ from lerobot_ag2manip.learn.lerobot_jobs import lerobot_eval, lerobot_train
 from lerobot_ag2manip.learn.run import REPORT, SUMMARY, LearnInputError, LearnRun, print_plan, run_summary
 from lerobot_ag2manip.learn.stages import Stage, StageError
 
+# The PPO seed of the proxy's k-th restart is --seed + k x this: far from the seeds other runs use.
+RESTART_SEED_STRIDE = 1000
+
 log = logging.getLogger(__name__)
 
 
@@ -135,7 +138,10 @@ def _proxy(run: LearnRun, number: int) -> None:
     from lerobot_ag2manip.proxy.train import train_proxy
 
     cfg = run.cfg
-    settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **asdict(cfg.proxy)}
+    # A proxy that learned on its first run is the same whatever the number of restarts allowed.
+    restarts = cfg.proxy.restarts
+    proxy_settings = {k: v for k, v in asdict(cfg.proxy).items() if k != "restarts"}
+    settings = {"encoder_sha256": run.encoder_sha256, "seed": cfg.seed, **proxy_settings}
     # More minutes or steps continue PPO from its checkpoint instead of starting over.
     budgets = (
         "max_minutes",
@@ -145,22 +151,39 @@ def _proxy(run: LearnRun, number: int) -> None:
         "confirm_success_rate",
         "check_every",
     )
-    stage = run.open("proxy", settings, ["proxy"], budgets=budgets)
+    stage = run.open("proxy", settings, ["proxy", "proxy_tries"], budgets=budgets)
+    failed_before = stage.status == "done" and stage.result["eval_success_rate"] == 0
+    if failed_before and stage.result.get("tries", 1) <= restarts:
+        stage.status = "running"  # a failed proxy given more restarts goes on with the next one
 
     def work(resume: bool) -> dict:
-        summary = train_proxy(
-            TrainProxyConfig(
-                task=run.task,
-                camera=cfg.camera,
-                seed=cfg.seed,
-                encoder=EncoderSettings(str(run.encoder_dir)),
-                goal_image=run.dirs["goal"] / "proxy.png",
-                output_dir=run.dirs["proxy"],
-                resume=True,
-                device=cfg.device,
-                **cfg.proxy.train_proxy_fields(),
+        tries_dir = run.dirs["proxy_tries"]
+        failed = sorted(tries_dir.glob("try_*")) if tries_dir.is_dir() else []
+        while True:
+            # an interrupted run continues its own try: the tries before it were moved aside when they failed
+            ppo_seed = cfg.seed + RESTART_SEED_STRIDE * len(failed)
+            summary = train_proxy(
+                TrainProxyConfig(
+                    task=run.task,
+                    camera=cfg.camera,
+                    seed=ppo_seed,
+                    encoder=EncoderSettings(str(run.encoder_dir)),
+                    goal_image=run.dirs["goal"] / "proxy.png",
+                    output_dir=run.dirs["proxy"],
+                    resume=True,
+                    device=cfg.device,
+                    **cfg.proxy.train_proxy_fields(),
+                )
             )
-        )
+            if summary["eval_success_rate"] > 0 or len(failed) >= restarts:
+                break
+            tries_dir.mkdir(exist_ok=True)
+            failed.append(run.dirs["proxy"].rename(tries_dir / f"try_{len(failed)}"))
+            tqdm.write(
+                f"  proxy: none of {summary['eval_episodes']} evaluation episodes succeeded at PPO seed "
+                f"{ppo_seed} after {summary['steps']} steps; starting over at PPO seed "
+                f"{cfg.seed + RESTART_SEED_STRIDE * len(failed)} (restart {len(failed)} of {restarts})"
+            )
         keys = (
             "eval_success_rate",
             "eval_episodes",
@@ -174,7 +197,14 @@ def _proxy(run: LearnRun, number: int) -> None:
             "iterations",
             "last_reach_iteration",
         )
-        return {**{k: summary[k] for k in keys}, "train_wall_s": summary["wall_s"]}
+        earlier = [json.loads((d / "summary.json").read_text()) for d in failed]
+        return {
+            **{k: summary[k] for k in keys},
+            "train_wall_s": summary["wall_s"],
+            "tries": len(failed) + 1,
+            "ppo_seed": ppo_seed,
+            "failed_tries": [{k: t[k] for k in ("seed", "steps", "eval_success_rate")} for t in earlier],
+        }
 
     budget = f"at most {cfg.proxy.total_steps:,} steps or {cfg.proxy.max_minutes:g} min"
     result = _run_stage(run, stage, number, f"proxy skill (PPO, {budget})", work)
@@ -404,7 +434,9 @@ def _run_stage(run: LearnRun, stage: Stage, number: int, title: str, work) -> di
 
 def _headline(name: str, result: dict) -> str:
     if name == "proxy":
-        return f"(evaluation success {result['eval_success_rate']:.0%}, {result['steps']} steps)"
+        tries = result.get("tries", 1)
+        tries = f", restart {tries - 1}: PPO seed {result['ppo_seed']}" if tries > 1 else ""
+        return f"(evaluation success {result['eval_success_rate']:.0%}, {result['steps']} steps{tries})"
     if name == "retarget":
         return (
             f"({result['episodes']} FR3 episodes from {result['attempts_total']} rollouts: proxy "

@@ -40,7 +40,9 @@ _FLIP = Pose(np.zeros(3), np.diag([-1.0, -1.0, 1.0]))
 PUSH_CLEARANCE = 0.013
 # A robot geom pressed this far (m) into something it may not touch is a collision.
 PENETRATION = 0.003
-TILT_COST = 0.0
+# Scripted PushBlock episodes (benchmarks/grasp_tilt.py) switch from a side grasp 1 rad off vertical to a
+# top grasp at 20 mm/rad and more; PickBag's and MoveBasket's holds stay the same up to 80.
+TILT_COST = 20.0
 
 
 @dataclass

@@ -1,0 +1,124 @@
+"""How a free object is held once ``RetargetSettings.tilt_cost`` weighs the grasp approach's tilt from
+straight down: per task and cost, the grasp every episode holds, its tilt, and whether the FR3 execution
+check passes.
+
+Episodes are planned the way ``retarget`` plans a dataset (the preferred hold is the most common one among
+the successful episodes so far). The proxy trajectories are scripted ones (``proxy/scripted.py``), or the
+learned proxy's rollouts that a retarget stage saved (``--trajectories=<dataset>/proxy_trajectories``).
+
+    MUJOCO_GL=egl .venv/bin/python benchmarks/grasp_tilt.py --tasks=PickBag,MoveBasket --seeds=10 \
+        --tilt_costs=0,40 --output=benchmarks/results_grasp_tilt.json
+    MUJOCO_GL=egl .venv/bin/python benchmarks/grasp_tilt.py --tasks=examples/tasks/push_block.yaml \
+        --trajectories=outputs/push_block/retarget/proxy_trajectories --tilt_costs=0,40 --output=...
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.proxy.env import ProxyEnv
+from lerobot_ag2manip.proxy.scripted import scripted_trajectory
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
+from lerobot_ag2manip.retarget.execute import ExecutionCheck
+from lerobot_ag2manip.retarget.planner import Retargeter, RetargetSettings
+from lerobot_ag2manip.sim.env import Ag2ManipEnv
+from lerobot_ag2manip.sim.tasks import register_task_file
+
+
+def trajectories(task: str, seeds: int, directory: Path | None) -> list[ProxyTrajectory]:
+    """The successful proxy trajectories of a saved directory, or ``seeds`` scripted ones."""
+    if directory is not None:
+        loaded = [ProxyTrajectory.load(p) for p in sorted(directory.glob("*.npz"))]
+        return [t for t in loaded if t.success][:seeds]
+    proxy = ProxyEnv(task, render_reward=False)
+    try:
+        return [t for t in (scripted_trajectory(proxy, seed) for seed in range(seeds)) if t.success]
+    finally:
+        proxy.close()
+
+
+def plan_episodes(task: str, episodes: list[ProxyTrajectory], tilt_cost: float) -> list[dict]:
+    env = Ag2ManipEnv(task, obs_type="agent_pos", action_bounds="clip")
+    try:
+        retargeter = Retargeter(env, replace(RetargetSettings(), tilt_cost=tilt_cost))
+        checker, holds, rows = ExecutionCheck(env), Counter(), []
+        for trajectory in tqdm(episodes, desc=f"{task} tilt_cost={tilt_cost:g}", leave=False):
+            retargeter.preferred_hold = holds.most_common(1)[0][0] if holds else None
+            env.reset(seed=trajectory.seed)
+            try:
+                plan = retargeter.plan(trajectory)
+            except ValueError:
+                rows.append({"seed": trajectory.seed, "success": False, "reason": "unreachable"})
+                continue
+            report = checker.run(plan, trajectory.seed)
+            chosen = next(c for c in plan.candidates if c.hold == (plan.grasp, plan.flipped, plan.mode))
+            if report.success:
+                holds[chosen.hold] += 1
+            rows.append(
+                {
+                    "seed": trajectory.seed,
+                    "proxy_grasp": plan.proxy_grasp,
+                    "grasp": plan.grasp,
+                    "flipped": plan.flipped,
+                    "tilt_rad": round(chosen.tilt_rad, 3),
+                    "ik_error_mm": round(1000 * chosen.max_position_error, 1),
+                    "success": report.success,
+                    "reason": report.reason,
+                }
+            )
+        return rows
+    finally:
+        env.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--tasks", default="PickBag,MoveBasket", help="built-in names or task files (a,b)")
+    parser.add_argument("--seeds", type=int, default=10, help="episodes per task")
+    parser.add_argument("--trajectories", type=Path, help="saved proxy trajectories (one task only)")
+    parser.add_argument("--tilt_costs", default=f"0,{RetargetSettings().tilt_cost:g}")
+    parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_grasp_tilt.json"))
+    args = parser.parse_args()
+    tasks = args.tasks.split(",")
+    if args.trajectories is not None and len(tasks) != 1:
+        raise SystemExit(f"--trajectories={args.trajectories}: expected one task, got --tasks={args.tasks}")
+    costs = [float(c) for c in args.tilt_costs.split(",")]
+    result = {"machine": platform.processor() or platform.machine(), "tilt_costs": costs, "tasks": {}}
+    for task in tasks:
+        name = register_task_file(task).name if task.endswith((".yaml", ".yml")) else task
+        episodes = trajectories(name, args.seeds, args.trajectories)
+        per_cost = {f"{c:g}": plan_episodes(name, episodes, c) for c in costs}
+        baseline = per_cost[f"{costs[0]:g}"]
+        summary = {}
+        for cost, rows in per_cost.items():
+            planned = [r for r in rows if "grasp" in r]
+            tilts = [r["tilt_rad"] for r in planned]
+            summary[cost] = {
+                "episodes": len(rows),
+                "retargeted_success": round(100 * float(np.mean([r["success"] for r in rows])), 1),
+                "holds": dict(Counter(f"{r['grasp']}{'f' if r['flipped'] else ''}" for r in planned)),
+                "mean_tilt_rad": round(float(np.mean(tilts)), 3) if tilts else None,
+                "hold_changed": sum(
+                    a.get("grasp") != b.get("grasp") or a.get("flipped") != b.get("flipped")
+                    for a, b in zip(rows, baseline, strict=True)
+                ),
+                "failures": dict(Counter(r["reason"] for r in rows if not r["success"])),
+            }
+            print(f"{name} tilt_cost={cost}: {summary[cost]}")
+        result["tasks"][name] = {"summary": summary, "episodes": per_cost}
+    write_file(args.output, lambda p: p.write_text(json.dumps(result, indent=2)))
+
+
+if __name__ == "__main__":
+    main()
