@@ -13,7 +13,7 @@ from PIL import Image
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
-from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
+from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, random_encoder
 from lerobot_ag2manip.encoder.objectives import check_goal_differs, visual_reward
 from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings, TrainProxyConfig
@@ -457,7 +457,21 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
     identity_file.write_text(json.dumps(legacy))
     with pytest.raises(ValueError, match=r"this one changes \['out_of_bounds'\]"):
         check_resumable(out / CHECKPOINT, TrainProxyConfig(**common).run_identity())
-    check_resumable(out / CHECKPOINT, TrainProxyConfig(**common, out_of_bounds="image").run_identity())
+    legacy_identity = TrainProxyConfig(**common, out_of_bounds="image").run_identity()
+    check_resumable(out / CHECKPOINT, legacy_identity)
+    # The encoder is named by its weights' hash, so a run moved to another checkout or virtual environment
+    # resumes; a checkpoint that recorded the folder is fingerprinted where the folder still loads.
+    weights = json.loads((default_encoder_dir() / "provenance.json").read_text())["sha256"][
+        "model.safetensors"
+    ]
+    assert legacy_identity["encoder"] == f"sha256:{weights}"
+    for folder, resumes in ((default_encoder_dir(), True), (tmp_path / "gone", False)):
+        identity_file.write_text(json.dumps(legacy | {"encoder": str(folder)}))
+        if resumes:
+            check_resumable(out / CHECKPOINT, legacy_identity)
+        else:
+            with pytest.raises(ValueError, match=r"this one changes \['encoder'\]"):
+                check_resumable(out / CHECKPOINT, legacy_identity)
     with pytest.raises(ValueError, match="checkpoint_every=0: expected >= 1"):
         TrainProxyConfig(**{**common, "checkpoint_every": 0})
     with pytest.raises(ValueError, match=r"confirm_success_rate=0: expected in \(0, 1\]"):

@@ -14,7 +14,7 @@ import torchvision
 from torch import nn
 
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
-from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.fileio import file_sha256, write_file
 
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
@@ -163,8 +163,6 @@ def random_encoder(config: EncoderConfig | None = None, seed: int = 0) -> AgentA
 def default_encoder_dir() -> Path:
     """The shipped default encoder's folder, after checking its files against ``provenance.json`` (a clone
     without its large files, or a truncated download, is named instead of failing later)."""
-    from lerobot_ag2manip.fileio import file_sha256
-
     provenance_file = DEFAULT_ENCODER_DIR / PROVENANCE_NAME
     if not provenance_file.is_file():
         raise FileNotFoundError(f"the default encoder is missing: no {provenance_file}")
@@ -216,6 +214,16 @@ def encoder_directory(path_or_repo_id: str | Path) -> Path:
             f"{CONFIG_NAME} and {WEIGHTS_NAME}){hub}"
         )
     return _download(text)
+
+
+def encoder_fingerprint(path_or_repo_id: str | Path) -> str:
+    """What names an encoder whatever folder it is loaded from: ``random[:SEED]`` as written, else
+    ``sha256:`` and its weights' hash, so that a run moved to another checkout or virtual environment (where
+    the shipped encoder's folder is another) still resumes."""
+    text = str(path_or_repo_id)
+    if text == "random" or text.startswith("random:"):
+        return text
+    return "sha256:" + file_sha256(encoder_directory(text) / WEIGHTS_NAME)
 
 
 def _looks_local(text: str) -> bool:

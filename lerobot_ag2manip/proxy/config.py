@@ -11,7 +11,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default
+from lerobot_ag2manip.encoder.modeling_encoder import encoder_fingerprint, encoder_or_default
 from lerobot_ag2manip.fileio import file_sha256
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import DEFAULT_PRECISION, OUT_OF_BOUNDS, PRECISIONS, PROXY_REWARDS
@@ -169,7 +169,7 @@ class TrainProxyConfig:
         keep = ("task", "camera", "seed", "reward", "alpha", "out_of_bounds", "reach_shaping")
         return {
             **{k: getattr(self, k) for k in keep},
-            "encoder": self.encoder.path,
+            "encoder": None if self.reward == "oracle" else encoder_fingerprint(self.encoder.path),
             "goal_image_sha256": goal,
             "proxy": json.loads(json.dumps(asdict(self.proxy), default=str)),
             "ppo": json.loads(json.dumps(asdict(self.ppo), default=str)),

@@ -22,7 +22,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 from tqdm import tqdm
 
-from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder
+from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, encoder_fingerprint, load_encoder
 from lerobot_ag2manip.encoder.objectives import check_goal_differs, visual_reward
 from lerobot_ag2manip.fileio import partial_dir, swap_into_place, write_file
 from lerobot_ag2manip.images import read_goal_image, write_video
@@ -165,6 +165,7 @@ def check_resumable(checkpoint: Path, identity: dict) -> None:
         )
     # Fields recorded since, at the values that kept the older runs' behaviour.
     previous = {**LEGACY_IDENTITY, **json.loads(file.read_text())}
+    previous["encoder"] = _fingerprint_of_recorded(previous)
     changed = sorted(k for k in identity if previous.get(k) != identity[k])
     if changed:
         was = ", ".join(f"{k}={previous.get(k)!r}" for k in changed)
@@ -172,6 +173,20 @@ def check_resumable(checkpoint: Path, identity: dict) -> None:
             f"--resume: {checkpoint} is a run with {was}; this one changes {changed}: pass another "
             "--output_dir, or --resume=false to start over there"
         )
+
+
+def _fingerprint_of_recorded(identity: dict) -> str | None:
+    """A checkpoint's encoder as ``encoder_fingerprint`` names it: until 2026-12-24 a checkpoint recorded the
+    folder (an oracle run's too), which is fingerprinted here where it still loads."""
+    recorded = identity.get("encoder")
+    if identity.get("reward") == "oracle" or recorded is None:
+        return None
+    if recorded.startswith(("sha256:", "random")):
+        return recorded
+    try:
+        return encoder_fingerprint(recorded)
+    except (OSError, ValueError):  # gone: it cannot be shown to be the same encoder
+        return recorded
 
 
 def make_envs(cfg: TrainProxyConfig, image_size: int, grasps) -> DummyVecEnv:
