@@ -25,6 +25,11 @@ class EncoderSettings:
     path: str | None = None
 
 
+def not_an_encoder(path: str | None, err: Exception) -> ValueError:
+    """The one line every failure to find or load ``--encoder.path`` reaches the user as."""
+    return ValueError(f"--encoder.path={path} does not load as an encoder: {err}")
+
+
 @dataclass
 class PPOSettings:
     """PPO hyper-parameters (stable-baselines3 names); the module docstring has the authors' values."""
@@ -162,6 +167,12 @@ class TrainProxyConfig:
         if self.reward != "oracle":  # last: it may load (and announce) the shipped encoder
             self.encoder.path = encoder_or_default(self.encoder.path, "--encoder.path")
 
+    def _encoder_fingerprint(self) -> str:
+        try:
+            return encoder_fingerprint(self.encoder.path)
+        except Exception as err:  # the same one line as a failed load, before anything is written
+            raise not_an_encoder(self.encoder.path, err) from err
+
     def run_identity(self) -> dict:
         """What a resumed run must share with the checkpoint it continues (budgets, evaluation and outputs
         may change; the task, the reward and the learner may not)."""
@@ -169,7 +180,7 @@ class TrainProxyConfig:
         keep = ("task", "camera", "seed", "reward", "alpha", "out_of_bounds", "reach_shaping")
         return {
             **{k: getattr(self, k) for k in keep},
-            "encoder": None if self.reward == "oracle" else encoder_fingerprint(self.encoder.path),
+            "encoder": None if self.reward == "oracle" else self._encoder_fingerprint(),
             "goal_image_sha256": goal,
             "proxy": json.loads(json.dumps(asdict(self.proxy), default=str)),
             "ppo": json.loads(json.dumps(asdict(self.ppo), default=str)),

@@ -26,7 +26,7 @@ from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, enco
 from lerobot_ag2manip.encoder.objectives import check_goal_differs, visual_reward
 from lerobot_ag2manip.fileio import partial_dir, swap_into_place, write_file
 from lerobot_ag2manip.images import read_goal_image, write_video
-from lerobot_ag2manip.proxy.config import TrainProxyConfig
+from lerobot_ag2manip.proxy.config import TrainProxyConfig, not_an_encoder
 from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import (
@@ -55,7 +55,7 @@ def _load(cfg: TrainProxyConfig) -> AgentAgnosticEncoder | None:
     try:
         encoder = load_encoder(cfg.encoder.path, cfg.device)
     except Exception as err:  # every loader failure reaches the user as one line naming the path
-        raise ValueError(f"--encoder.path={cfg.encoder.path} does not load as an encoder: {err}") from err
+        raise not_an_encoder(cfg.encoder.path, err) from err
     return encoder.eval()
 
 
