@@ -55,6 +55,9 @@ def test_scripted_proxy_trajectory_retargeted_succeeds_on_the_fr3(task, trajecto
     plan, report = plan_for(trajectory)
     assert report["success"], (task, report["reason"], plan.summary())
     assert not plan.unreachable and not report["collisions"] and report["clamped_actions"] == 0
+    # Only a free body's grasp pays for its approach's tilt (a drawer's or a door's handle is where it is).
+    free = task in ("PickBag", "MoveBasket")
+    assert all(c.tilt_rad == 0 for c in plan.candidates) != free
     # Joint limits and the recorder's speed cap hold on every step, from the start pose on.
     low, high = fr3_arm_limits()
     q = plan.actions[:, :7]
@@ -138,6 +141,19 @@ def test_candidates_near_home_and_held_as_before_are_preferred():
     assert flipped.cost(settings, preferred_hold=near.hold) > near.cost(settings, preferred_hold=near.hold)
     with pytest.raises(ValueError, match="same_hold_cost"):
         RetargetSettings(same_hold_cost=-1.0)
+
+
+def test_a_free_object_is_held_from_above_unless_the_ik_says_otherwise():
+    """PushBlock's case: a side grasp 1 rad off vertical with 5 mm less IK error loses to a top grasp at the
+    default tilt cost (20 mm/rad), and wins without it; 40 mm more IK error outweighs the tilt."""
+    top = Candidate(0, False, "grasp", 0.006, 0.0, 1.0, 0.0, 0.0, 4.0, 0.0, True)
+    side = replace(top, grasp=1, max_position_error=0.001, tilt_rad=1.0)
+    settings = RetargetSettings()
+    assert top.cost(settings) < side.cost(settings)
+    assert top.cost(replace(settings, tilt_cost=0.0)) > side.cost(replace(settings, tilt_cost=0.0))
+    assert replace(top, max_position_error=0.041).cost(settings) > side.cost(settings)
+    with pytest.raises(ValueError, match="tilt_cost"):
+        RetargetSettings(tilt_cost=-1.0)
 
 
 def test_episodes_of_a_symmetric_object_are_held_mostly_one_way(trajectories, cache):
