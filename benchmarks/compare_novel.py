@@ -109,17 +109,31 @@ def named_paths(text: str, exists, expected: str) -> dict[str, Path]:
     return out
 
 
+def merged_results(paths: list[str]) -> dict:
+    """The runs of several results files, a later file's (task, seed) replacing an earlier one's."""
+    runs = {}
+    for path in paths:
+        runs |= json.loads(Path(path).read_text())["runs"]
+    return {"runs": runs}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "--variants", required=True, help="name=results.json, comma-separated, the baseline first"
+        "--variants",
+        required=True,
+        help="name=results.json (or a.json+b.json: b's runs replace a's), comma-separated, baseline first",
     )
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--output", type=Path, required=True)
     parser.add_argument("--figure", type=Path, help="a bar chart of the table (PNG)")
     args = parser.parse_args()
-    paths = named_paths(args.variants, Path.is_file, "an existing experiment_novel results JSON")
-    variants = {name: json.loads(path.read_text()) for name, path in paths.items()}
+    paths = named_paths(
+        args.variants,
+        lambda p: all(Path(part).is_file() for part in str(p).split("+")),
+        "an existing experiment_novel results JSON, or several joined by +",
+    )
+    variants = {name: merged_results(str(path).split("+")) for name, path in paths.items()}
     summary = compare(variants, [int(s) for s in args.seeds.split(",")])
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(summary, indent=2)))
     table = format_table(summary)

@@ -7,7 +7,7 @@ the successful episodes so far). The proxy trajectories are scripted ones (``pro
 learned proxy's rollouts that a retarget stage saved (``--trajectories=<dataset>/proxy_trajectories``).
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/grasp_tilt.py --tasks=PickBag,MoveBasket --seeds=10 \
-        --tilt_costs=0,40 --output=benchmarks/results_grasp_tilt.json
+        --tilt_costs=0,40 --output=benchmarks/results_grasp_tilt.json --figure=docs/grasp_tilt.png
     MUJOCO_GL=egl .venv/bin/python benchmarks/grasp_tilt.py --tasks=examples/tasks/push_block.yaml \
         --trajectories=outputs/push_block/retarget/proxy_trajectories --tilt_costs=0,40 --output=...
 """
@@ -22,6 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, ImageDraw
 from tqdm import tqdm
 
 from lerobot_ag2manip.fileio import write_file
@@ -29,6 +30,7 @@ from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.scripted import scripted_trajectory
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.execute import ExecutionCheck
+from lerobot_ag2manip.retarget.pictures import fr3_episode
 from lerobot_ag2manip.retarget.planner import Retargeter, RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.tasks import register_task_file
@@ -46,11 +48,12 @@ def trajectories(task: str, seeds: int, directory: Path | None) -> list[ProxyTra
         proxy.close()
 
 
-def plan_episodes(task: str, episodes: list[ProxyTrajectory], tilt_cost: float) -> list[dict]:
+def plan_episodes(task: str, episodes: list[ProxyTrajectory], tilt_cost: float) -> tuple[list[dict], list]:
+    """Per episode its row, and the plans (None where no grasp was reachable)."""
     env = Ag2ManipEnv(task, obs_type="agent_pos", action_bounds="clip")
     try:
         retargeter = Retargeter(env, replace(RetargetSettings(), tilt_cost=tilt_cost))
-        checker, holds, rows = ExecutionCheck(env), Counter(), []
+        checker, holds, rows, plans = ExecutionCheck(env), Counter(), [], []
         for trajectory in tqdm(episodes, desc=f"{task} tilt_cost={tilt_cost:g}", leave=False):
             retargeter.preferred_hold = holds.most_common(1)[0][0] if holds else None
             env.reset(seed=trajectory.seed)
@@ -58,11 +61,13 @@ def plan_episodes(task: str, episodes: list[ProxyTrajectory], tilt_cost: float) 
                 plan = retargeter.plan(trajectory)
             except ValueError:
                 rows.append({"seed": trajectory.seed, "success": False, "reason": "unreachable"})
+                plans.append(None)
                 continue
             report = checker.run(plan, trajectory.seed)
             chosen = next(c for c in plan.candidates if c.hold == (plan.grasp, plan.flipped, plan.mode))
             if report.success:
                 holds[chosen.hold] += 1
+            plans.append(plan)
             rows.append(
                 {
                     "seed": trajectory.seed,
@@ -75,9 +80,17 @@ def plan_episodes(task: str, episodes: list[ProxyTrajectory], tilt_cost: float) 
                     "reason": report.reason,
                 }
             )
-        return rows
+        return rows, plans
     finally:
         env.close()
+
+
+def grasp_tile(trajectory: ProxyTrajectory, plan, label: str, size: int = 192) -> np.ndarray:
+    """The FR3 from the right camera at the end of its grasp's close segment, labelled."""
+    frames, _ = fr3_episode(trajectory, plan, "right", size, 20, plan.held_body)
+    image = Image.fromarray(frames[min(plan.segment("close")[1], len(frames) - 1)])
+    ImageDraw.Draw(image).text((4, 4), label, fill=(255, 255, 255))
+    return np.asarray(image)
 
 
 def main() -> None:
@@ -89,16 +102,26 @@ def main() -> None:
     parser.add_argument("--trajectories", type=Path, help="saved proxy trajectories (one task only)")
     parser.add_argument("--tilt_costs", default=f"0,{RetargetSettings().tilt_cost:g}")
     parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_grasp_tilt.json"))
+    parser.add_argument("--figure", type=Path, help="per task, the first episode's grasp at each cost (PNG)")
     args = parser.parse_args()
     tasks = args.tasks.split(",")
     if args.trajectories is not None and len(tasks) != 1:
         raise SystemExit(f"--trajectories={args.trajectories}: expected one task, got --tasks={args.tasks}")
     costs = [float(c) for c in args.tilt_costs.split(",")]
     result = {"machine": platform.processor() or platform.machine(), "tilt_costs": costs, "tasks": {}}
+    picture = []
     for task in tasks:
         name = register_task_file(task).name if task.endswith((".yaml", ".yml")) else task
         episodes = trajectories(name, args.seeds, args.trajectories)
-        per_cost = {f"{c:g}": plan_episodes(name, episodes, c) for c in costs}
+        planned = {f"{c:g}": plan_episodes(name, episodes, c) for c in costs}
+        per_cost = {cost: rows for cost, (rows, _) in planned.items()}
+        # the first episode planned at every cost
+        first = next(i for i in range(len(episodes)) if all(plans[i] for _, plans in planned.values()))
+        tiles = []
+        for cost, (_, plans) in planned.items():
+            label = f"{name}, tilt cost {cost}: grasp {plans[first].grasp}"
+            tiles.append(grasp_tile(episodes[first], plans[first], label))
+        picture.append(tiles)
         baseline = per_cost[f"{costs[0]:g}"]
         summary = {}
         for cost, rows in per_cost.items():
@@ -118,6 +141,9 @@ def main() -> None:
             print(f"{name} tilt_cost={cost}: {summary[cost]}")
         result["tasks"][name] = {"summary": summary, "episodes": per_cost}
     write_file(args.output, lambda p: p.write_text(json.dumps(result, indent=2)))
+    if args.figure:
+        grid = np.concatenate([np.concatenate(row, axis=1) for row in picture], axis=0)
+        write_file(args.figure, lambda p: Image.fromarray(grid).save(p, format="png"))
 
 
 if __name__ == "__main__":
