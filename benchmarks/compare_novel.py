@@ -90,11 +90,16 @@ def plot(summary: dict, path: Path) -> None:
             seeds = [v or 0.0 for v in summary["tasks"][task][name]["per_seed"]]
             ax.plot([xi] * len(seeds), seeds, "k.", markersize=4)
     ax.set_xticks(np.arange(len(tasks) + 1), [*tasks, "mean"])
+    save_success_bars(fig, ax, path, dpi=110)
+
+
+def save_success_bars(fig, ax, path: Path, dpi: int) -> None:
+    """A bar chart of policy success (0-100 %) with its legend, written to ``path`` (PNG) and closed."""
     ax.set_ylabel("policy success %")
     ax.set_ylim(0, 100)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    write_file(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    write_file(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
     plt.close(fig)
 
 

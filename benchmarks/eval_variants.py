@@ -24,6 +24,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from compare_novel import save_success_bars  # noqa: E402
 
 from lerobot_ag2manip.fileio import write_file  # noqa: E402
 from lerobot_ag2manip.learn.commands import EPISODES_DIR, policy_eval_args  # noqa: E402
@@ -118,12 +119,7 @@ def figure(cells: list[dict], variants: list[str], path: Path) -> None:
         x = np.arange(len(runs)) + (k - (len(variants) - 1) / 2) * width
         ax.bar(x, [success[(r, name)] for r in runs], width, label=name)
     ax.set_xticks(np.arange(len(runs)), labels, fontsize=8)
-    ax.set_ylabel("policy success %")
-    ax.set_ylim(0, 100)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    write_file(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
-    plt.close(fig)
+    save_success_bars(fig, ax, path, dpi=100)
 
 
 def main() -> None:

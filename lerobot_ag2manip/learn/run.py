@@ -71,8 +71,17 @@ class LearnRun:
         except (OSError, ValueError) as err:
             raise LearnInputError(str(err)) from None
         self.encoder_sha256 = file_sha256(self.encoder_dir / WEIGHTS_NAME)
-        paths = ("goal", "proxy", "proxy_tries", "dataset", "dataset_agnostic", "train", "eval", "logs")
-        paths += ("report",)
+        paths = (
+            "goal",
+            "proxy",
+            "proxy_tries",
+            "dataset",
+            "dataset_agnostic",
+            "train",
+            "eval",
+            "logs",
+            "report",
+        )
         self.dirs = {name: self.out / name for name in paths}
         self.book = StageBook(self.out)
         self.stages: dict[str, Stage] = {}

@@ -181,7 +181,7 @@ def _fingerprint_of_recorded(identity: dict) -> str | None:
     recorded = identity.get("encoder")
     if identity.get("reward") == "oracle" or recorded is None:
         return None
-    if recorded.startswith(("sha256:", "random")):
+    if recorded.startswith("sha256:"):
         return recorded
     try:
         return encoder_fingerprint(recorded)
