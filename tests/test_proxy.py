@@ -465,13 +465,11 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
         "model.safetensors"
     ]
     assert legacy_identity["encoder"] == f"sha256:{weights}"
-    for folder, resumes in ((default_encoder_dir(), True), (tmp_path / "gone", False)):
-        identity_file.write_text(json.dumps(legacy | {"encoder": str(folder)}))
-        if resumes:
-            check_resumable(out / CHECKPOINT, legacy_identity)
-        else:
-            with pytest.raises(ValueError, match=r"this one changes \['encoder'\]"):
-                check_resumable(out / CHECKPOINT, legacy_identity)
+    identity_file.write_text(json.dumps(legacy | {"encoder": str(default_encoder_dir())}))
+    check_resumable(out / CHECKPOINT, legacy_identity)
+    identity_file.write_text(json.dumps(legacy | {"encoder": str(tmp_path / "gone")}))
+    with pytest.raises(ValueError, match=r"this one changes \['encoder'\]"):
+        check_resumable(out / CHECKPOINT, legacy_identity)
     with pytest.raises(ValueError, match="checkpoint_every=0: expected >= 1"):
         TrainProxyConfig(**{**common, "checkpoint_every": 0})
     with pytest.raises(ValueError, match=r"confirm_success_rate=0: expected in \(0, 1\]"):
