@@ -29,7 +29,7 @@ from lerobot_ag2manip.fileio import write_file
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.scripted import scripted_trajectory
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
-from lerobot_ag2manip.retarget.execute import ExecutionCheck
+from lerobot_ag2manip.retarget.execute import ExecutionCheck, plan_and_check
 from lerobot_ag2manip.retarget.pictures import fr3_episode
 from lerobot_ag2manip.retarget.planner import Retargeter, RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
@@ -48,22 +48,24 @@ def trajectories(task: str, seeds: int, directory: Path | None) -> list[ProxyTra
         proxy.close()
 
 
-def plan_episodes(task: str, episodes: list[ProxyTrajectory], tilt_cost: float) -> tuple[list[dict], list]:
+def plan_episodes(
+    task: str, episodes: list[ProxyTrajectory], settings: RetargetSettings, label: str
+) -> tuple[list[dict], list]:
     """Per episode its row, and the plans (None where no grasp was reachable)."""
     env = Ag2ManipEnv(task, obs_type="agent_pos", action_bounds="clip")
     try:
-        retargeter = Retargeter(env, replace(RetargetSettings(), tilt_cost=tilt_cost))
+        retargeter = Retargeter(env, settings)
         checker, holds, rows, plans = ExecutionCheck(env), Counter(), [], []
-        for trajectory in tqdm(episodes, desc=f"{task} tilt_cost={tilt_cost:g}", leave=False):
+        for trajectory in tqdm(episodes, desc=f"{task} {label}", leave=False):
             retargeter.preferred_hold = holds.most_common(1)[0][0] if holds else None
             env.reset(seed=trajectory.seed)
             try:
-                plan = retargeter.plan(trajectory)
+                plan, report = plan_and_check(retargeter, checker, trajectory)
             except ValueError:
                 rows.append({"seed": trajectory.seed, "success": False, "reason": "unreachable"})
                 plans.append(None)
                 continue
-            report = checker.run(plan, trajectory.seed)
+            final = report.object_path[-1]
             chosen = next(c for c in plan.candidates if c.hold == (plan.grasp, plan.flipped, plan.mode))
             if report.success:
                 holds[chosen.hold] += 1
@@ -78,6 +80,8 @@ def plan_episodes(task: str, episodes: list[ProxyTrajectory], tilt_cost: float) 
                     "ik_error_mm": round(1000 * chosen.max_position_error, 1),
                     "success": report.success,
                     "reason": report.reason,
+                    "place_offset_m": [round(float(v), 4) for v in plan.place_offset],
+                    "final_position_m": [round(float(v), 4) for v in final],
                 }
             )
         return rows, plans
@@ -101,6 +105,12 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10, help="episodes per task")
     parser.add_argument("--trajectories", type=Path, help="saved proxy trajectories (one task only)")
     parser.add_argument("--tilt_costs", default=f"0,{RetargetSettings().tilt_cost:g}")
+    parser.add_argument(
+        "--place_corrections",
+        type=int,
+        default=RetargetSettings().place_corrections,
+        help="0: as results_grasp_tilt*.json were measured, before place corrections",
+    )
     parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_grasp_tilt.json"))
     parser.add_argument("--figure", type=Path, help="per task, the first episode's grasp at each cost (PNG)")
     args = parser.parse_args()
@@ -108,12 +118,21 @@ def main() -> None:
     if args.trajectories is not None and len(tasks) != 1:
         raise SystemExit(f"--trajectories={args.trajectories}: expected one task, got --tasks={args.tasks}")
     costs = [float(c) for c in args.tilt_costs.split(",")]
-    result = {"machine": platform.processor() or platform.machine(), "tilt_costs": costs, "tasks": {}}
+    base = RetargetSettings(place_corrections=args.place_corrections)
+    result = {
+        "machine": platform.processor() or platform.machine(),
+        "tilt_costs": costs,
+        "place_corrections": args.place_corrections,
+        "tasks": {},
+    }
     picture = []
     for task in tasks:
         name = register_task_file(task).name if task.endswith((".yaml", ".yml")) else task
         episodes = trajectories(name, args.seeds, args.trajectories)
-        planned = {f"{c:g}": plan_episodes(name, episodes, c) for c in costs}
+        planned = {
+            f"{c:g}": plan_episodes(name, episodes, replace(base, tilt_cost=c), f"tilt_cost={c:g}")
+            for c in costs
+        }
         per_cost = {cost: rows for cost, (rows, _) in planned.items()}
         # the first episode planned at every cost
         first = next(i for i in range(len(episodes)) if all(plans[i] for _, plans in planned.values()))

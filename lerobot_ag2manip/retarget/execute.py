@@ -9,13 +9,15 @@ slipped`` (the held body moved more than ``slip_tolerance`` in the TCP's frame w
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
 from lerobot_ag2manip.geometry import Pose
-from lerobot_ag2manip.retarget.planner import RetargetPlan
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
+from lerobot_ag2manip.retarget.planner import Retargeter, RetargetPlan
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.ik import robot_contacts
 
@@ -154,6 +156,38 @@ class ExecutionCheck:
             if len(out) >= most:
                 break
         return out
+
+
+def plan_and_check(
+    retargeter: Retargeter,
+    checker: ExecutionCheck,
+    trajectory: ProxyTrajectory,
+    wall_s: dict[str, float] | None = None,
+) -> tuple[RetargetPlan, ExecutionReport]:
+    """Plan ``trajectory`` and play the plan. Where a released free body was set down (a timeout) more than
+    ``place_tolerance`` from where the proxy left it, plan again with the miss added to its path, at most
+    ``place_corrections`` times; the last plan and its report. The retargeter's env must be reset with the
+    trajectory's seed; raises the planner's ValueError where no grasp is reachable. ``wall_s`` gets the
+    seconds spent planning (``plan``) and playing (``check``) added."""
+    settings, wall_s = retargeter.settings, {} if wall_s is None else wall_s
+    offset = np.zeros(3)
+    for correction in range(settings.place_corrections + 1):
+        t0 = time.perf_counter()
+        if correction:
+            retargeter.env.reset(seed=trajectory.seed)
+        plan = retargeter.plan(trajectory, offset)
+        t1 = time.perf_counter()
+        report = checker.run(plan, trajectory.seed)
+        wall_s["plan"] = round(wall_s.get("plan", 0.0) + t1 - t0, 3)
+        wall_s["check"] = round(wall_s.get("check", 0.0) + time.perf_counter() - t1, 3)
+        if report.reason != "timeout" or not plan.release or plan.object_target is None:
+            break
+        miss = plan.object_target - report.object_path[-1]
+        miss[2] = 0.0  # set down on the table: only where on it is corrected
+        if np.linalg.norm(miss) <= settings.place_tolerance:
+            break
+        offset = offset + miss
+    return plan, report
 
 
 def _geom_name(model: mujoco.MjModel, geom: int) -> str:

@@ -43,7 +43,12 @@ from lerobot_ag2manip.fileio import (
     swap_into_place,
 )
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
-from lerobot_ag2manip.retarget.execute import FAILURE_REASONS, ExecutionCheck, JointTrajectoryPlayer
+from lerobot_ag2manip.retarget.execute import (
+    FAILURE_REASONS,
+    ExecutionCheck,
+    JointTrajectoryPlayer,
+    plan_and_check,
+)
 from lerobot_ag2manip.retarget.planner import Retargeter, RetargetPlan, RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv, parse_cameras
 
@@ -315,19 +320,15 @@ def _attempt(i: int, source: _Source, retargeter: Retargeter, checker: Execution
     attempt.wall_s["proxy"] = round(time.perf_counter() - t0, 3)
     if not trajectory.success:
         return attempt, None
-    t1 = time.perf_counter()
     retargeter.env.reset(seed=trajectory.seed)
     try:
-        plan = retargeter.plan(trajectory)
+        plan, report = plan_and_check(retargeter, checker, trajectory, attempt.wall_s)
     except ValueError as err:  # no reachable grasp: an attempt that fails, and says why
         if source.run is None:
             raise
         attempt.retargeted, attempt.reason = True, "unreachable"
         attempt.plan = {"error": str(err)}
         return attempt, None
-    t2 = time.perf_counter()
-    report = checker.run(plan, trajectory.seed)
-    attempt.wall_s.update(plan=round(t2 - t1, 3), check=round(time.perf_counter() - t2, 3))
     attempt.retargeted, attempt.success, attempt.reason = True, report.success, report.reason
     attempt.plan = plan.summary()
     attempt.plan["unreachable"] = plan.unreachable[:20]
@@ -406,8 +407,7 @@ def plan_for(
     env = Ag2ManipEnv(trajectory.task, obs_type="agent_pos", action_bounds="clip")
     try:
         env.reset(seed=trajectory.seed)
-        plan = Retargeter(env, settings).plan(trajectory)
-        report = ExecutionCheck(env).run(plan, trajectory.seed)
+        plan, report = plan_and_check(Retargeter(env, settings), ExecutionCheck(env), trajectory)
         return plan, asdict(report)
     finally:
         env.close()

@@ -10,6 +10,9 @@ body (the one it can follow best over the whole path, not necessarily the proxy'
     hold      stay, so a lift is held and a push settles
     release   (tasks judged with the object at rest: MoveBasket) open, then retreat along the approach axis
 
+Where a released body is set down short of where the proxy left it, ``plan_and_check`` (execute.py) plans
+again with the miss added to the body's path.
+
 Every control step is one IK step under the joint limits, the joint-speed cap and collision avoidance; a
 segment's clock waits while the TCP lags its target by more than ``lag_tolerance`` (time scaling), so the
 speed cap never has to be broken to keep up.
@@ -43,6 +46,9 @@ PENETRATION = 0.003
 # Scripted PushBlock episodes (benchmarks/grasp_tilt.py) switch from a side grasp 1 rad off vertical to a
 # top grasp at 20 mm/rad and more; PickBag's and MoveBasket's holds stay the same up to 80.
 TILT_COST = 20.0
+# The FR3 sets PushBlock's block down 1-1.5 cm short of where the proxy left it (pads squeeze, the arm lags
+# a load dragged on the table); one correction of the path brings most within a few millimetres.
+PLACE_TOLERANCE = 0.005
 
 
 @dataclass
@@ -89,6 +95,10 @@ class RetargetSettings:
             weighs. Held from above, the fingers close in free space over the body; a grasp low on the
             side brings the fingertips down beside it, millimetres above the table it stands on. Doors
             and drawers are held where their handle is, and pay nothing.
+        place_corrections: where the FR3 sets a released free body down (the execution check times out)
+            more than ``place_tolerance`` from where the proxy left it (xy), the plan is made again with
+            the miss added to the body's path, at most this many times (``execute.plan_and_check``).
+        place_tolerance: the miss (m) that is left alone.
     """
 
     pregrasp_distance: float = 0.10
@@ -113,6 +123,8 @@ class RetargetSettings:
     same_hold_cost: float = 5.0
     screen_points: int = 6
     tilt_cost: float = TILT_COST
+    place_corrections: int = 2
+    place_tolerance: float = PLACE_TOLERANCE
     holds: tuple[str, ...] = ("grasp", "push")
 
     def __post_init__(self):
@@ -126,6 +138,7 @@ class RetargetSettings:
             "lag_tolerance",
             "reach_tolerance",
             "rotation_tolerance",
+            "place_tolerance",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"retarget {name}={getattr(self, name)}: expected a positive number")
@@ -149,6 +162,8 @@ class RetargetSettings:
             )
         if not self.holds or set(self.holds) - {"grasp", "push"}:
             raise ValueError(f"retarget holds={self.holds}: expected 'grasp' and/or 'push'")
+        if self.place_corrections < 0:
+            raise ValueError(f"retarget place_corrections={self.place_corrections}: expected >= 0")
         if self.candidates < 1 or self.screen_points < 1:
             raise ValueError(
                 f"retarget candidates={self.candidates}, screen_points={self.screen_points}: expected >= 1"
@@ -210,6 +225,8 @@ class RetargetPlan:
     held_body: str
     tcp_in_body: Pose  # the TCP pose in the held body's frame while holding
     release: bool
+    object_target: np.ndarray | None  # (3,) where the proxy left a free held body (m); None for the others
+    place_offset: np.ndarray  # (3,) added to the free body's path by its end (m)
     unreachable: list[dict] = field(default_factory=list)  # {step, segment, distance, rotation}
     candidates: list[Candidate] = field(default_factory=list)
 
@@ -228,6 +245,7 @@ class RetargetPlan:
             "proxy_grasp": self.proxy_grasp,
             "held_body": self.held_body,
             "release": self.release,
+            "place_offset_m": [round(float(v), 4) for v in self.place_offset],
             "segments": {name: [start, end] for name, start, end in self.segments},
             "waited_steps": int(np.count_nonzero(~self.waypoint)),
             "ik_position_error_median_m": float(np.median(self.position_error[self.waypoint])),
@@ -256,9 +274,11 @@ class Retargeter:
 
     # -- the public entry ----------------------------------------------------------------------------
 
-    def plan(self, trajectory: ProxyTrajectory) -> RetargetPlan:
-        """Plan the FR3's motion for ``trajectory`` (the env must be reset with ``trajectory.seed``)."""
+    def plan(self, trajectory: ProxyTrajectory, place_offset: np.ndarray | None = None) -> RetargetPlan:
+        """Plan the FR3's motion for ``trajectory`` (the env must be reset with ``trajectory.seed``); a free
+        held body's path is shifted by up to ``place_offset`` (m, world), in proportion along the path."""
         self._check(trajectory)
+        place_offset = np.zeros(3) if place_offset is None else np.asarray(place_offset, dtype=float)
         path = _ObjectPath(self.env, trajectory, self.settings.past_success_s)
         best: RetargetPlan | None = None
         screened: list[Candidate] = []
@@ -268,7 +288,7 @@ class Retargeter:
             candidates = self.screen(trajectory, path, mode, must_reach=mode == modes[-1] and not screened)
             screened += candidates
             for candidate in candidates[: self.settings.candidates]:
-                plan = self._plan_with(trajectory, path, candidate)
+                plan = self._plan_with(trajectory, path, candidate, place_offset)
                 plan.candidates = screened
                 if not plan.unreachable:
                     return plan
@@ -360,7 +380,7 @@ class Retargeter:
             )
 
     def _plan_with(
-        self, trajectory: ProxyTrajectory, path: _ObjectPath, candidate: Candidate
+        self, trajectory: ProxyTrajectory, path: _ObjectPath, candidate: Candidate, place_offset: np.ndarray
     ) -> RetargetPlan:
         s, ik, env = self.settings, self.ik, self.env
         grasp = trajectory.grasps[candidate.grasp]
@@ -387,10 +407,14 @@ class Retargeter:
         builder.segment("descend", _line(pregrasp, grasp_pose), descend, smooth=False)
         builder.segment("close", lambda _: grasp_pose, s.close_s, width=_ramp(builder.width, closed))
 
+        offset = place_offset if path.free else np.zeros(3)
+
         def follow(u: float) -> Pose:
             row = path.first + u * (path.last - path.first)
+            # The IK's scene keeps the body on the proxy's path: while holding, the hand may touch objects.
             ik.set_scene_qpos(path.scene_qpos(row))
-            return path.body_pose(row) @ tcp_in_body
+            body = path.body_pose(row)
+            return Pose(body.pos + u * offset, body.rot) @ tcp_in_body
 
         # The proxy moves things fast (a drawer shut in a third of a second): the arm follows at no more than
         # follow_speed, so the speed cap rarely has to hold the clock back.
@@ -417,6 +441,8 @@ class Retargeter:
             held_body=path.body_name,
             tcp_in_body=tcp_in_body,
             release=self.release,
+            object_target=path.body_pose(path.last).pos if path.free else None,
+            place_offset=offset,
         )
 
 
