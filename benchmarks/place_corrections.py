@@ -1,6 +1,7 @@
 """Where the FR3 sets a released body down, with and without ``RetargetSettings.place_corrections``: per
-task and number of corrections, the retargeted success, the failures, how far the body ends from where the
-proxy left it and from the zone's centre, and how many episodes were planned again.
+task and number of corrections, the retargeted success, the failures, how many episodes were planned
+again, where each body ended relative to its zone's centre (where the predicate first held, or where a
+failed episode left it) and, for the failures, how far from where the proxy left it.
 
 The proxy trajectories are scripted ones or a retarget stage's saved rollouts (``grasp_tilt.trajectories``),
 planned the way ``retarget`` plans a dataset (``grasp_tilt.plan_episodes``).
@@ -112,16 +113,18 @@ def main() -> None:
                     continue
                 final = np.array(row["final_position_m"])
                 row["from_centre_xy_m"] = [round(float(v), 4) for v in final[:2] - centres[row["seed"]]]
-                row["miss_m"] = round(float(np.linalg.norm((plan.object_target - final)[:2])), 4)
+                if not row["success"]:
+                    row["miss_m"] = round(float(np.linalg.norm((plan.object_target - final)[:2])), 4)
             label = f"corrections={count}"
             cells[label] = rows
-            planned = [r for r in rows if "miss_m" in r]
+            planned = [r for r in rows if "from_centre_xy_m" in r]
+            misses = [r["miss_m"] for r in planned if "miss_m" in r]
             summary[label] = {
                 "episodes": len(rows),
                 "retargeted_success": round(100 * float(np.mean([r["success"] for r in rows])), 1),
                 "failures": dict(Counter(r["reason"] for r in rows if not r["success"])),
                 "corrected": sum(any(r["place_offset_m"]) for r in planned),
-                "miss_median_m": round(float(np.median([r["miss_m"] for r in planned])), 4),
+                "failure_miss_median_m": round(float(np.median(misses)), 4) if misses else None,
                 "from_centre_median_m": round(
                     float(np.median([np.linalg.norm(r["from_centre_xy_m"]) for r in planned])), 4
                 ),

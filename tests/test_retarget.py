@@ -7,6 +7,7 @@ import os
 import shutil
 from collections import Counter
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,9 +20,10 @@ from lerobot_ag2manip.proxy.scripted import scripted_trajectory
 from lerobot_ag2manip.proxy.train import train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
-from lerobot_ag2manip.retarget.planner import Candidate, Retargeter, RetargetSettings
+from lerobot_ag2manip.retarget.planner import PLACE_TOLERANCE, Candidate, Retargeter, RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.scene import fr3_arm_limits
+from lerobot_ag2manip.sim.tasks import register_task_file
 from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED
 
 TASKS = ["PushDrawer", "CloseCabinet", "PickBag", "MoveBasket"]
@@ -58,6 +60,7 @@ def test_scripted_proxy_trajectory_retargeted_succeeds_on_the_fr3(task, trajecto
     # Only a free body's grasp pays for its approach's tilt (a drawer's or a door's handle is where it is).
     free = task in ("PickBag", "MoveBasket")
     assert all(c.tilt_rad == 0 for c in plan.candidates) != free
+    assert (plan.object_target is None) != free and not plan.place_offset.any()  # set down where planned
     # Joint limits and the recorder's speed cap hold on every step, from the start pose on.
     low, high = fr3_arm_limits()
     q = plan.actions[:, :7]
@@ -154,6 +157,25 @@ def test_a_free_object_is_held_from_above_unless_the_ik_says_otherwise():
     assert replace(top, max_position_error=0.041).cost(settings) > side.cost(settings)
     with pytest.raises(ValueError, match="tilt_cost"):
         RetargetSettings(tilt_cost=-1.0)
+
+
+def test_a_block_set_down_short_of_where_the_proxy_left_it_is_carried_on(cache):
+    """Scripted PushBlock seed 2: the FR3 sets the block down about 1 cm short of where the proxy left it,
+    outside the 4 cm zone, and times out; planned again with the miss added to its path, it succeeds."""
+    spec = register_task_file(Path(__file__).parent.parent / "examples" / "tasks" / "push_block.yaml")
+    proxy = ProxyEnv(spec.name, cache_dir=cache, render_reward=False)
+    trajectory = scripted_trajectory(proxy, 2)
+    proxy.close()
+    assert trajectory.success
+    short, report = plan_for(trajectory, RetargetSettings(place_corrections=0))
+    miss = np.linalg.norm((short.object_target - report["object_path"][-1])[:2])
+    assert report["reason"] == "timeout" and miss > 2 * PLACE_TOLERANCE, (report["reason"], miss)
+    assert not short.place_offset.any()
+    carried, report = plan_for(trajectory)
+    assert report["success"], report["reason"]
+    assert carried.grasp == short.grasp and 0.5 * miss < np.linalg.norm(carried.place_offset) < 2 * miss
+    with pytest.raises(ValueError, match="place_corrections"):
+        RetargetSettings(place_corrections=-1)
 
 
 def test_episodes_of_a_symmetric_object_are_held_mostly_one_way(trajectories, cache):

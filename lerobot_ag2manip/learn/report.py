@@ -189,10 +189,13 @@ def _stage_note(summary: dict, name: str) -> str:
             f"{100 * s['eval_success_rate']:.0f} % of {s['eval_episodes']} deterministic evaluation episodes."
         )
     if name == "retarget":
+        corrected = s.get("place_corrected")  # runs before place corrections lack it
+        again = f", {corrected} planned again to set the body down where the proxy had" if corrected else ""
         return (
             f"{s['attempts_total']} proxy rollouts from fresh seeds: {100 * s['proxy_success_rate']:.0f} % "
             f"succeeded, {100 * s['retargeted_success_rate']:.0f} % reproduced by the FR3 (loss "
-            f"{s['loss_points']} points); {s['episodes']} episodes, {s['frames']} frames in the dataset."
+            f"{s['loss_points']} points{again}); {s['episodes']} episodes, {s['frames']} frames in the "
+            "dataset."
         )
     return (
         f"{s['pc_success']:.1f} % success over {s['n_episodes']} episodes (reset seeds {s['seeds'][0]}–"

@@ -360,6 +360,8 @@ def _summary(identity: dict, repo_id: str, out: Path, attempts: list[Attempt], p
         "retargeted_success_given_proxy": fr3 / proxy if proxy else None,
         "loss_points": round(100 * (proxy - fr3) / n, 2),
         "failure_reasons": {r: reasons.get(r, 0) for r in FAILURE_REASONS},
+        # planned again to set the body down where the proxy left it (RetargetSettings.place_corrections)
+        "place_corrected": sum(any(a.plan.get("place_offset_m", ())) for a in planned),
         "episodes": sum(a.episode is not None for a in attempts),
         "ik": {
             "position_error_median_m": float(np.median(errors)) if errors else None,
