@@ -300,9 +300,14 @@ def test_dataset_normalisation_does_not_magnify_an_episode_that_starts_near_the_
 
 
 def test_progress_cache_is_keyed_by_dataset_and_encoder(demos, tmp_path):
+    torch.manual_seed(0)
     first, path = cached_progress(demos / "data", demos / "encoder", "front", cache_dir=tmp_path)
+    after_computing = torch.rand(1)
+    torch.manual_seed(0)
     again, path_again = cached_progress(demos / "data", demos / "encoder", "front", cache_dir=tmp_path)
     assert path_again == path and first.equals(again)
+    # Computed or read, the table leaves the caller's random stream where it was: a policy trains alike.
+    assert torch.equal(torch.rand(1), after_computing)
     other = tmp_path / "other_encoder"
     random_encoder(EncoderConfig(embedding_dim=64, image_size=64), seed=1).save_pretrained(other)
     changed, path_changed = cached_progress(demos / "data", other, "front", cache_dir=tmp_path)

@@ -146,7 +146,9 @@ def cached_progress(
     path = Path(cache_dir or fileio.cache_dir("progress")) / f"{root.name}-{digest}.parquet"
     if path.is_file():
         return pd.read_parquet(path), path
-    encoder = AgentAgnosticEncoder.from_pretrained(encoder_dir, device=device)
-    with torch.inference_mode():
+    # Building the encoder draws its initial weights before loading them: without the fork, a policy's
+    # training took another random course when its table was computed than when it was read.
+    with torch.random.fork_rng(devices=[]), torch.inference_mode():
+        encoder = AgentAgnosticEncoder.from_pretrained(encoder_dir, device=device)
         table = annotate_progress(root, encoder, camera, goal_image)
     return table, write_parquet(table, path)
