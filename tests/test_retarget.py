@@ -23,8 +23,8 @@ from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarge
 from lerobot_ag2manip.retarget.planner import PLACE_TOLERANCE, Candidate, Retargeter, RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.scene import fr3_arm_limits
-from lerobot_ag2manip.sim.tasks import register_task_file
 from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED
+from lerobot_ag2manip.sim.tasks import register_task_file
 
 TASKS = ["PushDrawer", "CloseCabinet", "PickBag", "MoveBasket"]
 SEED = 11
