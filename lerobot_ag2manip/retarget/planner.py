@@ -46,8 +46,8 @@ PENETRATION = 0.003
 # Scripted PushBlock episodes (benchmarks/grasp_tilt.py) switch from a side grasp 1 rad off vertical to a
 # top grasp at 20 mm/rad and more; PickBag's and MoveBasket's holds stay the same up to 80.
 TILT_COST = 20.0
-# The FR3 sets PushBlock's block down 1-1.5 cm short of where the proxy left it (pads squeeze, the arm lags
-# a load dragged on the table); one correction of the path brings most within a few millimetres.
+# Where the FR3 set PushBlock's block down outside its zone, it lay a median 1.1-1.6 cm from where the proxy
+# had left it (the arm lags a load it drags); one correction of the path brings most within a few mm.
 PLACE_TOLERANCE = 0.005
 
 
