@@ -36,6 +36,21 @@ from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.tasks import register_task_file
 
 
+def add_episode_arguments(parser: argparse.ArgumentParser, default_tasks: str) -> None:
+    """``--tasks``, ``--seeds`` and ``--trajectories``: which episodes a retargeting benchmark plans."""
+    parser.add_argument("--tasks", default=default_tasks, help="built-in names or task files (a,b)")
+    parser.add_argument("--seeds", type=int, default=10, help="episodes per task")
+    parser.add_argument("--trajectories", type=Path, help="saved proxy trajectories (one task only)")
+
+
+def task_names(args: argparse.Namespace) -> list[str]:
+    """The task names of ``--tasks`` (task files registered), one only with ``--trajectories``."""
+    tasks = args.tasks.split(",")
+    if args.trajectories is not None and len(tasks) != 1:
+        raise SystemExit(f"--trajectories={args.trajectories}: expected one task, got --tasks={args.tasks}")
+    return [register_task_file(t).name if t.endswith((".yaml", ".yml")) else t for t in tasks]
+
+
 def trajectories(task: str, seeds: int, directory: Path | None) -> list[ProxyTrajectory]:
     """The successful proxy trajectories of a saved directory, or ``seeds`` scripted ones."""
     if directory is not None:
@@ -101,9 +116,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--tasks", default="PickBag,MoveBasket", help="built-in names or task files (a,b)")
-    parser.add_argument("--seeds", type=int, default=10, help="episodes per task")
-    parser.add_argument("--trajectories", type=Path, help="saved proxy trajectories (one task only)")
+    add_episode_arguments(parser, default_tasks="PickBag,MoveBasket")
     parser.add_argument("--tilt_costs", default=f"0,{RetargetSettings().tilt_cost:g}")
     parser.add_argument(
         "--place_corrections",
@@ -114,9 +127,7 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=Path(__file__).with_name("results_grasp_tilt.json"))
     parser.add_argument("--figure", type=Path, help="per task, the first episode's grasp at each cost (PNG)")
     args = parser.parse_args()
-    tasks = args.tasks.split(",")
-    if args.trajectories is not None and len(tasks) != 1:
-        raise SystemExit(f"--trajectories={args.trajectories}: expected one task, got --tasks={args.tasks}")
+    tasks = task_names(args)
     costs = [float(c) for c in args.tilt_costs.split(",")]
     base = RetargetSettings(place_corrections=args.place_corrections)
     result = {
@@ -126,8 +137,7 @@ def main() -> None:
         "tasks": {},
     }
     picture = []
-    for task in tasks:
-        name = register_task_file(task).name if task.endswith((".yaml", ".yml")) else task
+    for name in tasks:
         episodes = trajectories(name, args.seeds, args.trajectories)
         planned = {
             f"{c:g}": plan_episodes(name, episodes, replace(base, tilt_cost=c), f"tilt_cost={c:g}")

@@ -21,13 +21,13 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from grasp_tilt import plan_episodes, trajectories
+from grasp_tilt import add_episode_arguments, plan_episodes, task_names, trajectories
 from PIL import Image, ImageDraw
 
 from lerobot_ag2manip.fileio import write_file
 from lerobot_ag2manip.retarget.planner import RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.tasks import get_task, register_task_file
+from lerobot_ag2manip.sim.tasks import get_task
 
 
 def zone_of(task: str, seeds: list[int]) -> tuple[dict[int, np.ndarray], float]:
@@ -77,18 +77,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--tasks", default="MoveBasket", help="built-in names or task files (a,b)")
-    parser.add_argument("--seeds", type=int, default=10, help="episodes per task")
-    parser.add_argument("--trajectories", type=Path, help="saved proxy trajectories (one task only)")
+    add_episode_arguments(parser, default_tasks="MoveBasket")
     parser.add_argument("--corrections", default=f"0,{RetargetSettings().place_corrections}")
     parser.add_argument(
         "--output", type=Path, default=Path(__file__).with_name("results_place_corrections.json")
     )
     parser.add_argument("--figure", type=Path, help="per task and cell, where the bodies ended (PNG)")
     args = parser.parse_args()
-    tasks = args.tasks.split(",")
-    if args.trajectories is not None and len(tasks) != 1:
-        raise SystemExit(f"--trajectories={args.trajectories}: expected one task, got --tasks={args.tasks}")
+    tasks = task_names(args)
     counts = [int(c) for c in args.corrections.split(",")]
     result = {
         "machine": platform.processor() or platform.machine(),
@@ -97,8 +93,7 @@ def main() -> None:
         "tasks": {},
     }
     picture = []
-    for task in tasks:
-        name = register_task_file(task).name if task.endswith((".yaml", ".yml")) else task
+    for name in tasks:
         episodes = trajectories(name, args.seeds, args.trajectories)
         centres, radius = zone_of(name, [t.seed for t in episodes])
         cells, summary = {}, {}
