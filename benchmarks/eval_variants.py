@@ -60,6 +60,9 @@ def evaluate(run_dir: Path, name: str, flags: str) -> dict:
     run_module(EVAL_MODULE, [*args, *shlex.split(flags)], cell.parent / "lerobot_eval.log", env=child_env())
     wall = time.perf_counter() - start
     eval_info = json.loads((out / "eval_info.json").read_text())
+    # A variant may start from other reset seeds (lerobot-eval's last --seed wins), e.g. the demonstrations'.
+    seeds = [int(f.split("=", 1)[1]) for f in shlex.split(flags) if f.startswith("--seed=")]
+    seed = seeds[-1] if seeds else ev.seed
     entry = {
         "run": str(run_dir),
         "task": summary["task"],
@@ -67,8 +70,8 @@ def evaluate(run_dir: Path, name: str, flags: str) -> dict:
         "flags": flags,
         "success": eval_info["overall"]["pc_success"],
         "n_episodes": eval_info["overall"]["n_episodes"],
-        "eval_seed": ev.seed,
-        "failures": failure_causes(out / EPISODES_DIR, eval_info, ev.seed)["causes"],
+        "eval_seed": seed,
+        "failures": failure_causes(out / EPISODES_DIR, eval_info, seed)["causes"],
         "eval_s": round(wall, 1),
     }
     write_file(cell, lambda p: p.write_text(json.dumps(entry, indent=2)))

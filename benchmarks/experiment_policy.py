@@ -68,7 +68,9 @@ LEVERS = {
     "steps1500": {"policy": {"steps": 1500}},
     "steps6000": {"policy": {"steps": 6000}},
     "steps10000": {"policy": {"steps": 10000}},
-    "uniform": {"policy": {"weighting": "uniform"}},
+    "uniform": {"policy": {"weighting": "uniform"}},  # ag2manip-learn's default since 2026-12-24
+    "awr": {"policy": {"weighting": "awr"}},  # the progress weights: the default before
+    "runmax": {"policy": {"weighting": "awr", "advantage_progress": "running_max"}},
     "spatial_softmax": {"flags": {"image_pooling": "spatial_softmax"}},
     "flatten": {"flags": {"image_pooling": "flatten"}},
     "flatten96": {"flags": {"image_pooling": "flatten", "encoder_image_size": 96}},

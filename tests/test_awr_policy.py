@@ -598,3 +598,23 @@ def test_temporal_ensembling_executes_the_weighted_mean_of_the_chunks_planned_fo
     torch.testing.assert_close(policy.select_action(batches[5]), chunks[5][:, 0])
     with pytest.raises(ValueError, match="temporal_ensemble_coeff=0.01 needs n_action_steps=1"):
         make_config(demos, temporal_ensemble_coeff=0.01, n_action_steps=4)
+
+
+def test_running_max_progress_keeps_the_frames_of_a_dip():
+    """Progress that dips (the arm hiding the object in the agent-agnostic frames) and climbs back: on the
+    raw progress the frames entering the dip weigh exp(-tau 0.2) and those leaving it the clip; on the running
+    maximum both weigh 1, and only the frames that pass the best progress so far weigh more."""
+    progress = np.r_[np.zeros(4), -0.1, -0.2, -0.2, -0.1, 0.0, 0.1, 0.2, 0.2]
+    table = pd.DataFrame(
+        {"index": np.arange(12), "episode_index": 0, "frame_index": np.arange(12), "progress": progress}
+    )
+    raw = advantage_table(table, 2, "episode", "raw")["advantage"].to_numpy()
+    best = advantage_table(table, 2, "episode", "running_max")["advantage"].to_numpy()
+    assert raw[3] == pytest.approx(-0.2) and raw[6] == pytest.approx(0.2)
+    assert best[:7] == pytest.approx(0.0)
+    assert best[7:10] == pytest.approx([0.1, 0.2, 0.1])
+    assert awr_weights(best, 30.0, 20.0)[:7] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="advantage_progress='max': expected one of"):
+        advantage_table(table, 2, "episode", "max")
+    with pytest.raises(ValueError, match="advantage_progress='max': expected one of"):
+        Ag2ManipAWRConfig(encoder_path="x", advantage_progress="max")

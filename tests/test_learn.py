@@ -40,6 +40,7 @@ from lerobot_ag2manip.learn.lerobot_jobs import child_env
 from lerobot_ag2manip.learn.pipeline import learn
 from lerobot_ag2manip.learn.run import LearnInputError, LearnRun
 from lerobot_ag2manip.learn.stages import StageBook, StageError
+from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import Ag2ManipAWRConfig
 from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings
 from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.sim import tasks
@@ -142,6 +143,8 @@ def test_bad_inputs_are_refused_before_any_stage(tmp_path):
         PolicyStageSettings(state_noise=2.0)
     with pytest.raises(ValueError, match="policy.lr_schedule='linear': expected one of"):
         PolicyStageSettings(lr_schedule="linear")
+    with pytest.raises(ValueError, match="policy.advantage_progress='max': expected one of"):
+        PolicyStageSettings(advantage_progress="max")
     with pytest.raises(ValueError, match="policy.n_action_steps=10: expected 1 to policy.chunk_size=5"):
         PolicyStageSettings(chunk_size=5)  # the default executes 10: a smaller chunk needs its own count
     with pytest.raises(ValueError, match="eval.episode_length=0: expected a positive step count"):
@@ -404,6 +407,7 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
         f"--output_dir={out}", "--image_size=64", "--episodes=2", "--proxy.reward=oracle",
         "--proxy.total_steps=14400", "--proxy.eval_episodes=2", "--policy.steps=50", "--policy.save_freq=10",
         "--policy.batch_size=8", "--policy.num_workers=0", "--policy.extra_args=--policy.hidden_dim=64",
+        "--policy.weighting=awr", "--policy.advantage_progress=running_max",  # the progress path, wired
         "--eval.episodes=2", "--eval.batch_size=2", "--eval.episode_length=30",
     ]  # fmt: skip
     first = subprocess.Popen(
@@ -466,6 +470,10 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     )  # not the policy config's constant
     assert policy["n_action_steps"] == PolicyStageSettings().n_action_steps == policy["chunk_size"] == 10
     assert policy["absolute_action_dims"] == PolicyStageSettings().absolute_action_dims == [-1]  # the gripper
+    assert PolicyStageSettings().weighting == "uniform" != Ag2ManipAWRConfig.weighting
+    assert (policy["weighting"], policy["advantage_progress"]) == ("awr", "running_max")
+    assert Path(policy["goal_image"]).resolve() == (out / "goal" / "policy.png").resolve()
+    assert Path(policy["progress_root"]).resolve() == (out / "dataset_agnostic").resolve()
     assert list((out / "eval" / "videos").rglob("*.mp4"))
     page = (out / "report.html").read_text()
     assert "lerobot-rollout" in page and "--robot.type=franka_fr3" in page and summary["checkpoint"] in page

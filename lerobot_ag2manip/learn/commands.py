@@ -39,6 +39,7 @@ def policy_train_args(
         f"--policy.goal_image={goal_image}",
         f"--policy.weighting={policy.weighting}",
         f"--policy.awr_temperature={policy.awr_temperature}",
+        f"--policy.advantage_progress={policy.advantage_progress}",
         f"--policy.optimizer_lr={policy.learning_rate}",
         f"--policy.lr_schedule={policy.lr_schedule}",
         f"--policy.chunk_size={policy.chunk_size}",

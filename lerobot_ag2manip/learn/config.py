@@ -12,6 +12,7 @@ from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import (
     LR_SCHEDULES,
     Ag2ManipAWRConfig,
 )
+from lerobot_ag2manip.progress.weights import ADVANTAGE_PROGRESS
 from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings, TrainProxyConfig
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import PRECISIONS, PROXY_REWARDS
@@ -109,15 +110,22 @@ class ProxyStageSettings:
 @dataclass
 class PolicyStageSettings:
     """Stage 5, ``ag2manip_awr`` trained by LeRobot's ``lerobot-train`` (a normal LeRobot checkpoint).
-    Defaults are ``Ag2ManipAWRConfig``'s, but for ``learning_rate``, ``lr_schedule``, ``n_action_steps`` and
-    ``state_noise``, which the learn command sets for few demonstrations (BENCHMARKS.md).
+    Defaults are ``Ag2ManipAWRConfig``'s, but for ``weighting``, ``learning_rate``, ``lr_schedule``,
+    ``n_action_steps`` and ``state_noise``, which the learn command sets for few successful demonstrations
+    (BENCHMARKS.md).
 
     Attributes:
         steps: optimisation steps.
         batch_size: samples per step.
-        weighting: ``awr`` (weights from the encoder's progress toward the goal image) or ``uniform``
-            (plain behaviour cloning).
+        weighting: ``uniform`` (plain behaviour cloning, the default since 2026-12-24) or ``awr`` (weights
+            from the encoder's progress toward the goal image, ``ag2manip_awr``'s own default). The learn
+            command keeps only retargeted episodes that succeeded, and on those the progress dips where the
+            arm hides the object in the agent-agnostic frames: the weights left half of the grasp frames
+            under 0.1, and PushBlock's policy missed its grasps (40.0 % against 74.7 % uniform, 3 seeds;
+            PickBag 100 % either way; BENCHMARKS, "PushBlock: what the progress weights erase").
         awr_temperature: tau of the advantage weights.
+        advantage_progress: the progress the advantage is taken on (``ag2manip_awr``'s
+            ``advantage_progress``): ``raw`` (as measured) or ``running_max`` (each episode's best so far).
         learning_rate: AdamW's learning rate (the Table III runs used 1e-3).
         lr_schedule: ``cosine`` (``learning_rate`` annealed to 0 over ``steps``: the policy's last weights
             are those of a small step, not a noisy one) or ``constant``. Cosine gave 88.7-96.0 % on the
@@ -146,8 +154,9 @@ class PolicyStageSettings:
 
     steps: int = 3000
     batch_size: int = 32
-    weighting: str = Ag2ManipAWRConfig.weighting
+    weighting: str = "uniform"
     awr_temperature: float = Ag2ManipAWRConfig.awr_temperature
+    advantage_progress: str = Ag2ManipAWRConfig.advantage_progress
     learning_rate: float = 1e-3
     lr_schedule: str = "cosine"
     chunk_size: int = Ag2ManipAWRConfig.chunk_size
@@ -167,6 +176,10 @@ class PolicyStageSettings:
             )
         if self.weighting not in ("awr", "uniform"):
             raise ValueError(f"policy.weighting={self.weighting!r}: expected 'awr' or 'uniform'")
+        if self.advantage_progress not in ADVANTAGE_PROGRESS:
+            raise ValueError(
+                f"policy.advantage_progress={self.advantage_progress!r}: expected one of {ADVANTAGE_PROGRESS}"
+            )
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"policy.lr_schedule={self.lr_schedule!r}: expected one of {list(LR_SCHEDULES)}")
         if not 0 <= self.state_noise <= 1:

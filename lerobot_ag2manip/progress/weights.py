@@ -1,5 +1,6 @@
 """Sample weights from progress: AWR's w = min(exp(tau * A), w_max) on the advantage A = p_(t+k) - p_t, its
-two normalisations of p, and how much of the data the weights leave."""
+two normalisations of p, the progress it is taken on (as measured, or its running maximum), and how much of
+the data the weights leave."""
 
 from __future__ import annotations
 
@@ -32,10 +33,17 @@ def awr_weights(
     return np.where(advantage < 0, 0.0, weights).astype(np.float32) if mask_regressing else weights
 
 
-def advantage_table(table, horizon: int, normalization: str = "episode"):
+ADVANTAGE_PROGRESS = ("raw", "running_max")
+
+
+def advantage_table(table, horizon: int, normalization: str = "episode", progress: str = "raw"):
     """A progress table (``progress.annotation.COLUMNS``) with ``advantage`` = p_{t+k} - p_t, where p is
     the per-episode progress (``episode``) or the similarity gain over the mean start distance of all
-    episodes (``dataset``)."""
+    episodes (``dataset``), taken as measured (``raw``) or as its running maximum within the episode
+    (``running_max``: the best state reached so far, so that a dip and the climb back out of it both have
+    advantage 0 and only new progress has a positive one)."""
+    if progress not in ADVANTAGE_PROGRESS:
+        raise ValueError(f"advantage_progress={progress!r}: expected one of {ADVANTAGE_PROGRESS}")
     if normalization == "dataset":
         table = table.sort_values("index")
         start = table.groupby("episode_index")["similarity"].transform("first")
@@ -43,6 +51,9 @@ def advantage_table(table, horizon: int, normalization: str = "episode"):
         table = table.assign(progress=(table["similarity"] - start) / scale)
     elif normalization != "episode":
         raise ValueError(f"advantage_normalization={normalization!r}: expected 'episode' or 'dataset'")
+    if progress == "running_max":
+        table = table.sort_values("index")
+        table = table.assign(progress=table.groupby("episode_index")["progress"].cummax())
     return progress_advantage(table, horizon)
 
 

@@ -9,6 +9,7 @@ from lerobot.optim import AdamWConfig
 from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 
 from lerobot_ag2manip.encoder.modeling_encoder import encoder_or_default
+from lerobot_ag2manip.progress.weights import ADVANTAGE_PROGRESS
 
 BACKBONES = ("encoder", "resnet18")
 POOLINGS = ("global", "spatial_softmax", "flatten")
@@ -101,6 +102,11 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
         advantage_normalization: ``episode`` divides each episode's similarity gain by its own start
             distance to the goal (progress 0 at the first frame, 1 at the goal); ``dataset`` divides by the
             mean start distance of all episodes, so an episode that starts near the goal is not magnified.
+        advantage_progress: the progress the advantage is taken on: ``raw`` (as measured) or
+            ``running_max`` (each episode's best progress so far). A dip in the measured progress, where the
+            arm hides the object in the agent-agnostic frames, gives the frames entering it a negative
+            advantage (weights near 0 at tau = 30: those frames are all but dropped) and the frames leaving it
+            a positive one; on the running maximum both are 0 and only new progress is weighted up.
         awr_mask_regressing: weight 0 for samples whose advantage is negative (the hard mask of LeRobot's
             RA-BC), instead of exp(tau A) > 0.
         action_limits: ``fr3`` clamps the postprocessed actions to the Franka FR3's joint limits and
@@ -156,6 +162,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
     awr_max_weight: float = 20.0
     advantage_horizon: int | None = None
     advantage_normalization: str = "episode"
+    advantage_progress: str = "raw"
     awr_mask_regressing: bool = False
 
     action_limits: str = "fr3"
@@ -185,6 +192,7 @@ class Ag2ManipAWRConfig(PreTrainedConfig):
             "image_pooling": POOLINGS,
             "weighting": WEIGHTINGS,
             "advantage_normalization": NORMALIZATIONS,
+            "advantage_progress": ADVANTAGE_PROGRESS,
             "action_limits": ACTION_LIMITS,
             "lr_schedule": LR_SCHEDULES,
         }

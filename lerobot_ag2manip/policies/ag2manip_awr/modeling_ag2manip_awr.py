@@ -260,7 +260,9 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         table, path = cached_progress(
             root, config.encoder_path, camera, config.goal_image, config.progress_cache_dir
         )
-        table = advantage_table(table, config.horizon, config.advantage_normalization)
+        table = advantage_table(
+            table, config.horizon, config.advantage_normalization, config.advantage_progress
+        )
         weights = awr_weights(
             table["advantage"].to_numpy(),
             config.awr_temperature,
@@ -277,13 +279,14 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         # How much data the weighting leaves; a large tau trades it for selectivity.
         ess = effective_sample_size(weights)
         logger.info(
-            "AWR weights from %s: median %.3f, min %.3f, max %.3f, %.1f %% clipped at w_max, effective "
-            "sample size %.0f %%",
+            "AWR weights from %s: median %.3f, min %.3f, max %.3f, %.1f %% clipped at w_max, %.1f %% under "
+            "0.1 (all but dropped), effective sample size %.0f %%",
             path,
             np.median(weights),
             weights.min(),
             weights.max(),
             100 * np.mean(weights >= config.awr_max_weight),
+            100 * np.mean(weights < 0.1),
             100 * ess,
         )
         return lookup
