@@ -42,14 +42,18 @@ from lerobot.policies.factory import make_pre_post_processors  # noqa: E402
 from lerobot_ag2manip.fileio import write_file  # noqa: E402
 from lerobot_ag2manip.policies.ag2manip_awr.modeling_ag2manip_awr import Ag2ManipAWRPolicy  # noqa: E402
 from lerobot_ag2manip.progress.annotation import cached_progress  # noqa: E402
-from lerobot_ag2manip.progress.weights import ADVANTAGE_PROGRESS, advantage_table, awr_weights  # noqa: E402
+from lerobot_ag2manip.progress.weights import (  # noqa: E402
+    ADVANTAGE_PROGRESS,
+    advantage_table,
+    awr_weights,
+    dropped_share,
+)
 from lerobot_ag2manip.sim.scene import compile_scene, robot_index  # noqa: E402
 from lerobot_ag2manip.sim.tasks import get_task, register_task_file  # noqa: E402
 
 PHASES = ("approach", "grasp", "move")
 BEFORE, AFTER = 10, 5  # the grasp phase: frames before and after the object first moves
 MOVED = 0.005  # m or rad: the object state's change that counts as moved
-ERASED = 0.1  # a weight under this all but drops its frame from the loss
 
 
 def phase_labels(dataset: LeRobotDataset) -> np.ndarray:
@@ -157,7 +161,7 @@ def measure(label: str, run_dir: Path) -> tuple[dict, dict]:
             progress: {
                 p: {
                     "mean": round(float(w[labels == k].mean()), 3),
-                    "erased_share": round(float((w[labels == k] < ERASED).mean()), 3),
+                    "erased_share": round(dropped_share(w[labels == k]), 3),
                 }
                 for k, p in enumerate(PHASES)
             }

@@ -57,6 +57,14 @@ def advantage_table(table, horizon: int, normalization: str = "episode", progres
     return progress_advantage(table, horizon)
 
 
+DROPPED_WEIGHT = 0.1  # a frame weighing less is all but dropped from the weighted loss
+
+
+def dropped_share(weights: np.ndarray) -> float:
+    """The share of the frames weighing under ``DROPPED_WEIGHT``."""
+    return float(np.mean(weights < DROPPED_WEIGHT))
+
+
 def effective_sample_size(weights: np.ndarray) -> float:
     """(sum w)^2 / (N sum w^2): the share of the frames the weights leave (1 for uniform weights)."""
     return float(weights.sum() ** 2 / max((weights**2).sum(), 1e-12) / len(weights))

@@ -24,7 +24,13 @@ from lerobot_ag2manip.datasets.frames import check_dataset_root
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import IMAGENET_MEAN, IMAGENET_STD, AgentAgnosticEncoder
 from lerobot_ag2manip.policies.ag2manip_awr.configuration_ag2manip_awr import Ag2ManipAWRConfig
-from lerobot_ag2manip.progress.weights import advantage_table, awr_weights, effective_sample_size
+from lerobot_ag2manip.progress.weights import (
+    DROPPED_WEIGHT,
+    advantage_table,
+    awr_weights,
+    dropped_share,
+    effective_sample_size,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -280,13 +286,14 @@ class Ag2ManipAWRPolicy(PreTrainedPolicy):
         ess = effective_sample_size(weights)
         logger.info(
             "AWR weights from %s: median %.3f, min %.3f, max %.3f, %.1f %% clipped at w_max, %.1f %% under "
-            "0.1 (all but dropped), effective sample size %.0f %%",
+            "%g (all but dropped), effective sample size %.0f %%",
             path,
             np.median(weights),
             weights.min(),
             weights.max(),
             100 * np.mean(weights >= config.awr_max_weight),
-            100 * np.mean(weights < 0.1),
+            100 * dropped_share(weights),
+            DROPPED_WEIGHT,
             100 * ess,
         )
         return lookup
