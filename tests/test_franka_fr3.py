@@ -34,8 +34,9 @@ def start_server() -> FrankySimServer:
     return server
 
 
-# The simulated arm keeps wall time: a test that checks how it tracks a path, or how fast, runs with no other
-# test beside it (tests/conftest.py, `alone`); the others share the machine.
+# The simulated arm keeps wall time: a test that checks how closely it tracks a path, or how fast, runs with
+# no other test beside it (tests/conftest.py, `alone`). The others share the machine, the CLI replay and
+# rollout too: their checks allow a busy machine's dropped ticks, and most of their time is start-up.
 
 
 @pytest.fixture(scope="module")
@@ -456,7 +457,6 @@ def _joints(server_ip: str) -> np.ndarray:
 
 
 @pytest.mark.slow
-@pytest.mark.alone
 def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_recording, tmp_path):
     last = LeRobotDataset("local/ag2manip_PushDrawer", root=sim_recording)[-1]["action"].numpy()[:7]
     before = _joints(server_ip)
@@ -479,7 +479,6 @@ def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_re
 
 
 @pytest.mark.slow
-@pytest.mark.alone
 def test_lerobot_rollout_runs_a_policy_checkpoint(server_ip, sim_recording, tmp_path):
     """An ag2manip_awr checkpoint as lerobot-train writes it (weights, config, processors with the dataset's
     statistics; lerobot-train itself: tests/test_lerobot_integration.py, tests/test_learn.py). The robot

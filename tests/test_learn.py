@@ -396,12 +396,12 @@ def test_learn_on_an_own_task_killed_during_training_continues_to_an_evaluated_p
     proxy reward (the visual one is tested with ag2manip-train-proxy) and few steps everywhere; killed once
     lerobot-train has checkpointed, then rerun."""
     task_file = own_task
-    env = ProxyEnv("PushDrawer", "left", 128, render_reward=False, cache_dir=tmp_path / "grasps")
+    monkeypatch.setenv("AG2MANIP_CACHE", str(own_task_cache))  # the grasps found here serve the run too
+    env = ProxyEnv(tasks.register_task_file(task_file).name, "left", 128, render_reward=False)
     goal = env.goal_image(0)
     env.close()
     Image.fromarray(np.pad(goal, ((0, 0), (32, 32), (0, 0)))).save(tmp_path / "goal.png")  # 192x128
     out = tmp_path / "run"
-    monkeypatch.setenv("AG2MANIP_CACHE", str(own_task_cache))
     command = [
         "ag2manip-learn", f"--task_file={task_file}", f"--goal_image={tmp_path / 'goal.png'}",
         f"--output_dir={out}", "--image_size=64", "--episodes=2", "--proxy.reward=oracle",

@@ -58,7 +58,6 @@ def _camera_flag(video) -> str:
     return f"--robot.cameras={{front: {{type: video_file, path: {video}, width: 64, height: 48, fps: 20}}}}"
 
 
-@pytest.mark.alone
 def test_replay_record_writes_a_dataset_that_loads_and_masks(source, camera_video, tmp_path):
     out = tmp_path / "fr3_push_drawer"
     with FrankySimServer("127.0.1.61") as ip:

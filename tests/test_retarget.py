@@ -356,12 +356,11 @@ def test_trained_proxy_rollouts_to_a_dataset_that_resumes(proxy_run, tmp_path):
     # The dataset is keyed by the proxy's content, not its path: a copied run resumes it, a changed one not.
     moved = tmp_path / "moved" / "proxy"
     shutil.copytree(proxy_run, moved)
-    elsewhere = [a.replace(f"--input={proxy_run}", f"--input={moved}") for a in common]
-    run_cli([*elsewhere, "--episodes=4", "--resume=true"], tmp_path)
+    retarget(RetargetConfig(input=moved, output_dir=out, episodes=4, resume=True, **settings))
     resumed = json.loads((out / "summary.json").read_text())
     assert resumed["attempts_total"] == 4 and resumed["attempts"][:3] == summary["attempts"]
     assert resumed["input"] == str(moved.resolve())
     with open(moved / "vecnormalize.pkl", "ab") as f:  # other observation statistics: another policy
         f.write(b"\0")
-    proc = run_cli([*elsewhere, "--episodes=5", "--resume=true"], tmp_path, check=False)
-    assert proc.returncode == 2 and "was made with input_sha256=" in proc.stderr, proc.stderr[-500:]
+    with pytest.raises(ValueError, match="was made with input_sha256="):
+        retarget(RetargetConfig(input=moved, output_dir=out, episodes=5, resume=True, **settings))
