@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 from bench_learn import row, run_task  # noqa: E402
 
 from lerobot_ag2manip.fileio import write_file  # noqa: E402
+from lerobot_ag2manip.sim.diagnosis import describe_counts  # noqa: E402
 
 ROOT = Path(__file__).parent.parent
 TASKS = ROOT / "examples" / "tasks"
@@ -77,6 +78,9 @@ def cell(task: str, seed: int, run: dict) -> dict:
     summary = run["summary"]
     entry = row(task, run) | {"seed": seed, "stopped_at": stopped_at(summary)}
     entry["failure_causes"] = summary.get("failure_causes")
+    entry["collided_with"] = (
+        summary.get("stages", {}).get("eval", {}).get("failures", {}).get("collided_with")
+    )
     entry["proxy_stopped_by"] = summary.get("stages", {}).get("proxy", {}).get("stopped_by")
     return entry
 
@@ -106,7 +110,15 @@ def table(cells: list[dict]) -> str:
     for c in cells:
         pc = {k: "—" if c[k] is None else f"{100 * c[k]:.0f} %" for k in
               ("proxy_success", "proxy_rollout_success", "policy_success")}  # fmt: skip
-        causes = ", ".join(f"{k} {n}" for k, n in sorted((c["failure_causes"] or {}).items()) if n) or "—"
+        pressed = c.get("collided_with")
+        causes = (
+            ", ".join(
+                f"{k} {n}" + (f" ({describe_counts(pressed)})" if k == "collided" and pressed else "")
+                for k, n in sorted((c["failure_causes"] or {}).items())
+                if n
+            )
+            or "—"
+        )
         steps = "—" if c["proxy_steps"] is None else f"{c['proxy_steps']:,} ({c['proxy_stopped_by']})"
         episodes = (
             "—" if c["dataset_episodes"] is None else f"{c['dataset_episodes']} / {c['retarget_attempts']}"

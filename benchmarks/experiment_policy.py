@@ -51,7 +51,7 @@ from lerobot_ag2manip.learn.lerobot_jobs import (
     run_module,
 )
 from lerobot_ag2manip.learn.pipeline import failure_causes
-from lerobot_ag2manip.sim.diagnosis import CAUSES, describe_drops
+from lerobot_ag2manip.sim.diagnosis import CAUSES, describe_counts
 
 BIN = Path(sys.executable).parent
 DEFAULT_EPISODES = LearnConfig.episodes  # ag2manip-learn's --episodes (40 since 2026-12-24)
@@ -301,7 +301,8 @@ def format_table(summary: dict) -> str:
         how = s.get("dropped_by")
         causes = (
             ", ".join(
-                f"{c.replace('_', ' ')} {n}" + (f" ({describe_drops(how)})" if c == "dropped" and how else "")
+                f"{c.replace('_', ' ')} {n}"
+                + (f" ({describe_counts(how)})" if c == "dropped" and how else "")
                 for c, n in s["causes"].items()
                 if n
             )

@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from lerobot_ag2manip.geometry import Pose
-from lerobot_ag2manip.sim.diagnosis import CAUSES, Thresholds, classify, dropped_by, summarize_failures
+from lerobot_ag2manip.sim.diagnosis import (
+    CAUSES,
+    Thresholds,
+    classify,
+    collided_with,
+    dropped_by,
+    summarize_failures,
+)
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.scripted.fr3 import ScriptedExpert
 
@@ -48,6 +55,13 @@ def test_each_cause_on_a_constructed_trace():
     brushed = _trace([0.0] * 20, force=[0.0] * 10 + [50.0] * 2 + [0.0] * 8)
     assert classify(brushed, False) == "never_reached"
     assert classify(cases["collided"], False, Thresholds(collision_force=60.0)) == "never_reached"
+    # The body pressed on: the one of most steps of the first collision (not a later, longer one).
+    cases["collided"]["collision_body"] = [None] * 10 + ["box", "table", "table"] + [None] * 7
+    assert collided_with(cases["collided"]) == "table"
+    twice = _trace([0.0] * 20, force=[50.0] * 3 + [0.0] * 3 + [50.0] * 6 + [0.0] * 8)
+    assert collided_with(twice) == "unknown"  # a record from before the bodies were traced
+    twice["collision_body"] = ["lid"] * 3 + [None] * 3 + ["table"] * 6 + [None] * 8
+    assert collided_with(twice) == "lid"
     # A free object set down (in contact) is not dropped.
     placed = _trace([0.3] * 20, [True] * 20, height=list(np.linspace(0.05, 0.0, 20)))
     assert classify(placed, False) == "stopped_short"
@@ -124,6 +138,7 @@ def test_real_episodes_get_their_known_cause(task, tmp_path):
 
         pressed = _run(env, 3, press, steps=100)
         assert pressed["cause"] == "collided" and pressed["max_collision_force"] > 20.0
+        assert pressed["collided_with"] == "ws_table"  # the workspace's table body
     finally:
         env.close()
 
@@ -148,22 +163,24 @@ def test_records_pictures_and_summary(tmp_path):
     summary = summarize_failures(tmp_path)
     assert summary["episodes"] == 2 and summary["failures"] == 2
     assert summary["causes"]["never_reached"] == 2 and summary["examples"]["never_reached"]["seed"] == 5
-    assert summary["dropped_by"] == {}
+    assert summary["dropped_by"] == summary["collided_with"] == {}
     assert summarize_failures(tmp_path, [6])["episodes"] == 1
     with pytest.raises(FileNotFoundError, match=r"no diagnosis record for reset seeds \[7\]"):
         summarize_failures(tmp_path, [6, 7])
 
 
-def test_the_report_says_how_the_dropped_objects_fell():
+def test_the_report_says_how_the_dropped_objects_fell_and_what_the_colliding_arm_pressed_on():
     from lerobot_ag2manip.learn.report import failures_table
 
     failures = {
         "episodes": 10,
         "failures": 4,
-        "causes": {cause: 0 for cause in CAUSES} | {"dropped": 3, "never_reached": 1},
+        "causes": {cause: 0 for cause in CAUSES} | {"dropped": 3, "never_reached": 1, "collided": 2},
         "dropped_by": {"release": 2, "slip": 1},
+        "collided_with": {"ws_table": 2},
         "examples": {"dropped": {"seed": 7, "picture": None}},
     }
     page = failures_table({"stages": {"eval": {"failures": failures}}}, str)
     assert "4 of 10 episodes failed" in page and "<td>3 (release 2, slip 1)</td>" in page
+    assert "<td>2 (ws_table 2)</td>" in page
     assert "<td>1</td>" in page and "reset seed 7" in page

@@ -21,7 +21,7 @@ import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from lerobot_ag2manip.fileio import write_file
-from lerobot_ag2manip.sim.diagnosis import describe_drops
+from lerobot_ag2manip.sim.diagnosis import describe_counts
 
 log = logging.getLogger(__name__)
 STRIP_FRAMES = 5
@@ -204,9 +204,13 @@ def _stage_note(summary: dict, name: str) -> str:
     )
 
 
+HOW = {"dropped": "dropped_by", "collided": "collided_with"}  # a cause -> its summary's counts of how
+
+
 def failures_table(summary: dict, rel: Callable[[str], str]) -> str:
-    """The report's table of failed evaluation episodes by cause (how the dropped ones fell), with one
-    example's frames each; ``rel`` makes a picture's path relative to the page."""
+    """The report's table of failed evaluation episodes by cause (how the dropped ones fell, what the
+    colliding ones pressed on), with one example's frames each; ``rel`` makes a picture's path relative to
+    the page."""
     failures = summary["stages"].get("eval", {}).get("failures")
     if not failures:
         return "<p class='missing'>(no evaluation yet)</p>"
@@ -217,8 +221,8 @@ def failures_table(summary: dict, rel: Callable[[str], str]) -> str:
         example = failures["examples"].get(cause)
         picture = _img(rel(example["picture"]), cause, 600) if example and example["picture"] else ""
         seed = f"<br>reset seed {example['seed']}" if example else ""
-        how = failures.get("dropped_by") if cause == "dropped" else None
-        count = f"{count} ({describe_drops(how)})" if how else count
+        how = failures.get(HOW.get(cause, ""))
+        count = f"{count} ({describe_counts(how)})" if how else count
         rows.append(f"<tr><td>{cause.replace('_', ' ')}{seed}</td><td>{count}</td><td>{picture}</td></tr>")
     return (
         f"<p>{failures['failures']} of {failures['episodes']} episodes failed.</p><table>"

@@ -4,7 +4,8 @@ per failed episode.
 The trace, per control step: the objects' progress toward the task's solved state (0 at the start, 1 at the
 goal; in task space: joint values and free bodies' centres of mass, as the oracle reward measures it),
 whether the agent touches the object (the body the task's object joint moves, and that body's subtree), the
-strongest contact between the agent and anything else (the table, a cabinet's carcass), the gripper width
+strongest contact between the agent and anything else (the table, a cabinet's carcass) and the body it
+pressed on, the gripper width
 the action commanded and the one measured after it, and a free object's height above its start.
 
 ``classify`` gives a failed episode the first cause that fits, in the order of ``CAUSES``:
@@ -15,7 +16,8 @@ the action commanded and the one measured after it, and a free object's height a
   anyway);
 - ``timed_out_near_goal``: the episode ended with the object at least ``near_goal`` of its way;
 - ``collided``: the agent pressed on something other than the object (``collision_force``) for
-  ``collision_steps`` control steps;
+  ``collision_steps`` control steps; the record names the body (``collided_with``: the one pressed on
+  hardest over most of the first such run of steps);
 - ``never_reached``: the agent never touched the object;
 - ``stopped_short``: the object moved at least ``moved`` of its way toward the goal, then no further;
 - ``wrong_contact``: the agent touched the object but never moved it ``moved`` of its way.
@@ -104,9 +106,24 @@ def dropped_by(trace: dict, thresholds: Thresholds = Thresholds()) -> str:
     return "release" if np.any(commanded > before) else "slip"
 
 
-def describe_drops(dropped_by: dict[str, int]) -> str:
-    """``{"release": 2, "slip": 1}`` -> ``"release 2, slip 1"`` (the summary's ``dropped_by`` counts)."""
-    return ", ".join(f"{way} {n}" for way, n in sorted(dropped_by.items()))
+def collided_with(trace: dict, thresholds: Thresholds = Thresholds()) -> str:
+    """The body the agent pressed on over most steps of its first collision (``unknown`` for a trace from
+    before the bodies were recorded)."""
+    bodies, t = trace.get("collision_body"), thresholds
+    pressing = np.asarray(trace["collision_force"], dtype=float) >= t.collision_force
+    start = next(
+        i for i in range(len(pressing) - t.collision_steps + 1) if pressing[i : i + t.collision_steps].all()
+    )
+    end = start + int(np.argmin(np.append(pressing[start:], False)))
+    if bodies is None:
+        return "unknown"
+    return Counter(bodies[start:end]).most_common(1)[0][0]
+
+
+def describe_counts(counts: dict[str, int]) -> str:
+    """``{"release": 2, "slip": 1}`` -> ``"release 2, slip 1"`` (a summary's ``dropped_by`` or
+    ``collided_with`` counts)."""
+    return ", ".join(f"{way} {n}" for way, n in sorted(counts.items()))
 
 
 def _longest_run(flags: np.ndarray) -> int:
@@ -130,6 +147,7 @@ class EpisodeTracer:
         self.is_object = np.isin(model.geom_bodyid, moving)
         self.is_agent = np.zeros(model.ngeom, dtype=bool)
         self.is_agent[agent_geoms] = True
+        self.body_names = [model.body(b).name or f"body {b}" for b in model.geom_bodyid]  # per geom
         self._force = np.zeros(6)
         self.seed: int | None = None
         self._clear()
@@ -138,6 +156,7 @@ class EpisodeTracer:
         self.progress: list[float] = []
         self.touch: list[bool] = []
         self.collision_force: list[float] = []
+        self.collision_body: list[str | None] = []
         self.gripper_command: list[float] = []
         self.gripper_width: list[float] = []
         self.height: list[float] = []
@@ -160,7 +179,7 @@ class EpisodeTracer:
         """After an action that asked for ``gripper_command`` (m), the gripper now ``gripper_width`` wide."""
         distance = float(np.linalg.norm(self.objects.task_space(data) - self.goal))
         self.progress.append(1.0 - distance / self.span)
-        touch, strongest = False, 0.0
+        touch, strongest, pressed = False, 0.0, None
         n = data.ncon
         if n:
             g1, g2 = data.contact.geom1[:n], data.contact.geom2[:n]
@@ -170,9 +189,11 @@ class EpisodeTracer:
             touch = bool(np.any(one_agent & self.is_object[other]))
             for i in np.flatnonzero(one_agent & ~self.is_object[other]):
                 mujoco.mj_contactForce(model, data, int(i), self._force)
-                strongest = max(strongest, abs(float(self._force[0])))
+                if abs(float(self._force[0])) > strongest:
+                    strongest, pressed = abs(float(self._force[0])), self.body_names[other[i]]
         self.touch.append(touch)
         self.collision_force.append(round(strongest, 2))
+        self.collision_body.append(pressed)
         self.gripper_command.append(round(float(gripper_command), 4))
         self.gripper_width.append(round(float(gripper_width), 4))
         if self.free:
@@ -194,6 +215,7 @@ class EpisodeTracer:
             "progress": [round(p, 4) for p in self.progress],
             "touch": self.touch,
             "collision_force": self.collision_force,
+            "collision_body": self.collision_body,
             "gripper_command": self.gripper_command,
             "gripper_width": self.gripper_width,
             "height": [round(h, 4) for h in self.height] if self.free else None,
@@ -205,6 +227,7 @@ class EpisodeTracer:
             "success": bool(success),
             "cause": cause,
             "dropped_by": dropped_by(trace, thresholds) if cause == "dropped" else None,
+            "collided_with": collided_with(trace, thresholds) if cause == "collided" else None,
             "steps": len(self.progress),
             "final_progress": round(self.progress[-1], 4) if self.progress else None,
             "max_progress": round(max(self.progress), 4) if self.progress else None,
@@ -249,6 +272,7 @@ def summarize_failures(directory: Path, seeds: list[int] | None = None) -> dict:
     chosen = [records[s] for s in wanted]
     causes = Counter(r["cause"] for r in chosen if not r["success"])
     drops = Counter(r.get("dropped_by") or "unknown" for r in chosen if r["cause"] == "dropped")
+    pressed = Counter(r.get("collided_with") or "unknown" for r in chosen if r["cause"] == "collided")
     examples = {}
     for record in chosen:
         cause = record["cause"]
@@ -261,5 +285,6 @@ def summarize_failures(directory: Path, seeds: list[int] | None = None) -> dict:
         "failures": sum(not r["success"] for r in chosen),
         "causes": {cause: causes.get(cause, 0) for cause in CAUSES},
         "dropped_by": dict(sorted(drops.items())),
+        "collided_with": dict(sorted(pressed.items())),
         "examples": examples,
     }
