@@ -63,6 +63,7 @@ def evaluate(run_dir: Path, name: str, flags: str) -> dict:
     # A variant may start from other reset seeds (lerobot-eval's last --seed wins), e.g. the demonstrations'.
     seeds = [int(f.split("=", 1)[1]) for f in shlex.split(flags) if f.startswith("--seed=")]
     seed = seeds[-1] if seeds else ev.seed
+    failures = failure_causes(out / EPISODES_DIR, eval_info, seed)
     entry = {
         "run": str(run_dir),
         "task": summary["task"],
@@ -71,7 +72,8 @@ def evaluate(run_dir: Path, name: str, flags: str) -> dict:
         "success": eval_info["overall"]["pc_success"],
         "n_episodes": eval_info["overall"]["n_episodes"],
         "eval_seed": seed,
-        "failures": failure_causes(out / EPISODES_DIR, eval_info, seed)["causes"],
+        "failures": failures["causes"],
+        "collided_with": failures["collided_with"],
         "eval_s": round(wall, 1),
     }
     write_file(cell, lambda p: p.write_text(json.dumps(entry, indent=2)))
@@ -89,6 +91,7 @@ def as_trained(run_dir: Path) -> dict:
         "n_episodes": summary["stages"]["eval"]["n_episodes"],
         "eval_seed": summary["config"]["eval"]["seed"],
         "failures": summary["failure_causes"],
+        "collided_with": summary["stages"]["eval"]["failures"].get("collided_with"),
         "eval_s": summary["stages"]["eval"]["wall_s"],
     }
 
