@@ -67,14 +67,13 @@ def classify(trace: dict, success: bool, thresholds: Thresholds = Thresholds()) 
     t = thresholds
     progress = np.asarray(trace["progress"], dtype=float)
     touch = np.asarray(trace["touch"], dtype=bool)
-    force = np.asarray(trace["collision_force"], dtype=float)
     if len(progress) == 0:
         return "never_reached"
     if first_fall(trace, t) is not None:
         return "dropped"
     if progress[-1] >= t.near_goal:
         return "timed_out_near_goal"
-    if _longest_run(force >= t.collision_force) >= t.collision_steps:
+    if first_collision(trace, t) is not None:
         return "collided"
     if not touch.any():
         return "never_reached"
@@ -106,17 +105,24 @@ def dropped_by(trace: dict, thresholds: Thresholds = Thresholds()) -> str:
     return "release" if np.any(commanded > before) else "slip"
 
 
+def first_collision(trace: dict, thresholds: Thresholds = Thresholds()) -> int | None:
+    """The first step of the agent's first collision: ``collision_steps`` steps in a row at
+    ``collision_force`` or more (None: it never collides)."""
+    t = thresholds
+    pressing = np.asarray(trace["collision_force"], dtype=float) >= t.collision_force
+    runs = np.lib.stride_tricks.sliding_window_view(pressing, t.collision_steps).all(axis=1)
+    starts = np.flatnonzero(runs) if len(pressing) >= t.collision_steps else []
+    return int(starts[0]) if len(starts) else None
+
+
 def collided_with(trace: dict, thresholds: Thresholds = Thresholds()) -> str:
     """The body the agent pressed on over most steps of its first collision (``unknown`` for a trace from
     before the bodies were recorded)."""
-    bodies, t = trace.get("collision_body"), thresholds
-    pressing = np.asarray(trace["collision_force"], dtype=float) >= t.collision_force
-    start = next(
-        i for i in range(len(pressing) - t.collision_steps + 1) if pressing[i : i + t.collision_steps].all()
-    )
-    end = start + int(np.argmin(np.append(pressing[start:], False)))
-    if bodies is None:
+    bodies, start = trace.get("collision_body"), first_collision(trace, thresholds)
+    if bodies is None or start is None:
         return "unknown"
+    pressing = np.asarray(trace["collision_force"][start:], dtype=float) >= thresholds.collision_force
+    end = start + int(np.argmin(np.append(pressing, False)))
     return Counter(bodies[start:end]).most_common(1)[0][0]
 
 
@@ -124,14 +130,6 @@ def describe_counts(counts: dict[str, int]) -> str:
     """``{"release": 2, "slip": 1}`` -> ``"release 2, slip 1"`` (a summary's ``dropped_by`` or
     ``collided_with`` counts)."""
     return ", ".join(f"{way} {n}" for way, n in sorted(counts.items()))
-
-
-def _longest_run(flags: np.ndarray) -> int:
-    best = run = 0
-    for flag in flags:
-        run = run + 1 if flag else 0
-        best = max(best, run)
-    return best
 
 
 class EpisodeTracer:
