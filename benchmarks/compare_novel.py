@@ -1,6 +1,7 @@
 """Policy success of ``experiment_novel`` results side by side: per task, each variant's mean ± std over the
 seeds, its per-seed cells and its paired gain over the first variant; then the mean over the tasks. A seed
-that has no policy in a variant's results (stopped at a gate, or not run there) counts 0 %, shown as "—".
+that has no policy in a variant's results (stopped at a gate, or not run there) counts 0 %, shown as "—";
+``--task_seeds`` gives a task the seeds it has run so far, so that a seed still to run is left out.
 
     .venv/bin/python benchmarks/compare_novel.py --seeds=0,1,2 \\
         --variants=relative=benchmarks/results_novel_demos40.json,\\
@@ -23,13 +24,13 @@ import numpy as np  # noqa: E402
 from lerobot_ag2manip.fileio import write_file  # noqa: E402
 
 
-def policy_cells(results: dict, seeds: list[int]) -> dict[str, list[float | None]]:
-    """task -> the policy success % per seed (None: no evaluated policy)."""
+def policy_cells(results: dict, seeds: dict[str, list[int]]) -> dict[str, list[float | None]]:
+    """task -> the policy success % per seed of the task's ``seeds`` (None: no evaluated policy)."""
     tasks = sorted({run["task"] for run in results["runs"].values()})
     out = {}
     for task in tasks:
         row = []
-        for seed in seeds:
+        for seed in seeds[task]:
             run = results["runs"].get(f"{task}/{seed}")
             success = None if run is None else run.get("policy_success")
             row.append(None if success is None else round(100 * success, 1))
@@ -37,18 +38,24 @@ def policy_cells(results: dict, seeds: list[int]) -> dict[str, list[float | None
     return out
 
 
-def compare(variants: dict[str, dict], seeds: list[int]) -> dict:
-    cells = {name: policy_cells(results, seeds) for name, results in variants.items()}
+def compare(
+    variants: dict[str, dict], seeds: list[int], task_seeds: dict[str, list[int]] | None = None
+) -> dict:
+    """``task_seeds`` names the seeds of the tasks that ran others than ``seeds`` (a seed not yet run)."""
+    tasks = sorted({run["task"] for results in variants.values() for run in results["runs"].values()})
+    seeds_of = {task: (task_seeds or {}).get(task, seeds) for task in tasks}
+    cells = {name: policy_cells(results, seeds_of) for name, results in variants.items()}
     first = next(iter(cells))
-    tasks = sorted(set().union(*(c.keys() for c in cells.values())))
     rows = {}
     for task in tasks:
         rows[task] = {}
-        base = np.array([x or 0.0 for x in cells[first].get(task, [None] * len(seeds))])
+        n = len(seeds_of[task])
+        base = np.array([x or 0.0 for x in cells[first].get(task, [None] * n)])
         for name, table in cells.items():
-            per_seed = table.get(task, [None] * len(seeds))
+            per_seed = table.get(task, [None] * n)
             values = np.array([x or 0.0 for x in per_seed])
             rows[task][name] = {
+                "seeds": seeds_of[task],
                 "per_seed": per_seed,
                 "mean": round(float(values.mean()), 1),
                 "std": round(float(values.std()), 1),
@@ -130,6 +137,9 @@ def main() -> None:
         help="name=results.json (or a.json+b.json: b's runs replace a's), comma-separated, baseline first",
     )
     parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument(
+        "--task_seeds", default="", help="task=seeds joined by + (e.g. pull_tray=0+1), comma-separated"
+    )
     parser.add_argument("--output", type=Path, required=True)
     parser.add_argument("--figure", type=Path, help="a bar chart of the table (PNG)")
     args = parser.parse_args()
@@ -139,7 +149,11 @@ def main() -> None:
         "an existing experiment_novel results JSON, or several joined by +",
     )
     variants = {name: merged_results(str(path).split("+")) for name, path in paths.items()}
-    summary = compare(variants, [int(s) for s in args.seeds.split(",")])
+    task_seeds = {
+        task: [int(s) for s in seeds.split("+")]
+        for task, seeds in (item.split("=", 1) for item in args.task_seeds.split(",") if item)
+    }
+    summary = compare(variants, [int(s) for s in args.seeds.split(",")], task_seeds)
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(summary, indent=2)))
     table = format_table(summary)
     args.output.with_suffix(".md").write_text(table + "\n")
