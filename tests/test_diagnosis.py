@@ -54,6 +54,7 @@ def test_each_cause_on_a_constructed_trace():
     # A contact shorter than collision_steps, or below the force, is not a collision.
     brushed = _trace([0.0] * 20, force=[0.0] * 10 + [50.0] * 2 + [0.0] * 8)
     assert classify(brushed, False) == "never_reached"
+    assert classify(_trace([0.0] * 2, force=[50.0] * 2), False) == "never_reached"  # shorter than a collision
     assert classify(cases["collided"], False, Thresholds(collision_force=60.0)) == "never_reached"
     # The body pressed on: the one of most steps of the first collision (not a later, longer one).
     cases["collided"]["collision_body"] = [None] * 10 + ["box", "table", "table"] + [None] * 7

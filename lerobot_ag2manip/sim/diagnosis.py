@@ -108,11 +108,12 @@ def dropped_by(trace: dict, thresholds: Thresholds = Thresholds()) -> str:
 def first_collision(trace: dict, thresholds: Thresholds = Thresholds()) -> int | None:
     """The first step of the agent's first collision: ``collision_steps`` steps in a row at
     ``collision_force`` or more (None: it never collides)."""
-    t = thresholds
-    pressing = np.asarray(trace["collision_force"], dtype=float) >= t.collision_force
-    runs = np.lib.stride_tricks.sliding_window_view(pressing, t.collision_steps).all(axis=1)
-    starts = np.flatnonzero(runs) if len(pressing) >= t.collision_steps else []
-    return int(starts[0]) if len(starts) else None
+    run = 0
+    for step, force in enumerate(trace["collision_force"]):
+        run = run + 1 if force >= thresholds.collision_force else 0
+        if run == thresholds.collision_steps:
+            return step - run + 1
+    return None
 
 
 def collided_with(trace: dict, thresholds: Thresholds = Thresholds()) -> str:
