@@ -110,13 +110,13 @@ def save_success_bars(fig, ax, path: Path, dpi: int) -> None:
     plt.close(fig)
 
 
-def named_paths(text: str, exists, expected: str) -> dict[str, Path]:
-    """``--variants``'s ``name=path,...`` as name -> path, each path passing ``exists`` (else one line)."""
+def named_paths(text: str, exists, expected: str, flag: str = "--variants") -> dict[str, Path]:
+    """``flag``'s ``name=path,...`` as name -> path, each path passing ``exists`` (else one line)."""
     out = {}
     for item in text.split(","):
         name, _, path = item.partition("=")
         if not path or not exists(Path(path)):
-            raise SystemExit(f"--variants: {item!r} is not name=<{expected}>")
+            raise SystemExit(f"{flag}: {item!r} is not name=<{expected}>")
         out[name] = Path(path)
     return out
 

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from compare_novel import named_paths
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from weights_by_phase import tcp_positions
 
@@ -87,7 +88,8 @@ def main() -> None:
         "--output", type=Path, default=Path(__file__).with_name("results_demo_clearance.json")
     )
     args = parser.parse_args()
-    rows = [measure(label, Path(d)) for label, d in (item.split("=", 1) for item in args.runs.split(","))]
+    runs = named_paths(args.runs, Path.is_dir, "a run folder", "--runs")
+    rows = [measure(label, run) for label, run in runs.items()]
     results = {"runs": rows, "machine": {"cpus": os.cpu_count(), "platform": platform.platform()}}
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
     for r in rows:

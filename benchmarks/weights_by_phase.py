@@ -35,6 +35,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import torch  # noqa: E402
+from compare_novel import named_paths  # noqa: E402
 from lerobot.configs.policies import PreTrainedConfig  # noqa: E402
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 from lerobot.policies.factory import make_pre_post_processors  # noqa: E402
@@ -217,9 +218,8 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, default=None)
     args = parser.parse_args()
     rows, pictures = [], []
-    for item in args.runs.split(","):
-        label, _, run = item.partition("=")
-        row, picture = measure(label, Path(run))
+    for label, run in named_paths(args.runs, Path.is_dir, "a run folder", "--runs").items():
+        row, picture = measure(label, run)
         rows.append(row)
         pictures.append((label, picture))
         fit = " ".join(f"{p} {v['median']:.2f}" for p, v in row["fit_tcp_cm"].items())

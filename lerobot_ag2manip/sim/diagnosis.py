@@ -188,8 +188,9 @@ class EpisodeTracer:
             touch = bool(np.any(one_agent & self.is_object[other]))
             for i in np.flatnonzero(one_agent & ~self.is_object[other]):
                 mujoco.mj_contactForce(model, data, int(i), self._force)
-                if abs(float(self._force[0])) > strongest:
-                    strongest, pressed = abs(float(self._force[0])), self.body_names[other[i]]
+                normal = abs(float(self._force[0]))
+                if normal > strongest:
+                    strongest, pressed = normal, self.body_names[other[i]]
         self.touch.append(touch)
         self.collision_force.append(round(strongest, 2))
         self.collision_body.append(pressed)
