@@ -280,11 +280,8 @@ def test_trajectory_file_becomes_a_recording_like_ag2manip_record(trajectories, 
     trajectory = trajectories["PickBag"]
     path = trajectory.save(tmp_path / "bag.npz")
     out = tmp_path / "bag_fr3"
-    summary = retarget(
-        RetargetConfig(
-            input=path, output_dir=out, cameras="front", image_height=48, image_width=64, video_size=96
-        )
-    )
+    small = dict(cameras="front", image_height=48, image_width=64)
+    summary = retarget(RetargetConfig(input=path, output_dir=out, video_size=96, **small))
     assert summary["attempts_total"] == 1 and summary["retargeted_successes"] == 1
     assert summary["loss_points"] == 0.0 and summary["episodes"] == 1
     assert set(summary["wall_s"]) >= {"total", "proxy", "plan", "check", "record"}
@@ -296,6 +293,9 @@ def test_trajectory_file_becomes_a_recording_like_ag2manip_record(trajectories, 
     assert dataset.meta.robot_type == "franka_fr3"
     frames = summary["episode_records"][0]["frames"]
     assert dataset.num_episodes == 1 and dataset.num_frames == frames
+    # The plan plays on past the check's first success, to its end while the predicate holds.
+    attempt = summary["attempts"][0]
+    assert attempt["execution"]["steps"] < frames == attempt["plan"]["steps"]
     item = dataset[0]
     assert item["task"] == "pick up the bag by its handle"
     assert load_agent_masks(out, 0)["front"].shape == (frames, 48, 64)
@@ -312,6 +312,24 @@ def test_trajectory_file_becomes_a_recording_like_ag2manip_record(trajectories, 
         env.step(actions[i])
     assert env.is_success
     env.close()
+    # As before 2026-12-24: the recording ends at the first success.
+    cut = retarget(
+        RetargetConfig(
+            input=path,
+            output_dir=tmp_path / "cut",
+            video=False,
+            masks=False,
+            retarget=RetargetSettings(record_after_success=False),
+            **small,
+        )
+    )
+    assert cut["episode_records"][0]["frames"] == attempt["execution"]["steps"]
+    # A dataset made before the setting existed was cut so, and resumes only as such.
+    previous = json.loads((out / "summary.json").read_text())
+    previous["retarget"].pop("record_after_success")
+    (out / "summary.json").write_text(json.dumps(previous))
+    with pytest.raises(ValueError, match="record_after_success=False, not True"):
+        retarget(RetargetConfig(input=path, output_dir=out, video_size=96, resume=True, **small))
 
 
 @pytest.fixture(scope="module")

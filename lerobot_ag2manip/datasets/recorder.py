@@ -328,9 +328,14 @@ def record_episode(
     root: Path,
     masks_on: bool = True,
     hidden_on: bool = False,
+    after_success: bool = False,
 ) -> EpisodeRecord:
     """Play one episode of a scripted agent (``reset(seed)`` / ``act()``) from ``env.reset(seed)`` into
-    ``dataset`` (saved), with its agent masks (and agent-hidden frames) under ``root``."""
+    ``dataset`` (saved), with its agent masks (and agent-hidden frames) under ``root``.
+
+    The episode ends at the first step where the task's predicate holds, or with ``after_success`` once an
+    agent with a ``done`` (a plan) has played all of its actions, for as long as the predicate holds: what
+    it does past the success's margin is recorded too (the task's length still bounds it)."""
     obs, _ = env.reset(seed=seed)
     expert.reset(seed)
     masks: dict[str, list[np.ndarray]] = {cam: [] for cam in env.cameras}
@@ -353,8 +358,8 @@ def record_episode(
                 hidden[cam].append(img)
         frames += 1
         obs, _, terminated, _, info = env.step(action)
-        if terminated:
-            success = True
+        success = success or terminated
+        if success and not (after_success and terminated and not expert.done):
             break
         if gives_up and expert.done:
             break

@@ -58,6 +58,8 @@ TRAJECTORIES_DIR = "proxy_trajectories"
 # Rollout seeds no proxy training or evaluation episode uses (those start at 0 and 100,000).
 ROLLOUT_SEED_OFFSET = 200_000
 CHECKPOINT_EVERY = 10  # attempts between finished datasets moved into place
+# Settings fields whose default changed when they were added: a summary without one was made the old way.
+BEFORE_FIELD = {"record_after_success": False}
 
 
 class NoSuccessfulEpisodeError(Ag2ManipError):
@@ -129,6 +131,7 @@ class Attempt:
     success: bool = False  # the FR3 execution satisfied the task predicate
     reason: str | None = None
     episode: int | None = None  # index in the dataset, when recorded
+    frames: int | None = None  # recorded (with ``record_after_success``, past the check's first success)
     plan: dict = field(default_factory=dict)
     execution: dict = field(default_factory=dict)
     wall_s: dict = field(default_factory=dict)
@@ -212,10 +215,15 @@ def retarget(cfg: RetargetConfig) -> dict:
             what="retargeted dataset",
             summary=SUMMARY,
             identity=identity,
-            # A settings field added since an older dataset was made has the default that kept its behaviour.
+            # A settings field added since an older dataset was made has the value that kept its behaviour.
             # (Datasets made before input_sha256 was recorded were keyed by the input's path alone.)
             defaults=json.loads(
-                json.dumps({"retarget": asdict(RetargetSettings()), "input_sha256": identity["input_sha256"]})
+                json.dumps(
+                    {
+                        "retarget": asdict(RetargetSettings()) | BEFORE_FIELD,
+                        "input_sha256": identity["input_sha256"],
+                    }
+                )
             ),
         )
         attempts = [Attempt(**a) for a in previous.get("attempts", [])]
@@ -235,14 +243,21 @@ def retarget(cfg: RetargetConfig) -> dict:
                 t0 = time.perf_counter()
                 player = JointTrajectoryPlayer(plan.actions)
                 recorded = record_episode(
-                    record_env, player, dataset, episodes, attempt.seed, work, cfg.masks
+                    record_env,
+                    player,
+                    dataset,
+                    episodes,
+                    attempt.seed,
+                    work,
+                    cfg.masks,
+                    after_success=cfg.retarget.record_after_success,
                 )
                 if recorded.success != attempt.success:  # physics is deterministic: a mismatch is a bug
                     raise RuntimeError(
                         f"attempt {i}: the recorded replay {'succeeded' if recorded.success else 'failed'} "
                         "where the execution check did not"
                     )
-                attempt.episode, episodes = episodes, episodes + 1
+                attempt.episode, attempt.frames, episodes = episodes, recorded.frames, episodes + 1
                 if attempt.success and not (work / "goal_images").is_dir():
                     # The FR3's own solved state: no scripted expert needed, so a task of one's own works.
                     save_goal_images(record_env, work / "goal_images")
@@ -392,7 +407,7 @@ def _summary(identity: dict, repo_id: str, out: Path, attempts: list[Attempt], p
                 "episode": a.episode,
                 "seed": a.seed,
                 "success": a.success,
-                "frames": a.execution.get("steps"),
+                "frames": a.execution.get("steps") if a.frames is None else a.frames,
                 "suboptimal": [],
             }
             for a in attempts
