@@ -293,9 +293,9 @@ def test_trajectory_file_becomes_a_recording_like_ag2manip_record(trajectories, 
     assert dataset.meta.robot_type == "franka_fr3"
     frames = summary["episode_records"][0]["frames"]
     assert dataset.num_episodes == 1 and dataset.num_frames == frames
-    # The plan plays on past the check's first success, to its end while the predicate holds.
+    # The episode ends at the check's first success (the default).
     attempt = summary["attempts"][0]
-    assert attempt["execution"]["steps"] < frames == attempt["plan"]["steps"]
+    assert frames == attempt["execution"]["steps"] < attempt["plan"]["steps"]
     item = dataset[0]
     assert item["task"] == "pick up the bag by its handle"
     assert load_agent_masks(out, 0)["front"].shape == (frames, 48, 64)
@@ -312,24 +312,27 @@ def test_trajectory_file_becomes_a_recording_like_ag2manip_record(trajectories, 
         env.step(actions[i])
     assert env.is_success
     env.close()
-    # As before 2026-12-24: the recording ends at the first success.
-    cut = retarget(
+    # With record_after_success the plan plays on past it, to its end while the predicate holds.
+    whole = retarget(
         RetargetConfig(
             input=path,
-            output_dir=tmp_path / "cut",
+            output_dir=tmp_path / "whole",
             video=False,
             masks=False,
-            retarget=RetargetSettings(record_after_success=False),
+            retarget=RetargetSettings(record_after_success=True),
             **small,
         )
     )
-    assert cut["episode_records"][0]["frames"] == attempt["execution"]["steps"]
-    # A dataset made before the setting existed was cut so, and resumes only as such.
+    assert whole["episode_records"][0]["frames"] == attempt["plan"]["steps"]
+    # A dataset made before the setting existed ended there, and resumes only as such.
     previous = json.loads((out / "summary.json").read_text())
     previous["retarget"].pop("record_after_success")
     (out / "summary.json").write_text(json.dumps(previous))
     with pytest.raises(ValueError, match="record_after_success=False, not True"):
-        retarget(RetargetConfig(input=path, output_dir=out, video_size=96, resume=True, **small))
+        after = RetargetSettings(record_after_success=True)
+        retarget(
+            RetargetConfig(input=path, output_dir=out, video_size=96, resume=True, retarget=after, **small)
+        )
 
 
 @pytest.fixture(scope="module")

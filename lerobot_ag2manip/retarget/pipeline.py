@@ -58,8 +58,6 @@ TRAJECTORIES_DIR = "proxy_trajectories"
 # Rollout seeds no proxy training or evaluation episode uses (those start at 0 and 100,000).
 ROLLOUT_SEED_OFFSET = 200_000
 CHECKPOINT_EVERY = 10  # attempts between finished datasets moved into place
-# Settings fields whose default changed when they were added: a summary without one was made the old way.
-BEFORE_FIELD = {"record_after_success": False}
 
 
 class NoSuccessfulEpisodeError(Ag2ManipError):
@@ -215,15 +213,10 @@ def retarget(cfg: RetargetConfig) -> dict:
             what="retargeted dataset",
             summary=SUMMARY,
             identity=identity,
-            # A settings field added since an older dataset was made has the value that kept its behaviour.
+            # A settings field added since an older dataset was made has the default that kept its behaviour.
             # (Datasets made before input_sha256 was recorded were keyed by the input's path alone.)
             defaults=json.loads(
-                json.dumps(
-                    {
-                        "retarget": asdict(RetargetSettings()) | BEFORE_FIELD,
-                        "input_sha256": identity["input_sha256"],
-                    }
-                )
+                json.dumps({"retarget": asdict(RetargetSettings()), "input_sha256": identity["input_sha256"]})
             ),
         )
         attempts = [Attempt(**a) for a in previous.get("attempts", [])]

@@ -68,8 +68,10 @@ class RetargetSettings:
         hold_s: time the final pose is held after the path (s).
         record_after_success: the recording plays the plan on after the predicate first holds, for as long
             as it holds: the push past the margin (``past_success_s``) and the final hold (``hold_s``) are
-            in the demonstrations. ``False`` ends each at its first success, as before 2026-12-24: 16-31
-            frames before the end of a novel task's plans, so every demonstration stopped at the margin.
+            in the demonstrations. Off (the default), each ends at its first success, 16-31 frames before
+            the end of a novel task's plans, with the object at its margin. On, the novel tasks' policies
+            stopped short a third less often and missed or pressed more often: 61.3 % against 64.3 over
+            10 paired runs (BENCHMARKS, "the demonstrations past their first success").
         release_s: time to open the gripper where the task needs a release (s).
         retreat_distance: how far the TCP backs off along the approach axis after a release (m).
         max_joint_speed: the joint-speed cap of the IK (rad/s): the recorder's, so recordings replay on a real
@@ -114,7 +116,7 @@ class RetargetSettings:
     follow_speed: float = 0.2
     past_success_s: float = 0.5
     hold_s: float = 0.6
-    record_after_success: bool = True
+    record_after_success: bool = False
     release_s: float = 0.5
     retreat_distance: float = 0.10
     max_joint_speed: float = MAX_JOINT_SPEED
