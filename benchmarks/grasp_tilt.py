@@ -81,7 +81,7 @@ def plan_episodes(
                 plans.append(None)
                 continue
             final = report.object_path[-1]
-            chosen = next(c for c in plan.candidates if c.hold == (plan.grasp, plan.flipped, plan.mode))
+            chosen = next(c for c in plan.candidates if c.hold == plan.hold)
             if report.success:
                 holds[chosen.hold] += 1
             plans.append(plan)

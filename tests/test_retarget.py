@@ -127,7 +127,7 @@ def test_grasp_choice_follows_the_whole_path(trajectories):
     plan, _ = plan_for(trajectory)
     assert plan.candidates and all(c.reachable for c in plan.candidates)
     settings = RetargetSettings()
-    chosen = next(c for c in plan.candidates if c.hold == (plan.grasp, plan.flipped, plan.mode))
+    chosen = next(c for c in plan.candidates if c.hold == plan.hold)
     assert chosen.cost(settings) == min(c.cost(settings) for c in plan.candidates)
     assert trajectory.grasps[plan.grasp].body == plan.held_body == trajectory.grasps[plan.proxy_grasp].body
 
@@ -189,7 +189,7 @@ def test_episodes_of_a_symmetric_object_are_held_mostly_one_way(trajectories, ca
     for trajectory in episodes:
         env.reset(seed=trajectory.seed)
         plan = retargeter.plan(trajectory)
-        hold = (plan.grasp, plan.flipped, plan.mode)
+        hold = plan.hold
         holds.append(hold)
         wrists.setdefault(hold, []).append(plan.actions[-1, 6])
         retargeter.preferred_hold = Counter(holds).most_common(1)[0][0]

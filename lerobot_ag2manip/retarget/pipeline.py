@@ -314,9 +314,14 @@ def _finish(work, out, dataset, record_env, identity, repo_id, attempts, previou
     return summary
 
 
-def _usual_hold(attempts: list[Attempt]) -> tuple[int, bool, str] | None:
-    """The (grasp, flipped, mode) most successful attempts so far held the body with (the first of a tie)."""
-    holds = Counter((a.plan["grasp"], a.plan["flipped"], a.plan["mode"]) for a in attempts if a.success)
+def _usual_hold(attempts: list[Attempt]) -> tuple[int, bool, str, float] | None:
+    """The ``Candidate.hold`` most successful attempts so far held the body with (the first of a tie); plans
+    written before grasps were turned have no ``turn_deg``."""
+    holds = Counter(
+        (a.plan["grasp"], a.plan["flipped"], a.plan["mode"], a.plan.get("turn_deg", 0.0))
+        for a in attempts
+        if a.success
+    )
     return holds.most_common(1)[0][0] if holds else None
 
 
@@ -386,6 +391,7 @@ def _summary(identity: dict, repo_id: str, out: Path, attempts: list[Attempt], p
                 "attempt": a.attempt,
                 "grasp": a.plan["grasp"],
                 "mode": a.plan["mode"],
+                "turn_deg": a.plan.get("turn_deg", 0.0),
                 "proxy_grasp": a.plan["proxy_grasp"],
             }
             for a in planned

@@ -26,7 +26,14 @@ from dataclasses import asdict, dataclass, field
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.geometry import Pose, interpolate_pose, min_jerk, pose_error
+from lerobot_ag2manip.geometry import (
+    Pose,
+    axis_angle_quat,
+    interpolate_pose,
+    min_jerk,
+    pose_error,
+    quat_to_mat,
+)
 from lerobot_ag2manip.proxy.grasps import Grasp
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.timing import retime, sample
@@ -49,6 +56,8 @@ TILT_COST = 20.0
 # Where the FR3 set PushBlock's block down outside its zone, it lay a median 1.1-1.6 cm from where the proxy
 # had left it (the arm lags a load it drags); one correction of the path brings most within a few mm.
 PLACE_TOLERANCE = 0.005
+# A hold whose path runs out of its fingers for more than this share is worth turning (``turns_deg``).
+WITHDRAW_TURN = 0.1
 
 
 @dataclass
@@ -105,6 +114,23 @@ class RetargetSettings:
             more than ``place_tolerance`` from where the proxy left it (xy), the plan is made again with
             the miss added to the body's path, at most this many times (``execute.plan_and_check``).
         place_tolerance: the miss (m) that is left alone.
+        clearance: how far (m) the open hand at a door's or drawer's grasp should keep from everything but
+            the part it holds: about the trained policy's TCP error in the grasp phase (1.8-2.2 cm,
+            BENCHMARKS, "the weighting paired on the same data"). PullTray's demonstrations closed on the
+            grip bar with the hand touching the chest's top (0 mm), and its policy then pressed the chest in
+            17 of 50 episodes.
+        clearance_cost: mm of IK error that one mm of clearance short of ``clearance`` weighs. Free bodies
+            pay nothing: held from above, their fingertips come down beside the table they stand on, which
+            ``tilt_cost`` weighs.
+        withdraw_cost: mm of IK error that a door's or drawer's path weighs where all of it runs out of the
+            fingers (against the approach axis; the share of the grasp point's path that does, 0-1). A
+            parallel gripper holds against that by pad friction only: PullTray's grasp tilted 30 degrees
+            toward the chest kept 3-4 cm from it, and slipped off the grip bar in 7 of 8 execution checks.
+        turns_deg: where the best screened hold of a door or drawer keeps less than ``clearance``, or its path
+            runs out of the fingers for more than a tenth of its length, every grasp is screened again turned
+            about its jaw axis by these angles (degrees): the same two contacts, approached from another
+            side. The detected approach is the freest one for a hand alone; the FR3's hand, wrist and arm
+            may fit better turned.
     """
 
     pregrasp_distance: float = 0.10
@@ -133,6 +159,10 @@ class RetargetSettings:
     place_corrections: int = 2
     place_tolerance: float = PLACE_TOLERANCE
     holds: tuple[str, ...] = ("grasp", "push")
+    clearance: float = 0.02
+    clearance_cost: float = 2.0
+    withdraw_cost: float = 50.0
+    turns_deg: tuple[float, ...] = (30.0, -30.0)
 
     def __post_init__(self):
         for name in (
@@ -159,6 +189,9 @@ class RetargetSettings:
             "home_posture_cost",
             "same_hold_cost",
             "tilt_cost",
+            "clearance",
+            "clearance_cost",
+            "withdraw_cost",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"retarget {name}={getattr(self, name)}: expected >= 0")
@@ -180,8 +213,8 @@ class RetargetSettings:
 @dataclass
 class Candidate:
     """One way to hold the body, screened along the object path: a detected grasp (as detected or turned by
-    pi about its approach axis), closed on (``grasp``) or, for doors and drawers, pushed with closed fingers
-    from in front of the grasp point (``push``)."""
+    pi about its approach axis, and by ``turn_deg`` about its jaw axis), closed on (``grasp``) or, for doors
+    and drawers, pushed with closed fingers from in front of the grasp point (``push``)."""
 
     grasp: int
     flipped: bool
@@ -194,16 +227,22 @@ class Candidate:
     home_distance_rad: float  # summed |joint - home|, averaged over the screened waypoints
     tilt_rad: float  # a free body's grasp approach away from straight down (0 otherwise)
     reachable: bool
+    # the open hand's distance at the grasp to the nearest geom not of the held body, up to
+    # ``settings.clearance`` (m; None for a free body, or where the screening stopped before the grasp)
+    clearance_m: float | None = None
+    turn_deg: float = 0.0
+    withdraw: float = 0.0  # share of a door's or drawer's grasp-point path out of the fingers (0 otherwise)
 
     @property
-    def hold(self) -> tuple[int, bool, str]:
-        return self.grasp, self.flipped, self.mode
+    def hold(self) -> tuple[int, bool, str, float]:
+        return self.grasp, self.flipped, self.mode, self.turn_deg
 
-    def cost(self, settings: RetargetSettings, preferred_hold: tuple[int, bool, str] | None = None) -> float:
+    def cost(self, settings: RetargetSettings, preferred_hold: tuple | None = None) -> float:
         """mm of IK error, a penalty for ending within 0.25 rad of a joint limit, mm of lever (a parallel
         gripper holds a free body against the torque of its weight by pad friction only), the distance
-        from the home posture, a hold other than ``preferred_hold`` and the approach's tilt, weighed by
-        ``settings``."""
+        from the home posture, a hold other than ``preferred_hold``, the approach's tilt, the clearance
+        short of ``settings.clearance`` and the path out of the fingers, weighed by ``settings``."""
+        shortfall = 0.0 if self.clearance_m is None else max(0.0, settings.clearance - self.clearance_m)
         return (
             1000 * self.max_position_error
             + 40 * max(0.0, 0.25 - self.joint_limit_margin)
@@ -211,6 +250,8 @@ class Candidate:
             + settings.home_posture_cost * self.home_distance_rad
             + settings.same_hold_cost * (preferred_hold is not None and self.hold != preferred_hold)
             + settings.tilt_cost * self.tilt_rad
+            + settings.clearance_cost * 1000 * shortfall
+            + settings.withdraw_cost * self.withdraw
         )
 
 
@@ -228,6 +269,7 @@ class RetargetPlan:
     grasp: int  # index into the trajectory's grasps
     flipped: bool
     mode: str  # "grasp" or "push"
+    turn_deg: float  # about the grasp's jaw axis
     proxy_grasp: int
     held_body: str
     tcp_in_body: Pose  # the TCP pose in the held body's frame while holding
@@ -236,6 +278,11 @@ class RetargetPlan:
     place_offset: np.ndarray  # (3,) added to the free body's path by its end (m)
     unreachable: list[dict] = field(default_factory=list)  # {step, segment, distance, rotation}
     candidates: list[Candidate] = field(default_factory=list)
+
+    @property
+    def hold(self) -> tuple[int, bool, str, float]:
+        """(grasp, flipped, mode, turn_deg): the ``Candidate.hold`` it was planned with."""
+        return self.grasp, self.flipped, self.mode, self.turn_deg
 
     def segment(self, name: str) -> tuple[int, int]:
         for seg, start, end in self.segments:
@@ -249,6 +296,7 @@ class RetargetPlan:
             "grasp": self.grasp,
             "flipped": self.flipped,
             "mode": self.mode,
+            "turn_deg": self.turn_deg,
             "proxy_grasp": self.proxy_grasp,
             "held_body": self.held_body,
             "release": self.release,
@@ -276,8 +324,8 @@ class Retargeter:
         self.ik = ArmIK(env.model, self.robot, self.settings.max_joint_speed, self.settings.collision_margin)
         self.dt = env.control_dt
         self.release = env.task_spec.success.get("type") in RELEASE_PREDICATES
-        # (grasp, flipped, mode) most of a dataset's episodes hold the body with; set by whoever plans them
-        self.preferred_hold: tuple[int, bool, str] | None = None
+        # the Candidate.hold most of a dataset's episodes hold the body with; set by whoever plans them
+        self.preferred_hold: tuple[int, bool, str, float] | None = None
 
     # -- the public entry ----------------------------------------------------------------------------
 
@@ -308,16 +356,48 @@ class Retargeter:
     ) -> list[Candidate]:
         """Every grasp of the held body, both ways round, held in ``mode`` (``grasp`` or ``push``), checked
         at the pre-grasp, the grasp and ``screen_points`` waypoints of the path for IK error and for
-        collisions with the scene; the reachable ones, best first. With ``must_reach``, raises when none
-        is."""
+        collisions with the scene; the reachable ones, best first. Where the best of a door or drawer keeps
+        less than ``clearance`` or pulls out of its fingers, the grasps turned by ``turns_deg`` are screened
+        too. With
+        ``must_reach``, raises when none is reachable."""
+        s = self.settings
+        out = self._screen_turned(trajectory, path, mode, 0.0)
+        reachable = sorted((c for c in out if c.reachable), key=lambda c: c.cost(s, self.preferred_hold))
+        best = reachable[0] if reachable else None  # a door's or drawer's has a clearance
+        if not path.free and (
+            best is None or best.clearance_m < s.clearance or best.withdraw > WITHDRAW_TURN
+        ):
+            for turn in s.turns_deg:
+                out += self._screen_turned(trajectory, path, mode, turn)
+            reachable = sorted((c for c in out if c.reachable), key=lambda c: c.cost(s, self.preferred_hold))
+        if not reachable and must_reach:
+            if not out:
+                raise ValueError(
+                    f"task {trajectory.task}: no grasp of {path.body_name!r} can be held in mode {mode!r} "
+                    f"along the path of trajectory seed {trajectory.seed}"
+                )
+            nearest = min(out, key=lambda c: c.max_position_error)
+            raise ValueError(
+                f"task {trajectory.task}: no grasp of {path.body_name!r} is within the FR3's reach without a "
+                f"collision along the path of trajectory seed {trajectory.seed} (nearest misses by "
+                f"{nearest.max_position_error:.3f} m, presses {nearest.penetration_m:.3f} m into the scene)"
+            )
+        return reachable
+
+    def _screen_turned(
+        self, trajectory: ProxyTrajectory, path: _ObjectPath, mode: str, turn_deg: float
+    ) -> list[Candidate]:
+        """``screen``'s candidates, reachable or not, of every grasp turned by ``turn_deg``."""
         s, ik = self.settings, self.ik
         out = []
         rows = np.unique(np.linspace(path.first, path.last, s.screen_points).round().astype(int))
         for index, grasp in enumerate(trajectory.grasps):
             if grasp.body != path.body_name:
                 continue
+            if mode == "push" and path.push_direction(np.asarray(grasp.pos_local)) is None:
+                continue  # nothing to push it along
             for flipped in (False, True):
-                tcp_in_body = self._tcp_in_body(grasp, flipped, mode, path)
+                tcp_in_body = self._tcp_in_body(grasp, flipped, mode, path, turn_deg)
                 grasp_pose = path.body_pose(path.first) @ tcp_in_body
                 pregrasp = grasp_pose.translated(np.array([0, 0, -s.pregrasp_distance]))
                 waypoints = [(path.first, pregrasp, frozenset()), (path.first, grasp_pose, path.geoms)]
@@ -325,13 +405,15 @@ class Retargeter:
                 ik.reset(self.env.data.qpos)
                 pos = rot = depth = 0.0
                 margin = np.inf
-                home = []
-                for row, target, allowed in waypoints:
+                home, clearance = [], None
+                for k, (row, target, allowed) in enumerate(waypoints):
                     ik.set_scene_qpos(path.scene_qpos(row))
                     error = ik.solve(target)
                     home.append(float(np.abs(ik.arm_q - HOME_ARM_QPOS).sum()))
                     pos, rot = max(pos, error[0]), max(rot, error[1])
                     depth = max(depth, ik.penetration(allowed))
+                    if k == 1 and not path.free:  # the grasp, fingers still open
+                        clearance = ik.clearance(path.geoms, s.clearance)
                     margin = min(margin, ik.limit_margin())
                     reachable = (
                         pos <= s.reach_tolerance and rot <= s.rotation_tolerance and depth <= PENETRATION
@@ -342,24 +424,24 @@ class Retargeter:
                 # the approach axis is the TCP's z; straight down is world -z
                 tilt = float(np.arccos(np.clip(-grasp_pose.rot[2, 2], -1.0, 1.0))) if path.free else 0.0
                 home_rad = float(np.mean(home))
+                withdraw = 0.0 if path.free else path.withdraw(tcp_in_body)
                 out.append(
-                    Candidate(index, flipped, mode, pos, rot, margin, depth, lever, home_rad, tilt, reachable)
+                    Candidate(
+                        *(index, flipped, mode, pos, rot, margin, depth, lever, home_rad, tilt, reachable),
+                        *(clearance, turn_deg, withdraw),
+                    )
                 )
-        reachable = sorted((c for c in out if c.reachable), key=lambda c: c.cost(s, self.preferred_hold))
-        if not reachable and must_reach:
-            nearest = min(out, key=lambda c: c.max_position_error)
-            raise ValueError(
-                f"task {trajectory.task}: no grasp of {path.body_name!r} is within the FR3's reach without a "
-                f"collision along the path of trajectory seed {trajectory.seed} (nearest misses by "
-                f"{nearest.max_position_error:.3f} m, presses {nearest.penetration_m:.3f} m into the scene)"
-            )
-        return reachable
+        return out
 
-    def _tcp_in_body(self, grasp: Grasp, flipped: bool, mode: str, path: _ObjectPath) -> Pose:
+    def _tcp_in_body(
+        self, grasp: Grasp, flipped: bool, mode: str, path: _ObjectPath, turn_deg: float = 0.0
+    ) -> Pose:
         """The TCP pose in the held body's frame. Pushing puts the closed fingertips against the surface in
         front of the grasp point, along the way the grasp point first moved."""
         pose = Pose.from_quat(grasp.pos_local, grasp.quat_local)
         pose = pose @ _FLIP if flipped else pose
+        if turn_deg:  # about the jaw axis (the TCP's y), through the TCP: the contacts stay where they are
+            pose = pose @ Pose(np.zeros(3), quat_to_mat(axis_angle_quat([0, 1, 0], np.radians(turn_deg))))
         if mode == "push":
             body = path.body_pose(path.first)
             direction = path.push_direction(pose.pos)
@@ -391,7 +473,7 @@ class Retargeter:
     ) -> RetargetPlan:
         s, ik, env = self.settings, self.ik, self.env
         grasp = trajectory.grasps[candidate.grasp]
-        tcp_in_body = self._tcp_in_body(grasp, candidate.flipped, candidate.mode, path)
+        tcp_in_body = self._tcp_in_body(grasp, candidate.flipped, candidate.mode, path, candidate.turn_deg)
         push = candidate.mode == "push"
         ik.reset(env.data.qpos)
         ik.set_scene_qpos(path.scene_qpos(path.first))
@@ -444,6 +526,7 @@ class Retargeter:
             grasp=candidate.grasp,
             flipped=candidate.flipped,
             mode=candidate.mode,
+            turn_deg=candidate.turn_deg,
             proxy_grasp=path.proxy_grasp,
             held_body=path.body_name,
             tcp_in_body=tcp_in_body,
@@ -571,8 +654,19 @@ class _ObjectPath:
         body = self.body_pose(self.first)
         return float(np.linalg.norm((body.pos + body.rot @ self.com_local - point)[:2]))
 
-    def push_direction(self, point_local: np.ndarray) -> np.ndarray:
-        """Unit world direction in which ``point_local`` (held body frame) first moved by 1 cm or more."""
+    def withdraw(self, tcp_in_body: Pose) -> float:
+        """The share (0-1) of the TCP's path, held at ``tcp_in_body``, that runs against its approach axis
+        (out of the fingers)."""
+        poses = [self.body_pose(row) @ tcp_in_body for row in range(self.first, self.last + 1)]
+        steps = np.diff([p.pos for p in poses], axis=0)  # (N - 1, 3)
+        approach = np.array([p.rot[:, 2] for p in poses[:-1]])
+        length = np.linalg.norm(steps, axis=1).sum()
+        out = np.clip(-(steps * approach).sum(axis=1), 0.0, None).sum()
+        return float(out / length) if length > 0 else 0.0
+
+    def push_direction(self, point_local: np.ndarray) -> np.ndarray | None:
+        """Unit world direction in which ``point_local`` (held body frame) first moved by 1 cm or more; None
+        where it never did (a point near a hinge)."""
         start = self.body_pose(self.first)
         p0 = start.pos + start.rot @ point_local
         for row in range(self.first + 1, self.last + 1):
@@ -580,7 +674,7 @@ class _ObjectPath:
             moved = pose.pos + pose.rot @ point_local - p0
             if np.linalg.norm(moved) >= 0.01:
                 return moved / np.linalg.norm(moved)
-        raise ValueError("the held body never moves along the proxy trajectory: there is nothing to push")
+        return None
 
     def body_pose(self, row: float) -> Pose:
         low, high, f = self._blend(row)

@@ -180,6 +180,18 @@ class ArmIK:
             (depth for _, _, depth in robot_contacts(d, self._robot_geoms, allowed_geoms)), default=0.0
         )
 
+    def clearance(self, allowed_geoms: set[int] = frozenset(), cutoff: float = 0.05) -> float:
+        """Smallest distance (m) from a hand geom (the fingers included) to a geom that is not the robot's and
+        not in ``allowed_geoms``, in the current configuration; ``cutoff`` when everything is farther.
+        Negative where they overlap."""
+        m, d = self.model, self.configuration.data
+        fromto = np.zeros(6)
+        others = [g for g in (*self.static_geoms, *self.object_geoms) if g not in allowed_geoms]
+        return min(
+            (mujoco.mj_geomDistance(m, d, g, o, cutoff, fromto) for g in self.hand_geoms for o in others),
+            default=cutoff,
+        )
+
     def limit_margin(self) -> float:
         """Smallest distance (rad) of an arm joint to its limits, in the current configuration."""
         q = self.arm_q
