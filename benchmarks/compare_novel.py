@@ -25,8 +25,9 @@ from lerobot_ag2manip.fileio import write_file  # noqa: E402
 
 
 def policy_cells(results: dict, seeds: dict[str, list[int]]) -> dict[str, list[float | None]]:
-    """task -> the policy success % per seed of the task's ``seeds`` (None: no evaluated policy)."""
-    tasks = sorted({run["task"] for run in results["runs"].values()})
+    """task -> the policy success % per seed of the task's ``seeds`` (None: no evaluated policy), for the
+    tasks of ``seeds``."""
+    tasks = sorted({run["task"] for run in results["runs"].values()} & set(seeds))
     out = {}
     for task in tasks:
         row = []
@@ -39,10 +40,15 @@ def policy_cells(results: dict, seeds: dict[str, list[int]]) -> dict[str, list[f
 
 
 def compare(
-    variants: dict[str, dict], seeds: list[int], task_seeds: dict[str, list[int]] | None = None
+    variants: dict[str, dict],
+    seeds: list[int],
+    task_seeds: dict[str, list[int]] | None = None,
+    only: list[str] | None = None,
 ) -> dict:
-    """``task_seeds`` names the seeds of the tasks that ran others than ``seeds`` (a seed not yet run)."""
+    """``task_seeds`` names the seeds of the tasks that ran others than ``seeds`` (a seed not yet run);
+    ``only``, the tasks compared (default: every task of any variant)."""
     tasks = sorted({run["task"] for results in variants.values() for run in results["runs"].values()})
+    tasks = [t for t in tasks if only is None or t in only]
     seeds_of = {task: (task_seeds or {}).get(task, seeds) for task in tasks}
     cells = {name: policy_cells(results, seeds_of) for name, results in variants.items()}
     first = next(iter(cells))
@@ -140,6 +146,7 @@ def main() -> None:
     parser.add_argument(
         "--task_seeds", default="", help="task=seeds joined by + (e.g. pull_tray=0+1), comma-separated"
     )
+    parser.add_argument("--tasks", help="the tasks compared, a,b (default: every task of any variant)")
     parser.add_argument("--output", type=Path, required=True)
     parser.add_argument("--figure", type=Path, help="a bar chart of the table (PNG)")
     args = parser.parse_args()
@@ -153,7 +160,8 @@ def main() -> None:
         task: [int(s) for s in seeds.split("+")]
         for task, seeds in (item.split("=", 1) for item in args.task_seeds.split(",") if item)
     }
-    summary = compare(variants, [int(s) for s in args.seeds.split(",")], task_seeds)
+    only = args.tasks.split(",") if args.tasks else None
+    summary = compare(variants, [int(s) for s in args.seeds.split(",")], task_seeds, only)
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(summary, indent=2)))
     table = format_table(summary)
     args.output.with_suffix(".md").write_text(table + "\n")

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import time
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
@@ -74,12 +75,14 @@ def plan_episodes(
         for trajectory in tqdm(episodes, desc=f"{task} {label}", leave=False):
             retargeter.preferred_hold = holds.most_common(1)[0][0] if holds else None
             env.reset(seed=trajectory.seed)
+            started = time.perf_counter()
             try:
                 plan, report = plan_and_check(retargeter, checker, trajectory)
             except ValueError:
                 rows.append({"seed": trajectory.seed, "success": False, "reason": "unreachable"})
                 plans.append(None)
                 continue
+            wall = time.perf_counter() - started
             final = report.object_path[-1]
             chosen = next(c for c in plan.candidates if c.hold == plan.hold)
             if report.success:
@@ -91,12 +94,18 @@ def plan_episodes(
                     "proxy_grasp": plan.proxy_grasp,
                     "grasp": plan.grasp,
                     "flipped": plan.flipped,
+                    "turn_deg": plan.turn_deg,
                     "tilt_rad": round(chosen.tilt_rad, 3),
+                    "clearance_mm": None
+                    if chosen.clearance_m is None
+                    else round(1000 * chosen.clearance_m, 1),
+                    "withdraw": round(chosen.withdraw, 3),
                     "ik_error_mm": round(1000 * chosen.max_position_error, 1),
                     "success": report.success,
                     "reason": report.reason,
                     "place_offset_m": [round(float(v), 4) for v in plan.place_offset],
                     "final_position_m": [round(float(v), 4) for v in final],
+                    "plan_and_check_s": round(wall, 3),
                 }
             )
         return rows, plans

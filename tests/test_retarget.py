@@ -20,7 +20,13 @@ from lerobot_ag2manip.proxy.scripted import scripted_trajectory
 from lerobot_ag2manip.proxy.train import train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
-from lerobot_ag2manip.retarget.planner import PLACE_TOLERANCE, Candidate, Retargeter, RetargetSettings
+from lerobot_ag2manip.retarget.planner import (
+    PLACE_TOLERANCE,
+    Candidate,
+    Retargeter,
+    RetargetSettings,
+    turned_about_jaw,
+)
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
 from lerobot_ag2manip.sim.scene import fr3_arm_limits
 from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED
@@ -385,3 +391,61 @@ def test_trained_proxy_rollouts_to_a_dataset_that_resumes(proxy_run, tmp_path):
         f.write(b"\0")
     with pytest.raises(ValueError, match="was made with input_sha256="):
         retarget(RetargetConfig(input=moved, output_dir=out, episodes=5, resume=True, **settings))
+
+
+def test_a_door_or_drawer_grasp_is_turned_only_where_it_comes_too_close(trajectories):
+    """The open hand's clearance is measured at a door's or drawer's grasp (a free body's is not); with
+    ``turns_deg``, each grasp is screened turned about its jaw axis only where the best hold is short of
+    ``clearance``."""
+    plan, report = plan_for(trajectories["PushDrawer"])
+    settings = RetargetSettings()
+    assert report["success"] and plan.turn_deg == 0 and not any(c.turn_deg for c in plan.candidates)
+    assert all(c.clearance_m is not None and c.clearance_m <= settings.clearance for c in plan.candidates)
+    chosen = next(c for c in plan.candidates if c.hold == plan.hold)
+    assert chosen.clearance_m == settings.clearance and chosen.withdraw < 0.1  # it pushes into its fingers
+    free, _ = plan_for(trajectories["PickBag"])
+    assert all(c.clearance_m is None and c.withdraw == 0 for c in free.candidates)
+    turns = RetargetSettings(turns_deg=(30.0, -30.0))
+    clear, _ = plan_for(trajectories["PushDrawer"], turns)  # its handle leaves room: nothing is turned
+    assert {c.turn_deg for c in clear.candidates} == {0.0} and clear.hold == plan.hold
+    wide, _ = plan_for(trajectories["PushDrawer"], replace(turns, clearance=0.3))  # more than any hold has
+    assert {c.turn_deg for c in wide.candidates} - {0.0} and wide.summary()["turn_deg"] == wide.turn_deg
+    unturned, _ = plan_for(trajectories["PushDrawer"], RetargetSettings(clearance=0.3))
+    assert {c.turn_deg for c in unturned.candidates} == {0.0}
+
+
+def test_a_hold_pays_for_the_clearance_it_lacks_and_for_a_path_out_of_its_fingers():
+    settings = RetargetSettings(clearance_cost=2.0, withdraw_cost=50.0)
+    clear = Candidate(0, False, "grasp", 0.003, 0.0, 1.0, 0.0, 0.0, 4.0, 0.0, True, settings.clearance)
+    touching = replace(clear, clearance_m=0.0)
+    shortfall = 1000 * settings.clearance * settings.clearance_cost
+    assert touching.cost(settings) - clear.cost(settings) == pytest.approx(shortfall)
+    assert replace(clear, clearance_m=2 * settings.clearance).cost(settings) == clear.cost(settings)
+    pulled = replace(clear, withdraw=0.5)
+    assert pulled.cost(settings) - clear.cost(settings) == pytest.approx(0.5 * settings.withdraw_cost)
+    assert replace(clear, clearance_m=None).cost(settings) == clear.cost(settings)  # a free body
+    assert touching.hold != replace(touching, turn_deg=30.0).hold
+    for name in ("clearance", "clearance_cost", "withdraw_cost"):
+        with pytest.raises(ValueError, match=name):
+            RetargetSettings(**{name: -1.0})
+
+
+def test_turning_a_grasp_about_its_jaw_keeps_its_contacts():
+    tcp = Pose(np.array([0.5, 0.1, 0.2]), np.eye(3))
+    turned = turned_about_jaw(tcp, 30.0)
+    np.testing.assert_allclose(turned.pos, tcp.pos)
+    np.testing.assert_allclose(turned.rot[:, 1], tcp.rot[:, 1], atol=1e-12)  # the jaw axis
+    assert np.degrees(np.arccos(turned.rot[:, 2] @ tcp.rot[:, 2])) == pytest.approx(30.0)
+
+
+def test_the_hands_clearance_from_the_scene():
+    env = _fr3_env("PushDrawer")
+    env.reset(seed=SEED)
+    ik = Retargeter(env).ik
+    ik.reset(env.data.qpos)
+    near = ik.clearance(cutoff=1.0)  # the open hand at the start pose, above the table
+    assert 0.05 < near < 1.0
+    assert ik.clearance(cutoff=0.05) == 0.05  # farther than the cutoff
+    everything = set(range(env.model.ngeom))
+    assert ik.clearance(everything, cutoff=1.0) == 1.0  # nothing left to come near
+    env.close()

@@ -114,23 +114,27 @@ class RetargetSettings:
             more than ``place_tolerance`` from where the proxy left it (xy), the plan is made again with
             the miss added to the body's path, at most this many times (``execute.plan_and_check``).
         place_tolerance: the miss (m) that is left alone.
-        clearance: how far (m) the open hand at a door's or drawer's grasp should keep from everything but
-            the part it holds: about the trained policy's TCP error in the grasp phase (1.8-2.2 cm,
-            BENCHMARKS, "the weighting paired on the same data"). PullTray's demonstrations closed on the
-            grip bar with the hand touching the chest's top (0 mm), and its policy then pressed the chest in
-            17 of 50 episodes.
-        clearance_cost: mm of IK error that one mm of clearance short of ``clearance`` weighs. Free bodies
-            pay nothing: held from above, their fingertips come down beside the table they stand on, which
-            ``tilt_cost`` weighs.
+        clearance: the room (m) the open hand at a door's or drawer's grasp should have from everything
+            but the part it holds (every candidate reports its own, ``clearance_m``, up to this): about the
+            trained policy's TCP error in the grasp phase (1.8-2.2 cm, BENCHMARKS, "the weighting paired on
+            the same data").
+        clearance_cost: mm of IK error that one mm of room short of ``clearance`` weighs (free bodies pay
+            nothing: their fingertips come down beside the table they stand on, which ``tilt_cost``
+            weighs). Off by default, with ``withdraw_cost`` and ``turns_deg``: the three together (2, 50
+            and +-30) gave PullTray seed 2's policy 92 % where it had 54 (its grasp touched the chest's
+            top; 17 presses of the chest became none), and lost everywhere else on OpenBox and PullTray:
+            43.6 % against 58.4 over their 6 paired runs (BENCHMARKS, "Room for the hand").
         withdraw_cost: mm of IK error that a door's or drawer's path weighs where all of it runs out of the
-            fingers (against the approach axis; the share of the grasp point's path that does, 0-1). A
-            parallel gripper holds against that by pad friction only: PullTray's grasp tilted 30 degrees
-            toward the chest kept 3-4 cm from it, and slipped off the grip bar in 7 of 8 execution checks.
+            fingers (the share of the grasp point's path against the approach axis, 0-1, ``withdraw``): a
+            parallel gripper holds against that by pad friction only. It is a poor predictor of a slip:
+            PullTray's grasp 30 degrees toward the chest (a share of 0.49) slipped in 7 of 8 execution
+            checks, another run's usual hold (0.67) in none of 43.
         turns_deg: where the best screened hold of a door or drawer keeps less than ``clearance``, or its path
             runs out of the fingers for more than a tenth of its length, every grasp is screened again turned
             about its jaw axis by these angles (degrees): the same two contacts, approached from another
-            side. The detected approach is the freest one for a hand alone; the FR3's hand, wrist and arm
-            may fit better turned.
+            side (the detected approach is the freest for a hand alone). OpenBox's tab, turned 30 degrees,
+            came within reach of the FR3, with its hand 8-10 mm above the table; the policies pressed the
+            table in 18-33 of 50 episodes.
     """
 
     pregrasp_distance: float = 0.10
@@ -160,9 +164,9 @@ class RetargetSettings:
     place_tolerance: float = PLACE_TOLERANCE
     holds: tuple[str, ...] = ("grasp", "push")
     clearance: float = 0.02
-    clearance_cost: float = 2.0
-    withdraw_cost: float = 50.0
-    turns_deg: tuple[float, ...] = (30.0, -30.0)
+    clearance_cost: float = 0.0
+    withdraw_cost: float = 0.0
+    turns_deg: tuple[float, ...] = ()
 
     def __post_init__(self):
         for name in (
@@ -440,8 +444,7 @@ class Retargeter:
         front of the grasp point, along the way the grasp point first moved."""
         pose = Pose.from_quat(grasp.pos_local, grasp.quat_local)
         pose = pose @ _FLIP if flipped else pose
-        if turn_deg:  # about the jaw axis (the TCP's y), through the TCP: the contacts stay where they are
-            pose = pose @ Pose(np.zeros(3), quat_to_mat(axis_angle_quat([0, 1, 0], np.radians(turn_deg))))
+        pose = turned_about_jaw(pose, turn_deg)
         if mode == "push":
             body = path.body_pose(path.first)
             direction = path.push_direction(pose.pos)
@@ -691,6 +694,12 @@ class _ObjectPath:
                 value[3:] /= np.linalg.norm(value[3:])
             out[adr] = value
         return out
+
+
+def turned_about_jaw(tcp: Pose, turn_deg: float) -> Pose:
+    """A TCP pose turned about its jaw axis (its y) through itself: the fingers close on the same two
+    contacts, approached from another side."""
+    return tcp @ Pose(np.zeros(3), quat_to_mat(axis_angle_quat([0.0, 1.0, 0.0], np.radians(turn_deg))))
 
 
 def _line(a: Pose, b: Pose) -> Callable[[float], Pose]:
