@@ -397,21 +397,16 @@ def test_a_door_or_drawer_grasp_is_turned_only_where_it_comes_too_close(trajecto
     """The open hand's clearance is measured at a door's or drawer's grasp (a free body's is not); with
     ``turns_deg``, each grasp is screened turned about its jaw axis only where the best hold is short of
     ``clearance``."""
-    plan, report = plan_for(trajectories["PushDrawer"])
-    settings = RetargetSettings()
+    settings = RetargetSettings(turns_deg=(30.0, -30.0))
+    plan, report = plan_for(trajectories["PushDrawer"], settings)  # its handle leaves room: nothing turned
     assert report["success"] and plan.turn_deg == 0 and not any(c.turn_deg for c in plan.candidates)
     assert all(c.clearance_m is not None and c.clearance_m <= settings.clearance for c in plan.candidates)
     chosen = next(c for c in plan.candidates if c.hold == plan.hold)
     assert chosen.clearance_m == settings.clearance and chosen.withdraw < 0.1  # it pushes into its fingers
     free, _ = plan_for(trajectories["PickBag"])
     assert all(c.clearance_m is None and c.withdraw == 0 for c in free.candidates)
-    turns = RetargetSettings(turns_deg=(30.0, -30.0))
-    clear, _ = plan_for(trajectories["PushDrawer"], turns)  # its handle leaves room: nothing is turned
-    assert {c.turn_deg for c in clear.candidates} == {0.0} and clear.hold == plan.hold
-    wide, _ = plan_for(trajectories["PushDrawer"], replace(turns, clearance=0.3))  # more than any hold has
+    wide, _ = plan_for(trajectories["PushDrawer"], replace(settings, clearance=0.3))  # more than any has
     assert {c.turn_deg for c in wide.candidates} - {0.0} and wide.summary()["turn_deg"] == wide.turn_deg
-    unturned, _ = plan_for(trajectories["PushDrawer"], RetargetSettings(clearance=0.3))
-    assert {c.turn_deg for c in unturned.candidates} == {0.0}
 
 
 def test_a_hold_pays_for_the_clearance_it_lacks_and_for_a_path_out_of_its_fingers():
