@@ -26,14 +26,7 @@ from dataclasses import asdict, dataclass, field
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.geometry import (
-    Pose,
-    axis_angle_quat,
-    interpolate_pose,
-    min_jerk,
-    pose_error,
-    quat_to_mat,
-)
+from lerobot_ag2manip.geometry import Pose, axis_angle_quat, interpolate_pose, min_jerk, pose_error
 from lerobot_ag2manip.proxy.grasps import Grasp
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
 from lerobot_ag2manip.retarget.timing import retime, sample
@@ -362,18 +355,22 @@ class Retargeter:
         at the pre-grasp, the grasp and ``screen_points`` waypoints of the path for IK error and for
         collisions with the scene; the reachable ones, best first. Where the best of a door or drawer keeps
         less than ``clearance`` or pulls out of its fingers, the grasps turned by ``turns_deg`` are screened
-        too. With
-        ``must_reach``, raises when none is reachable."""
+        too. With ``must_reach``, raises when none is reachable."""
         s = self.settings
+
+        def ranked(candidates: list[Candidate]) -> list[Candidate]:
+            return sorted(
+                (c for c in candidates if c.reachable), key=lambda c: c.cost(s, self.preferred_hold)
+            )
+
         out = self._screen_turned(trajectory, path, mode, 0.0)
-        reachable = sorted((c for c in out if c.reachable), key=lambda c: c.cost(s, self.preferred_hold))
+        reachable = ranked(out)
         best = reachable[0] if reachable else None  # a door's or drawer's has a clearance
-        if not path.free and (
-            best is None or best.clearance_m < s.clearance or best.withdraw > WITHDRAW_TURN
-        ):
-            for turn in s.turns_deg:
-                out += self._screen_turned(trajectory, path, mode, turn)
-            reachable = sorted((c for c in out if c.reachable), key=lambda c: c.cost(s, self.preferred_hold))
+        if s.turns_deg and not path.free:
+            if best is None or best.clearance_m < s.clearance or best.withdraw > WITHDRAW_TURN:
+                for turn in s.turns_deg:
+                    out += self._screen_turned(trajectory, path, mode, turn)
+                reachable = ranked(out)
         if not reachable and must_reach:
             if not out:
                 raise ValueError(
@@ -699,7 +696,7 @@ class _ObjectPath:
 def turned_about_jaw(tcp: Pose, turn_deg: float) -> Pose:
     """A TCP pose turned about its jaw axis (its y) through itself: the fingers close on the same two
     contacts, approached from another side."""
-    return tcp @ Pose(np.zeros(3), quat_to_mat(axis_angle_quat([0.0, 1.0, 0.0], np.radians(turn_deg))))
+    return tcp @ Pose.from_quat(np.zeros(3), axis_angle_quat([0.0, 1.0, 0.0], np.radians(turn_deg)))
 
 
 def _line(a: Pose, b: Pose) -> Callable[[float], Pose]:
