@@ -2,8 +2,12 @@
 (``RetargetSettings.clearance``, ``clearance_cost``), the path must not pull out of the fingers
 (``withdraw_cost``) and a grasp may be turned about its jaw axis (``turns_deg``): per ``ag2manip-learn``
 run, its saved proxy rollouts planned and checked on the FR3 the way ``retarget`` plans a dataset (the
-preferred hold is the most common one among the successful episodes so far), with the three off
-(``before``, the planner as it was) and at the defaults (``after``), side by side.
+preferred hold is the most common one among the successful episodes so far), with no grasp turned and no
+slip replanned (``before``, the planner up to the fourteenth session) and each of ``--variants``, side by
+side: ``after`` (the defaults: turned where the best hold touches, kept with the full room; a hold that
+slipped replanned, ``slip_replans``), ``replan`` (slips replanned, nothing turned) and ``room`` (room priced
+at 2, withdrawal at 50, turned below 2 cm: the thirteenth session's trial, whose results file called it
+``after``).
 
 Per run and variant: the retargeted success, the holds, the chosen grasp's clearance (mm, up to the
 setting's 20) and its path's share out of the fingers, how many episodes changed their hold, and the time
@@ -58,6 +62,7 @@ def summarise(rows: list[dict], before: list[dict]) -> dict:
         },
         "withdraw_median": float(np.median([r["withdraw"] for r in planned])) if planned else None,
         "turned": sum(bool(r["turn_deg"]) for r in planned),
+        "slip_replanned": sum(bool(r["slipped"]) for r in planned),
         "hold_changed": sum(
             "grasp" not in a or "grasp" not in b or hold_name(a) != hold_name(b)
             for a, b in zip(rows, before, strict=True)
@@ -78,10 +83,32 @@ def main() -> None:
     parser.add_argument(
         "--output", type=Path, default=Path(__file__).with_name("results_grasp_clearance.json")
     )
+    parser.add_argument(
+        "--variants",
+        type=lambda v: v.split(","),
+        default=["after"],
+        help="compared with before (no grasp turned or replanned): room (2/50, turned below 2 cm), replan "
+        "(slips replanned, none turned), after (the defaults)",
+    )
     parser.add_argument("--figure", type=Path, help="per run, its first episode's grasp each way (PNG)")
     args = parser.parse_args()
-    after = RetargetSettings()
-    variants = {"before": replace(after, clearance_cost=0.0, withdraw_cost=0.0, turns_deg=()), "after": after}
+    defaults = RetargetSettings()
+    known = {
+        "before": replace(defaults, turns_deg=(), slip_replans=0, slipped_hold_cost=0.0),
+        "room": replace(
+            defaults,
+            clearance_cost=2.0,
+            withdraw_cost=50.0,
+            turn_below=0.02,
+            slip_replans=0,
+            slipped_hold_cost=0.0,
+        ),
+        "replan": replace(defaults, turns_deg=()),
+        "after": defaults,
+    }
+    if unknown := set(args.variants) - set(known):
+        parser.error(f"--variants {sorted(unknown)}: expected some of {sorted(known)}")
+    variants = {"before": known["before"]} | {name: known[name] for name in args.variants}
     result = {"machine": {"cpus": len(os.sched_getaffinity(0)), "platform": platform.platform()}}
     result["runs"], picture = {}, []
     for label, run in named_paths(

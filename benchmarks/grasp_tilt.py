@@ -71,9 +71,8 @@ def plan_episodes(
     env = Ag2ManipEnv(task, obs_type="agent_pos", action_bounds="clip")
     try:
         retargeter = Retargeter(env, settings)
-        checker, holds, rows, plans = ExecutionCheck(env), Counter(), [], []
+        checker, rows, plans = ExecutionCheck(env), [], []
         for trajectory in tqdm(episodes, desc=f"{task} {label}", leave=False):
-            retargeter.preferred_hold = holds.most_common(1)[0][0] if holds else None
             env.reset(seed=trajectory.seed)
             started = time.perf_counter()
             try:
@@ -85,8 +84,7 @@ def plan_episodes(
             wall = time.perf_counter() - started
             final = report.object_path[-1]
             chosen = next(c for c in plan.candidates if c.hold == plan.hold)
-            if report.success:
-                holds[chosen.hold] += 1
+            retargeter.history.add(plan.hold, plan.slipped, report.success, report.reason)
             plans.append(plan)
             rows.append(
                 {
@@ -104,6 +102,7 @@ def plan_episodes(
                     "success": report.success,
                     "reason": report.reason,
                     "place_offset_m": [round(float(v), 4) for v in plan.place_offset],
+                    "slipped": len(plan.slipped),
                     "final_position_m": [round(float(v), 4) for v in final],
                     "plan_and_check_s": round(wall, 3),
                 }

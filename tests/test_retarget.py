@@ -19,12 +19,15 @@ from lerobot_ag2manip.proxy.env import ProxyEnv
 from lerobot_ag2manip.proxy.scripted import scripted_trajectory
 from lerobot_ag2manip.proxy.train import train_proxy
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
+from lerobot_ag2manip.retarget.execute import ExecutionCheck, plan_and_check
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
 from lerobot_ag2manip.retarget.planner import (
     PLACE_TOLERANCE,
     Candidate,
+    HoldRecord,
     Retargeter,
     RetargetSettings,
+    rank,
     turned_about_jaw,
 )
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
@@ -147,7 +150,9 @@ def test_candidates_near_home_and_held_as_before_are_preferred():
     assert near.cost(by_error_only) > far.cost(by_error_only)
     flipped = replace(near, flipped=True, max_position_error=0.002)  # a symmetric near-tie
     assert flipped.cost(settings) < near.cost(settings)
-    assert flipped.cost(settings, preferred_hold=near.hold) > near.cost(settings, preferred_hold=near.hold)
+    history = HoldRecord()
+    history.add(near.hold, [], True, None)
+    assert flipped.cost(settings, history) > near.cost(settings, history)
     with pytest.raises(ValueError, match="same_hold_cost"):
         RetargetSettings(same_hold_cost=-1.0)
 
@@ -198,7 +203,7 @@ def test_episodes_of_a_symmetric_object_are_held_mostly_one_way(trajectories, ca
         hold = plan.hold
         holds.append(hold)
         wrists.setdefault(hold, []).append(plan.actions[-1, 6])
-        retargeter.preferred_hold = Counter(holds).most_common(1)[0][0]
+        retargeter.history.add(hold, plan.slipped, True, None)
     proxy.close()
     env.close()
     usual, count = Counter(holds).most_common(1)[0]
@@ -220,7 +225,6 @@ def test_unreachable_waypoints_are_reported_not_raised(trajectories):
     assert first["segment"] == "follow" and first["distance_m"] > RetargetSettings().reach_tolerance
     follow = plan.segment("follow")
     assert follow[0] <= first["step"] < follow[1]
-    from lerobot_ag2manip.retarget.execute import ExecutionCheck
 
     report = ExecutionCheck(env).run(plan, moved.seed)
     assert not report.success and report.reason == "unreachable"
@@ -393,11 +397,11 @@ def test_trained_proxy_rollouts_to_a_dataset_that_resumes(proxy_run, tmp_path):
         retarget(RetargetConfig(input=moved, output_dir=out, episodes=5, resume=True, **settings))
 
 
-def test_a_door_or_drawer_grasp_is_turned_only_where_it_comes_too_close(trajectories):
-    """The open hand's clearance is measured at a door's or drawer's grasp (a free body's is not); with
-    ``turns_deg``, each grasp is screened turned about its jaw axis only where the best hold is short of
-    ``clearance``."""
-    settings = RetargetSettings(turns_deg=(30.0, -30.0))
+def test_a_door_or_drawer_grasp_is_turned_only_where_it_touches(trajectories):
+    """The open hand's clearance is measured at a door's or drawer's grasp (a free body's is not); each
+    grasp is screened turned about its jaw axis only where the best hold keeps less than ``turn_below``,
+    and, unpriced, a turned grasp is kept only with the full ``clearance``."""
+    settings = RetargetSettings()
     plan, report = plan_for(trajectories["PushDrawer"], settings)  # its handle leaves room: nothing turned
     assert report["success"] and plan.turn_deg == 0 and not any(c.turn_deg for c in plan.candidates)
     assert all(c.clearance_m is not None and c.clearance_m <= settings.clearance for c in plan.candidates)
@@ -405,8 +409,75 @@ def test_a_door_or_drawer_grasp_is_turned_only_where_it_comes_too_close(trajecto
     assert chosen.clearance_m == settings.clearance and chosen.withdraw < 0.1  # it pushes into its fingers
     free, _ = plan_for(trajectories["PickBag"])
     assert all(c.clearance_m is None and c.withdraw == 0 for c in free.candidates)
-    wide, _ = plan_for(trajectories["PushDrawer"], replace(settings, clearance=0.3))  # more than any has
-    assert {c.turn_deg for c in wide.candidates} - {0.0} and wide.summary()["turn_deg"] == wide.turn_deg
+    touchy = replace(settings, turn_below=2 * settings.clearance)  # every hold "touches": all are turned
+    wide, _ = plan_for(trajectories["PushDrawer"], touchy)
+    turned = [c for c in wide.candidates if c.turn_deg]
+    assert turned and all(c.has_room(touchy) for c in turned) and wide.summary()["turn_deg"] == wide.turn_deg
+    roomy = [c.has_room(touchy) for c in wide.candidates]
+    assert roomy == sorted(roomy, reverse=True)  # the holds with room come first
+    env = _fr3_env("PushDrawer")
+    env.reset(seed=trajectories["PushDrawer"].seed)
+    keeping = Retargeter(env, touchy)
+    keeping.history.add(plan.hold, [], True, None)  # the dataset holds it so already, and can again
+    kept = keeping.plan(trajectories["PushDrawer"])
+    env.close()
+    assert kept.hold == plan.hold and not any(c.turn_deg for c in kept.candidates)
+
+
+def test_a_door_or_drawer_hold_that_slips_is_replanned_without_it_and_remembered(trajectories):
+    settings, closing = RetargetSettings(), trajectories["PushDrawer"]
+    # the drawer stops a third of the way: the FR3 times out holding it, and any motion in the fingers slips
+    trajectory = replace(closing, body_pos=closing.body_pos.copy(), success_step=None)
+    stop = int(np.argmax(closing.phase > 0)) + (closing.success_step - int(np.argmax(closing.phase > 0))) // 3
+    trajectory.body_pos[stop:] = trajectory.body_pos[stop]
+    env = _fr3_env("PushDrawer")
+    env.reset(seed=trajectory.seed)
+    retargeter = Retargeter(env, settings)
+    strict = ExecutionCheck(env, slip_tolerance=1e-9)
+    plan, report = plan_and_check(retargeter, strict, trajectory)
+    usual = Retargeter(env, settings)
+    usual.history.add(plan.slipped[0], [], True, None)
+    env.reset(seed=trajectory.seed)
+    kept, _ = plan_and_check(usual, strict, trajectory)
+    env.close()
+    assert kept.hold == plan.slipped[0] and not kept.slipped  # the dataset's own hold: not replanned
+    assert report.reason == "grasp slipped" and len(plan.slipped) == settings.slip_replans
+    assert len({plan.hold, *plan.slipped}) == settings.slip_replans + 1  # a new hold each time
+    assert plan.summary()["slipped"] == [list(hold) for hold in plan.slipped]
+    history = HoldRecord()
+    history.add(plan.hold, plan.slipped, report.success, report.reason)
+    history.add(plan.slipped[0], [], True, None)  # it held once, slipped once: not more often
+    assert history.slipping() == {plan.hold, *plan.slipped[1:]} and history.usual() == plan.slipped[0]
+    chosen = next(c for c in plan.candidates if c.hold == plan.hold)
+    extra = chosen.cost(settings, history) - chosen.cost(settings)
+    assert extra == pytest.approx(settings.slipped_hold_cost + settings.same_hold_cost)
+
+
+def test_where_the_best_hold_touches_the_holds_with_room_come_first():
+    settings = RetargetSettings()
+    roomy = Candidate(0, False, "grasp", 0.008, 0.0, 1.0, 0.0, 0.0, 4.0, 0.0, True, settings.clearance)
+    touching = replace(roomy, grasp=1, max_position_error=0.002, clearance_m=-0.0002)
+    unreachable = replace(touching, grasp=2, reachable=False)
+    assert touching.worth_turning(settings) and not roomy.worth_turning(settings)
+    assert not replace(touching, clearance_m=0.003).worth_turning(settings)  # close, but not touching
+    assert not replace(roomy, clearance_m=None).worth_turning(settings)  # a free body
+    assert rank([roomy, touching, unreachable], settings) == [touching, roomy]  # by cost
+    assert rank([roomy, touching, unreachable], settings, room_first=True) == [roomy, touching]
+    # a turned hold that became the usual one keeps its place a few mm short; one that slips loses it
+    turned = replace(touching, grasp=3, clearance_m=0.012, turn_deg=-30.0)
+    history = HoldRecord()
+    assert not turned.has_room(settings, history)
+    history.add(turned.hold, [], True, None)
+    history.add(roomy.hold, [], False, "grasp slipped")
+    assert turned.has_room(settings, history) and roomy.hold in history.slipping()
+    assert rank([roomy, touching, turned], settings, history, room_first=True) == [turned, touching, roomy]
+    history.add(touching.hold, [], True, None)
+    history.add(touching.hold, [], True, None)  # now the usual hold, but not a turned one
+    assert not touching.has_room(settings, history)
+    pulled = replace(roomy, withdraw=0.6)  # out of the fingers: worth turning only where that is priced
+    assert not pulled.worth_turning(settings) and pulled.worth_turning(replace(settings, withdraw_cost=50.0))
+    with pytest.raises(ValueError, match="turn_below"):
+        RetargetSettings(turn_below=-0.001)
 
 
 def test_a_hold_pays_for_the_clearance_it_lacks_and_for_a_path_out_of_its_fingers():

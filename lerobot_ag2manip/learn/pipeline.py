@@ -230,6 +230,7 @@ def _retarget(run: LearnRun, number: int) -> None:
         keys += ("retargeted_success_given_proxy", "failure_reasons", "episodes", "repo_id")
         result = {k: summary[k] for k in keys}
         result["place_corrected"] = summary.get("place_corrected", 0)  # a dataset from before has none
+        result["slip_replanned"] = summary.get("slip_replanned", 0)
         result["frames"] = sum(e["frames"] for e in summary["episode_records"])
         result["retarget_wall_s"] = summary["wall_s"]
         if summary["episodes"] < cfg.episodes:

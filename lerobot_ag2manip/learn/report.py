@@ -191,6 +191,8 @@ def _stage_note(summary: dict, name: str) -> str:
     if name == "retarget":
         corrected = s.get("place_corrected")  # runs before place corrections lack it
         again = f", {corrected} planned again to set the body down where the proxy had" if corrected else ""
+        replanned = s.get("slip_replanned")  # and before slips were replanned
+        again += f", {replanned} planned again without a hold that slipped" if replanned else ""
         return (
             f"{s['attempts_total']} proxy rollouts from fresh seeds: {100 * s['proxy_success_rate']:.0f} % "
             f"succeeded, {100 * s['retargeted_success_rate']:.0f} % reproduced by the FR3 (loss "

@@ -164,29 +164,44 @@ def plan_and_check(
     trajectory: ProxyTrajectory,
     wall_s: dict[str, float] | None = None,
 ) -> tuple[RetargetPlan, ExecutionReport]:
-    """Plan ``trajectory`` and play the plan. Where a released free body was set down (a timeout) more than
-    ``place_tolerance`` from where the proxy left it, plan again with the miss added to its path, at most
-    ``place_corrections`` times; the last plan and its report. The retargeter's env must be reset with the
+    """Plan ``trajectory`` and play the plan. Where a door's or drawer's grasp slipped (and was not the
+    dataset's usual hold), plan again without that hold, at most ``slip_replans`` times; where a released
+    free body was set down (a timeout) more than ``place_tolerance`` from where the proxy left it, plan
+    again with the miss added to its path, at most ``place_corrections`` times; the last plan and its
+    report. The retargeter's env must be reset with the
     trajectory's seed; raises the planner's ValueError where no grasp is reachable. ``wall_s`` gets the
     seconds spent planning (``plan``) and playing (``check``) added."""
     settings, wall_s = retargeter.settings, {} if wall_s is None else wall_s
-    offset = np.zeros(3)
-    for correction in range(settings.place_corrections + 1):
+    offset, slipped, corrections = np.zeros(3), [], 0
+    while True:
         t0 = time.perf_counter()
-        if correction:
+        if slipped or corrections:
             retargeter.env.reset(seed=trajectory.seed)
-        plan = retargeter.plan(trajectory, offset)
+        plan = retargeter.plan(trajectory, offset, slipped)
         t1 = time.perf_counter()
         report = checker.run(plan, trajectory.seed)
         wall_s["plan"] = round(wall_s.get("plan", 0.0) + t1 - t0, 3)
         wall_s["check"] = round(wall_s.get("check", 0.0) + time.perf_counter() - t1, 3)
+        # a door's or drawer's hold that slipped is replanned, unless it is the one the dataset shows: another
+        # would add a way of holding it for the sake of one episode
+        if report.reason == "grasp slipped" and plan.object_target is None:
+            tried = [*slipped, plan.hold]
+            usual = plan.hold == retargeter.history.usual()
+            if (
+                not usual
+                and len(slipped) < settings.slip_replans
+                and any(c.hold not in tried for c in plan.candidates)
+            ):
+                slipped = tried
+                continue
+            break
         if report.reason != "timeout" or not plan.release or plan.object_target is None:
             break
         miss = plan.object_target - report.object_path[-1]
         miss[2] = 0.0  # set down on the table: only where on it is corrected
-        if np.linalg.norm(miss) <= settings.place_tolerance:
+        if np.linalg.norm(miss) <= settings.place_tolerance or corrections == settings.place_corrections:
             break
-        offset = offset + miss
+        offset, corrections = offset + miss, corrections + 1
     return plan, report
 
 

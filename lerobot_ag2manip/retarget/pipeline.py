@@ -49,7 +49,7 @@ from lerobot_ag2manip.retarget.execute import (
     JointTrajectoryPlayer,
     plan_and_check,
 )
-from lerobot_ag2manip.retarget.planner import Retargeter, RetargetPlan, RetargetSettings
+from lerobot_ag2manip.retarget.planner import HoldRecord, Retargeter, RetargetPlan, RetargetSettings
 from lerobot_ag2manip.sim.env import Ag2ManipEnv, parse_cameras
 
 log = logging.getLogger(__name__)
@@ -230,7 +230,7 @@ def retarget(cfg: RetargetConfig) -> dict:
         episodes = sum(a.episode is not None for a in attempts)
         since_checkpoint = 0
         for i in tqdm(range(len(attempts), source.attempts), desc=f"retarget {task}", unit="attempt"):
-            retargeter.preferred_hold = _usual_hold(attempts)
+            retargeter.history = _hold_record(attempts)
             attempt, plan = _attempt(i, source, retargeter, checker, work)
             if plan is not None and (attempt.success or cfg.keep_failures):
                 t0 = time.perf_counter()
@@ -314,15 +314,15 @@ def _finish(work, out, dataset, record_env, identity, repo_id, attempts, previou
     return summary
 
 
-def _usual_hold(attempts: list[Attempt]) -> tuple[int, bool, str, float] | None:
-    """The ``Candidate.hold`` most successful attempts so far held the body with (the first of a tie); plans
-    written before grasps were turned have no ``turn_deg``."""
-    holds = Counter(
-        (a.plan["grasp"], a.plan["flipped"], a.plan["mode"], a.plan.get("turn_deg", 0.0))
-        for a in attempts
-        if a.success
-    )
-    return holds.most_common(1)[0][0] if holds else None
+def _hold_record(attempts: list[Attempt]) -> HoldRecord:
+    """What the attempts so far did with each ``Candidate.hold``; plans written before grasps were turned
+    have no ``turn_deg``, before slips were replanned no ``slipped``."""
+    record = HoldRecord()
+    for a in attempts:
+        if a.plan.get("steps"):
+            hold = (a.plan["grasp"], a.plan["flipped"], a.plan["mode"], a.plan.get("turn_deg", 0.0))
+            record.add(hold, a.plan.get("slipped", []), a.success, a.reason)
+    return record
 
 
 def _attempt(i: int, source: _Source, retargeter: Retargeter, checker: ExecutionCheck, work: Path):
@@ -375,6 +375,8 @@ def _summary(identity: dict, repo_id: str, out: Path, attempts: list[Attempt], p
         "failure_reasons": {r: reasons.get(r, 0) for r in FAILURE_REASONS},
         # planned again to set the body down where the proxy left it (RetargetSettings.place_corrections)
         "place_corrected": sum(any(a.plan.get("place_offset_m", ())) for a in planned),
+        # planned again without a hold that slipped (RetargetSettings.slip_replans)
+        "slip_replanned": sum(bool(a.plan.get("slipped")) for a in planned),
         "episodes": sum(a.episode is not None for a in attempts),
         "ik": {
             "position_error_median_m": float(np.median(errors)) if errors else None,

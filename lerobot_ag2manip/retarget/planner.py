@@ -20,7 +20,8 @@ speed cap never has to be broken to keep up.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
 import mujoco
@@ -49,7 +50,8 @@ TILT_COST = 20.0
 # Where the FR3 set PushBlock's block down outside its zone, it lay a median 1.1-1.6 cm from where the proxy
 # had left it (the arm lags a load it drags); one correction of the path brings most within a few mm.
 PLACE_TOLERANCE = 0.005
-# A hold whose path runs out of its fingers for more than this share is worth turning (``turns_deg``).
+# Where ``withdraw_cost`` prices it, a hold whose path runs out of its fingers for more than this share is
+# worth turning (``turns_deg``).
 WITHDRAW_TURN = 0.1
 
 
@@ -93,8 +95,12 @@ class RetargetSettings:
             task end up to 3 rad apart at the base and the wrist (``benchmarks/demo_modes.py``): a policy
             then has to learn several modes.
         same_hold_cost: mm of IK error added to a candidate that holds the body otherwise than most of the
-            dataset's episodes so far (``Retargeter.preferred_hold``), so that symmetric near-ties (a bag
-            grasped either way round) go one way throughout.
+            dataset's successful episodes so far (``Retargeter.history``), so that symmetric near-ties (a
+            bag grasped either way round) go one way throughout.
+        slipped_hold_cost: mm of IK error added to a door's or drawer's candidate whose hold slipped in more
+            of the dataset's episodes so far than it held (``HoldRecord.slipping``): a hold is judged by its
+            execution checks. PullTray seed 2's grasps turned +30 degrees and not at all slip off the grip
+            bar; without the memory every episode that screened them first tried them again.
         holds: how doors and drawers may be held, in order of preference: ``grasp`` (close the gripper on a
             detected grasp) and ``push`` (closed fingers against the surface in front of it). Free objects
             are always grasped.
@@ -107,27 +113,36 @@ class RetargetSettings:
             more than ``place_tolerance`` from where the proxy left it (xy), the plan is made again with
             the miss added to the body's path, at most this many times (``execute.plan_and_check``).
         place_tolerance: the miss (m) that is left alone.
+        slip_replans: where the execution check finds a door's or drawer's grasp slipped (the part moved in
+            the fingers), the plan is made again without that hold, at most this many times: a slip is
+            judged by playing the plan, not predicted (``withdraw_cost``). Not where the hold that slipped is
+            the dataset's usual one: OpenBox seed 2's replans added 2 episodes of another grasp to its 41,
+            and that policy scored 50 % where it scored 84. Free bodies are left as they were tuned.
         clearance: the room (m) the open hand at a door's or drawer's grasp should have from everything
             but the part it holds (every candidate reports its own, ``clearance_m``, up to this): about the
             trained policy's TCP error in the grasp phase (1.8-2.2 cm, BENCHMARKS, "the weighting paired on
             the same data").
         clearance_cost: mm of IK error that one mm of room short of ``clearance`` weighs (free bodies pay
             nothing: their fingertips come down beside the table they stand on, which ``tilt_cost``
-            weighs). Off by default, with ``withdraw_cost`` and ``turns_deg``: the three together (2, 50
-            and +-30) gave PullTray seed 2's policy 92 % where it had 54 (its grasp touched the chest's
-            top; 17 presses of the chest became none), and lost everywhere else on OpenBox and PullTray:
-            43.6 % against 58.4 over their 6 paired runs (BENCHMARKS, "Room for the hand").
+            weighs). Off by default: priced at 2, with ``withdraw_cost`` 50 and ``turn_below`` 0.02, it
+            gave PullTray seed 2's policy 92 % where it had 54 and lost everywhere else on OpenBox and
+            PullTray: 43.6 % against 58.4 over their 6 paired runs (BENCHMARKS, "Room for the hand").
+            Unpriced (0), room decides only where the best hold touches (``turn_below``): there the holds
+            with room (``Candidate.has_room``: the full ``clearance``, or the dataset's usual turned hold)
+            that have not slipped come first, and a turned grasp is kept only with room.
         withdraw_cost: mm of IK error that a door's or drawer's path weighs where all of it runs out of the
             fingers (the share of the grasp point's path against the approach axis, 0-1, ``withdraw``): a
-            parallel gripper holds against that by pad friction only. It is a poor predictor of a slip:
-            PullTray's grasp 30 degrees toward the chest (a share of 0.49) slipped in 7 of 8 execution
-            checks, another run's usual hold (0.67) in none of 43.
-        turns_deg: where the best screened hold of a door or drawer keeps less than ``clearance``, or its path
-            runs out of the fingers for more than a tenth of its length, every grasp is screened again turned
-            about its jaw axis by these angles (degrees): the same two contacts, approached from another
-            side (the detected approach is the freest for a hand alone). OpenBox's tab, turned 30 degrees,
-            came within reach of the FR3, with its hand 8-10 mm above the table; the policies pressed the
-            table in 18-33 of 50 episodes.
+            parallel gripper holds against that by pad friction only. Priced, such a path (over a tenth)
+            also has its grasps turned. It is a poor predictor of a slip: PullTray's grasp 30 degrees toward
+            the chest (a share of 0.49) slipped in 7 of 8 execution checks, another run's usual hold (0.67)
+            in none of 43.
+        turns_deg: where the best screened hold of a door or drawer keeps less room than ``turn_below``, none
+            is reachable or the dataset holds it turned already, every grasp is screened again turned about
+            its jaw axis by these angles (degrees): the same two contacts, approached from another side (the
+            detected approach is the freest for a hand alone). ``()`` turns none.
+        turn_below: the room (m) under which a hold touches the scene (``turns_deg``). PullTray seed 2's
+            grasp kept -0.2 mm (its hand on the chest's top) and OpenBox's -2.3 to 6.3 (BENCHMARKS, "Room
+            for the hand"); the policy presses what the demonstrations' hand touched.
     """
 
     pregrasp_distance: float = 0.10
@@ -151,15 +166,18 @@ class RetargetSettings:
     candidates: int = 4
     home_posture_cost: float = 10.0
     same_hold_cost: float = 5.0
+    slipped_hold_cost: float = 100.0
     screen_points: int = 6
     tilt_cost: float = TILT_COST
     place_corrections: int = 2
+    slip_replans: int = 2
     place_tolerance: float = PLACE_TOLERANCE
     holds: tuple[str, ...] = ("grasp", "push")
     clearance: float = 0.02
     clearance_cost: float = 0.0
     withdraw_cost: float = 0.0
-    turns_deg: tuple[float, ...] = ()
+    turns_deg: tuple[float, ...] = (30.0, -30.0)
+    turn_below: float = 0.002
 
     def __post_init__(self):
         for name in (
@@ -185,10 +203,12 @@ class RetargetSettings:
             "retreat_distance",
             "home_posture_cost",
             "same_hold_cost",
+            "slipped_hold_cost",
             "tilt_cost",
             "clearance",
             "clearance_cost",
             "withdraw_cost",
+            "turn_below",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"retarget {name}={getattr(self, name)}: expected >= 0")
@@ -199,12 +219,38 @@ class RetargetSettings:
             )
         if not self.holds or set(self.holds) - {"grasp", "push"}:
             raise ValueError(f"retarget holds={self.holds}: expected 'grasp' and/or 'push'")
-        if self.place_corrections < 0:
-            raise ValueError(f"retarget place_corrections={self.place_corrections}: expected >= 0")
+        for name in ("place_corrections", "slip_replans"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"retarget {name}={getattr(self, name)}: expected >= 0")
         if self.candidates < 1 or self.screen_points < 1:
             raise ValueError(
                 f"retarget candidates={self.candidates}, screen_points={self.screen_points}: expected >= 1"
             )
+
+
+@dataclass
+class HoldRecord:
+    """What a dataset's episodes so far did with each ``Candidate.hold``: how many held to a success, and
+    how many slipped in their execution check (the episode replanned or not)."""
+
+    held: Counter = field(default_factory=Counter)
+    slipped: Counter = field(default_factory=Counter)
+
+    def add(self, hold: tuple, slipped: Sequence[tuple], success: bool, reason: str | None) -> None:
+        """One episode planned with ``hold`` after ``slipped`` (``RetargetPlan.slipped``), and its check."""
+        self.slipped.update(tuple(h) for h in slipped)
+        if success:
+            self.held[tuple(hold)] += 1
+        elif reason == "grasp slipped":
+            self.slipped[tuple(hold)] += 1
+
+    def usual(self) -> tuple | None:
+        """The hold most episodes held to a success with (the first of a tie)."""
+        return self.held.most_common(1)[0][0] if self.held else None
+
+    def slipping(self) -> set[tuple]:
+        """The holds that slipped more often than they held."""
+        return {hold for hold, n in self.slipped.items() if n > self.held[hold]}
 
 
 @dataclass
@@ -234,22 +280,59 @@ class Candidate:
     def hold(self) -> tuple[int, bool, str, float]:
         return self.grasp, self.flipped, self.mode, self.turn_deg
 
-    def cost(self, settings: RetargetSettings, preferred_hold: tuple | None = None) -> float:
+    def cost(self, settings: RetargetSettings, history: HoldRecord | None = None) -> float:
         """mm of IK error, a penalty for ending within 0.25 rad of a joint limit, mm of lever (a parallel
         gripper holds a free body against the torque of its weight by pad friction only), the distance
-        from the home posture, a hold other than ``preferred_hold``, the approach's tilt, the clearance
-        short of ``settings.clearance`` and the path out of the fingers, weighed by ``settings``."""
+        from the home posture, a hold other than the usual one of ``history`` or one that slipped there
+        more often than it held, the approach's tilt, the clearance short of ``settings.clearance`` and the
+        path out of the fingers, weighed by ``settings``."""
         shortfall = 0.0 if self.clearance_m is None else max(0.0, settings.clearance - self.clearance_m)
+        usual = history.usual() if history else None
         return (
             1000 * self.max_position_error
             + 40 * max(0.0, 0.25 - self.joint_limit_margin)
             + 1000 * self.lever_m
             + settings.home_posture_cost * self.home_distance_rad
-            + settings.same_hold_cost * (preferred_hold is not None and self.hold != preferred_hold)
+            + settings.same_hold_cost * (usual is not None and self.hold != usual)
+            + settings.slipped_hold_cost * (history is not None and self.hold in history.slipping())
             + settings.tilt_cost * self.tilt_rad
             + settings.clearance_cost * 1000 * shortfall
             + settings.withdraw_cost * self.withdraw
         )
+
+    def has_room(self, settings: RetargetSettings, history: HoldRecord | None = None) -> bool:
+        """A door's or drawer's open hand keeps all of ``settings.clearance`` at the grasp or, turned, it is
+        the usual hold of ``history``: a turned grasp that earned its place keeps it where its room falls a
+        few mm short (PullTray seed 2's grip bar, turned -30 degrees: 12-20 mm from episode to episode)."""
+        if self.clearance_m is not None and self.clearance_m >= settings.clearance:
+            return True
+        return bool(self.turn_deg) and history is not None and self.hold == history.usual()
+
+    def worth_turning(self, settings: RetargetSettings) -> bool:
+        """As a door's or drawer's best hold, whether its grasps are screened turned too (``turns_deg``): it
+        touches the scene (room under ``turn_below``) or, where ``withdraw_cost`` prices it, its path
+        pulls out of the fingers."""
+        touches = self.clearance_m is not None and self.clearance_m < settings.turn_below
+        return touches or (settings.withdraw_cost > 0 and self.withdraw > WITHDRAW_TURN)
+
+
+def rank(
+    candidates: list[Candidate],
+    settings: RetargetSettings,
+    history: HoldRecord | None = None,
+    room_first: bool = False,
+) -> list[Candidate]:
+    """The reachable ``candidates``, cheapest first; with ``room_first``, those with room for the hand
+    (``Candidate.has_room``) that have not slipped more often than they held before the rest."""
+    slipping = history.slipping() if history else set()
+
+    def roomy(c: Candidate) -> bool:
+        return c.has_room(settings, history) and c.hold not in slipping
+
+    return sorted(
+        (c for c in candidates if c.reachable),
+        key=lambda c: (room_first and not roomy(c), c.cost(settings, history)),
+    )
 
 
 @dataclass
@@ -275,6 +358,7 @@ class RetargetPlan:
     place_offset: np.ndarray  # (3,) added to the free body's path by its end (m)
     unreachable: list[dict] = field(default_factory=list)  # {step, segment, distance, rotation}
     candidates: list[Candidate] = field(default_factory=list)
+    slipped: list[tuple] = field(default_factory=list)  # holds left out: their execution checks slipped
 
     @property
     def hold(self) -> tuple[int, bool, str, float]:
@@ -306,6 +390,7 @@ class RetargetPlan:
             "ik_rotation_error_max_rad": float(np.max(self.rotation_error[self.waypoint])),
             "unreachable": self.unreachable,
             "candidates": [asdict(c) for c in self.candidates],
+            "slipped": [list(hold) for hold in self.slipped],
         }
 
 
@@ -322,13 +407,19 @@ class Retargeter:
         self.dt = env.control_dt
         self.release = env.task_spec.success.get("type") in RELEASE_PREDICATES
         # the Candidate.hold most of a dataset's episodes hold the body with; set by whoever plans them
-        self.preferred_hold: tuple[int, bool, str, float] | None = None
+        self.history = HoldRecord()  # of the dataset's episodes so far: set by whoever plans them
 
     # -- the public entry ----------------------------------------------------------------------------
 
-    def plan(self, trajectory: ProxyTrajectory, place_offset: np.ndarray | None = None) -> RetargetPlan:
+    def plan(
+        self,
+        trajectory: ProxyTrajectory,
+        place_offset: np.ndarray | None = None,
+        slipped: Sequence[tuple] = (),
+    ) -> RetargetPlan | None:
         """Plan the FR3's motion for ``trajectory`` (the env must be reset with ``trajectory.seed``); a free
-        held body's path is shifted by up to ``place_offset`` (m, world), in proportion along the path."""
+        held body's path is shifted by up to ``place_offset`` (m, world), in proportion along the path. The
+        holds in ``slipped`` are left out; None where no other was screened."""
         self._check(trajectory)
         place_offset = np.zeros(3) if place_offset is None else np.asarray(place_offset, dtype=float)
         path = _ObjectPath(self.env, trajectory, self.settings.past_success_s)
@@ -339,9 +430,9 @@ class Retargeter:
         for mode in modes:
             candidates = self.screen(trajectory, path, mode, must_reach=mode == modes[-1] and not screened)
             screened += candidates
-            for candidate in candidates[: self.settings.candidates]:
+            for candidate in [c for c in candidates if c.hold not in slipped][: self.settings.candidates]:
                 plan = self._plan_with(trajectory, path, candidate, place_offset)
-                plan.candidates = screened
+                plan.candidates, plan.slipped = screened, list(slipped)
                 if not plan.unreachable:
                     return plan
                 if best is None or len(plan.unreachable) < len(best.unreachable):
@@ -353,24 +444,28 @@ class Retargeter:
     ) -> list[Candidate]:
         """Every grasp of the held body, both ways round, held in ``mode`` (``grasp`` or ``push``), checked
         at the pre-grasp, the grasp and ``screen_points`` waypoints of the path for IK error and for
-        collisions with the scene; the reachable ones, best first. Where the best of a door or drawer keeps
-        less than ``clearance`` or pulls out of its fingers, the grasps turned by ``turns_deg`` are screened
-        too. With ``must_reach``, raises when none is reachable."""
+        collisions with the scene; the reachable ones, best first. Where the best of a door or drawer is
+        worth turning (``Candidate.worth_turning``) or, room unpriced, the dataset's usual hold is a turned
+        one, the grasps turned by ``turns_deg`` are screened too. With ``must_reach``, raises when none is
+        reachable."""
         s = self.settings
-
-        def ranked(candidates: list[Candidate]) -> list[Candidate]:
-            return sorted(
-                (c for c in candidates if c.reachable), key=lambda c: c.cost(s, self.preferred_hold)
-            )
-
+        # free bodies' holds were tuned without the slip memory (``tilt_cost``, the lever): they stay so
+        history = HoldRecord(self.history.held) if path.free else self.history
         out = self._screen_turned(trajectory, path, mode, 0.0)
-        reachable = ranked(out)
-        best = reachable[0] if reachable else None  # a door's or drawer's has a clearance
-        if s.turns_deg and not path.free:
-            if best is None or best.clearance_m < s.clearance or best.withdraw > WITHDRAW_TURN:
-                for turn in s.turns_deg:
-                    out += self._screen_turned(trajectory, path, mode, turn)
-                reachable = ranked(out)
+        reachable = rank(out, s, history)
+        unpriced = s.clearance_cost == 0  # room decides where the best hold touches, and nowhere else
+        usual = history.usual()
+        held_turned = unpriced and usual is not None and usual[3] != 0  # the dataset holds it turned
+        # unpriced, a dataset keeps the hold it has where it can (one way of doing the task): room decides
+        # its first hold, and where that cannot be followed
+        keeps_usual = unpriced and any(c.hold == usual for c in reachable)
+        worth = not reachable or held_turned or (reachable[0].worth_turning(s) and not keeps_usual)
+        if s.turns_deg and not path.free and worth:
+            turned = [c for turn in s.turns_deg for c in self._screen_turned(trajectory, path, mode, turn)]
+            if unpriced:
+                turned = [c for c in turned if c.has_room(s, history)]
+            out += turned
+            reachable = rank(out, s, history, room_first=unpriced)
         if not reachable and must_reach:
             if not out:
                 raise ValueError(
