@@ -74,6 +74,37 @@ def summarise(rows: list[dict], before: list[dict]) -> dict:
     }
 
 
+def format_table(result: dict) -> str:
+    """Per run, each variant's retargeted success, holds and room against ``before``'s, as markdown."""
+    names = [n for n in next(iter(result["runs"].values()))["summary"] if n != "before"]
+    header = "| run | before: FR3 % (holds; room, mm median / least) |"
+    header += "".join(
+        f" {n}: FR3 % (holds; room) | {n}: episodes planned otherwise | {n}: turned / slips replanned |"
+        for n in names
+    )
+    lines = [header + " plan + check, s per episode (median, " + " / ".join(["before", *names]) + ") |"]
+    lines.append("|" + "---|" * (3 * len(names) + 3))
+
+    def cell(s: dict) -> str:
+        holds = ", ".join(f"{k} x{v}" for k, v in s["holds"].items()) or "-"
+        room = s["clearance_mm"]
+        return f"{s['retargeted_success']:g} ({holds}; {room['median']:g} / {room['min']:g})"
+
+    def plan(row: dict) -> tuple:
+        return row.get("grasp"), row.get("flipped"), row.get("turn_deg"), row["success"]
+
+    for label, run in result["runs"].items():
+        summary, rows = run["summary"], run["episodes"]
+        cells = [cell(summary["before"])]
+        for n in names:
+            changed = sum(plan(a) != plan(b) for a, b in zip(rows["before"], rows[n], strict=True))
+            cells += [cell(summary[n]), f"{changed} of {len(rows[n])}"]
+            cells.append(f"{summary[n]['turned']} / {summary[n]['slip_replanned']}")
+        seconds = " / ".join(f"{summary[n]['plan_and_check_s_median']:.2f}" for n in ["before", *names])
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {seconds} |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -141,6 +172,7 @@ def main() -> None:
                 ]
             )
     write_file(args.output, lambda p: p.write_text(json.dumps(result, indent=2)))
+    write_file(args.output.with_suffix(".md"), lambda p: p.write_text(format_table(result)))
     if args.figure and picture:
         grid = np.concatenate([np.concatenate(row, axis=1) for row in picture], axis=0)
         write_file(args.figure, lambda p: Image.fromarray(grid).save(p, format="png"))
