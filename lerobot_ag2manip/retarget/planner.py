@@ -99,8 +99,8 @@ class RetargetSettings:
             bag grasped either way round) go one way throughout.
         slipped_hold_cost: mm of IK error added to a door's or drawer's candidate whose hold slipped in more
             of the dataset's episodes so far than it held (``HoldRecord.slipping``): a hold is judged by its
-            execution checks. PullTray seed 2's grasps turned +30 degrees and not at all slip off the grip
-            bar; without the memory every episode that screened them first tried them again.
+            execution checks. PullTray seed 2's grip bar slips out of the fingers held turned +30 degrees or
+            not turned; without the memory every episode that screened those first tried them again.
         holds: how doors and drawers may be held, in order of preference: ``grasp`` (close the gripper on a
             detected grasp) and ``push`` (closed fingers against the surface in front of it). Free objects
             are always grasped.
