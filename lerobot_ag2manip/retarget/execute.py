@@ -168,9 +168,9 @@ def plan_and_check(
     dataset's usual hold), plan again without that hold, at most ``slip_replans`` times; where a released
     free body was set down (a timeout) more than ``place_tolerance`` from where the proxy left it, plan
     again with the miss added to its path, at most ``place_corrections`` times; the last plan and its
-    report. The retargeter's env must be reset with the
-    trajectory's seed; raises the planner's ValueError where no grasp is reachable. ``wall_s`` gets the
-    seconds spent planning (``plan``) and playing (``check``) added."""
+    report. The retargeter's env must be reset with the trajectory's seed; raises the planner's ValueError
+    where no grasp is reachable. ``wall_s`` gets the seconds spent planning (``plan``) and playing
+    (``check``) added."""
     settings, wall_s = retargeter.settings, {} if wall_s is None else wall_s
     offset, slipped, corrections = np.zeros(3), [], 0
     while True:
@@ -186,9 +186,9 @@ def plan_and_check(
         # would add a way of holding it for the sake of one episode
         if report.reason == "grasp slipped" and plan.object_target is None:
             tried = [*slipped, plan.hold]
-            usual = plan.hold == retargeter.history.usual()
+            was_usual = plan.hold == retargeter.history.usual()
             if (
-                not usual
+                not was_usual
                 and len(slipped) < settings.slip_replans
                 and any(c.hold not in tried for c in plan.candidates)
             ):
