@@ -141,12 +141,39 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
+Scheduling = tuple[int, int]  # a thread's scheduling policy (os.SCHED_*) and its priority
+
+
+def thread_scheduling() -> Scheduling | None:
+    """This thread's scheduling policy and priority (None where the OS has no such call)."""
+    if not hasattr(os, "sched_getscheduler"):
+        return None
+    return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+
+
+def set_thread_scheduling(scheduling: Scheduling | None) -> None:
+    """Put this thread on ``scheduling`` (None: leave it); threads it starts afterwards inherit it."""
+    if scheduling is not None and scheduling != thread_scheduling():
+        os.sched_setscheduler(0, scheduling[0], os.sched_param(scheduling[1]))
+
+
+@contextmanager
+def thread_scheduled_as(scheduling: Scheduling | None):
+    """Run the block on ``scheduling`` (a thread started in it keeps it), then go back."""
+    before = thread_scheduling()
+    set_thread_scheduling(scheduling)
+    try:
+        yield
+    finally:
+        set_thread_scheduling(before)
+
+
 def normal_scheduling() -> None:
     """Put this thread back on the normal scheduler. Run as root, SVT-AV1 (LeRobot's default video encoder)
     leaves the thread that encoded a video in SCHED_FIFO at priority 99; a process it starts afterwards
     (lerobot-train, lerobot-eval and their workers) inherits that and takes the cores from everything else."""
-    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    if hasattr(os, "SCHED_OTHER"):
+        set_thread_scheduling((os.SCHED_OTHER, 0))
 
 
 def save_episode(dataset) -> None:

@@ -3,7 +3,6 @@
 Every server a test starts is killed by its process-group id when the test (or module) ends."""
 
 import gc
-import itertools
 import os
 import threading
 import time
@@ -13,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 from cli import run_cli
+from fr3 import action_from, arm, arm_action, joints_at_rest, settle, start_server, tick
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
 
@@ -20,67 +20,14 @@ from lerobot_ag2manip.cameras.video_file import VideoFileCamera, VideoFileCamera
 from lerobot_ag2manip.datasets.recorder import dataset_features, record
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.modeling_encoder import random_encoder
+from lerobot_ag2manip.fileio import thread_scheduling
 from lerobot_ag2manip.policies.ag2manip_awr import Ag2ManipAWRConfig
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config, FrankaFR3Error
-from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
-from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
-
-_addresses = itertools.count(20 + os.getpid() % 100)
-
-
-def start_server() -> FrankySimServer:
-    server = FrankySimServer(f"127.0.0.{next(_addresses)}")
-    server.start()
-    return server
-
+from lerobot_ag2manip.sim.env import STATE_NAMES
 
 # The simulated arm keeps wall time: a test that checks how closely it tracks a path, or how fast, runs with
 # no other test beside it (tests/conftest.py, `alone`). The others share the machine, the CLI replay and
 # rollout too: their checks allow a busy machine's dropped ticks, and most of their time is start-up.
-
-
-@pytest.fixture(scope="module")
-def server_ip():
-    server = start_server()
-    yield server.ip
-    server.stop()
-
-
-@pytest.fixture
-def robot(server_ip):
-    robot = FrankaFR3(FrankaFR3Config(ip=server_ip))
-    robot.connect()
-    yield robot
-    robot.disconnect()
-
-
-def _action(obs: dict, **changes) -> dict:
-    action = {name: obs[name] for name in ACTION_NAMES}
-    action.update({f"{k}.pos": v for k, v in changes.items()})
-    return action
-
-
-def _tick(robot, action, hz=20.0):
-    start = time.perf_counter()
-    sent = robot.send_action(action)
-    time.sleep(max(0.0, 1.0 / hz - (time.perf_counter() - start)))
-    return sent
-
-
-def _arm(obs: dict) -> np.ndarray:
-    return np.array([obs[name] for name in ACTION_NAMES[:7]])
-
-
-def _arm_action(obs: dict, q: np.ndarray) -> dict:
-    """``obs``'s action with the arm's 7 joint targets set to ``q``."""
-    return _action(obs, **{name[: -len(".pos")]: v for name, v in zip(ACTION_NAMES[:7], q, strict=True)})
-
-
-def _settle(robot, seconds: float = 0.5):
-    """Wait ``seconds`` of the arm's clock."""
-    until = robot.controller_time_s + seconds
-    while robot.controller_time_s < until:
-        time.sleep(0.02)
 
 
 def test_features_have_the_simulated_world_layout(tmp_path):
@@ -113,134 +60,51 @@ def test_config_rejects_bad_values(field, value):
         FrankaFR3Config(**{"ip": "127.0.0.1", field: value})
 
 
-@pytest.mark.alone
-def test_state_reads_and_a_joint_trajectory_is_tracked(robot):
-    obs = robot.get_observation()
-    assert set(obs) == set(STATE_NAMES)
-    assert all(np.isfinite(v) for v in obs.values())
-    start = _arm(obs)
-    # Paced on the arm's clock: franky-sim's runs slow when its loop does not get a core (0.83-0.88 of wall
-    # time on a 2-core machine), and a path timed on the wall clock would be judged against a slower arm.
-    clock_start, wall_start = robot.controller_time_s, time.monotonic()
-    errors = []
-    while (elapsed := robot.controller_time_s - clock_start) < 3.0:  # joints 1 and 4 ramp 0.3 rad in 2 s
-        target = start + np.r_[0.3, 0, 0, -0.3, 0, 0, 0] * min(1.0, elapsed / 2.0)
-        _tick(robot, _arm_action(obs, target))
-        errors.append(np.abs(_arm(robot.get_observation()) - target).max())
-    rate = (robot.controller_time_s - clock_start) / (time.monotonic() - wall_start)
-    _settle(robot)
-    final_error = np.abs(_arm(robot.get_observation()) - target).max()
-    median, worst = np.median(errors), np.max(errors)
-    print(f"error (rad): median {median:.4f}, max {worst:.4f}, final {final_error:.4f}; arm clock {rate:.2f}")
-    assert final_error < 0.01
-    assert median < 0.05
-    assert robot.clamp_count == 0
+def _thread_schedulers() -> dict[int, int]:
+    """This process's threads by id, with their scheduling policy (``/proc/self/task/*/stat``, field 41)."""
+    policies = {}
+    for stat in Path("/proc/self/task").glob("*/stat"):
+        fields = stat.read_text().rsplit(")", 1)[1].split()
+        policies[int(stat.parent.name)] = int(fields[38])  # fields from the 3rd on
+    return policies
 
 
-@pytest.mark.alone
-def test_a_fast_stream_read_between_ticks_ends_at_its_target(robot):
-    """LeRobot's loops read an observation before each action. At an expert's speed (1 rad/s) the arm must
-    still end where the stream ends and not beyond it (a franky Robot made on another thread than the one
-    streaming ran 1.4-1.9 rad past the goal here). Re-planning the unchanged last target every tick passed
-    it by 0.005-0.045 rad here and 0.26 rad once in CI; the plugin sends an unchanged target once. Alone:
-    with other processes busy, franky-sim's clock runs slow and the wall-paced stream is faster on it."""
-    start = _arm(robot.get_observation())
-    step = np.r_[0.05, 0, 0, -0.05, 0, 0, 0]  # per 20 Hz tick: 1 rad/s on joints 1 and 4, for 0.5 s
-    goal = start + 10 * step
-    beyond = 0.0
-    for k in range(30):
-        target = start + min(k, 10) * step
-        _tick(robot, _arm_action(robot.get_observation(), target))
-        q = _arm(robot.get_observation())
-        beyond = max(beyond, float(np.max((q - goal) * np.sign(step), where=step != 0, initial=0.0)))
-    _settle(robot)
-    final = _arm(robot.get_observation())
-    print(f"fast stream: at most {beyond:.4f} rad beyond the goal, final {np.abs(final - goal).max():.4f}")
-    assert np.abs(final - goal).max() < 0.01
-    assert beyond < 0.01  # issue 29's aim is 0.005; franky-sim's arm sags 0.0018 holding still
-    robot.move_to(start)
-    _settle(robot)  # the next test reads the arm as still
-
-
-def _stream_on_the_arm_clock(robot, targets: np.ndarray, hz: float = 20.0) -> tuple[list, list]:
-    """Send ``targets`` one per tick of the arm's clock (franky-sim's runs slower than the wall clock);
-    returns the measured and the commanded joints' max error against the target sent one tick earlier."""
-    measured, commanded = [], []
-    clock_start = robot.controller_time_s
-    obs = robot.get_observation()
-    for k, target in enumerate(targets):
-        if k:
-            measured.append(np.abs(_arm(robot.get_observation()) - targets[k - 1]).max())
-            commanded.append(np.abs(robot.commanded_joint_positions() - targets[k - 1]).max())
-        robot.send_action(_arm_action(obs, target))
-        while robot.controller_time_s < clock_start + (k + 1) / hz:
-            time.sleep(0.001)
-    return measured, commanded
-
-
-@pytest.mark.alone
-def test_the_commanded_joints_follow_the_stream_with_and_without_feedforward(server_ip):
-    """A ramp and a sine (0.4 rad/s at most on joints 1 and 4), sent with and without the velocity
-    feed-forward: either way the commanded joints are where the stream was one tick earlier (issue 29's aim:
-    median 0.01, p95 0.03 rad) and the arm ends at rest at the last target. The measured joints trail the
-    command by franky-sim's own joint controller (kv / kp = 0.1 s times the speed)."""
-    for feedforward in (False, True):
-        robot = FrankaFR3(FrankaFR3Config(ip=server_ip, velocity_feedforward=feedforward))
-        robot.connect()
-        try:
-            start = _arm(robot.get_observation())
-            direction = np.r_[1.0, 0, 0, -1.0, 0, 0, 0]
-            ramp = [start + direction * 0.02 * min(k, 20) for k in range(26)]  # 0.4 rad/s for 1 s
-            sine = [start + direction * 0.1 * np.sin(2 * np.pi * k / 32) for k in range(40)]  # 1.6 s period
-            robot.move_to(start)
-            _, ramp_commanded = _stream_on_the_arm_clock(robot, np.array(ramp))
-            robot.move_to(start)
-            _, sine_commanded = _stream_on_the_arm_clock(robot, np.array(sine))
-        finally:
-            robot.disconnect()
-        errors = np.array(ramp_commanded + sine_commanded)
-        median, p95 = np.median(errors), np.percentile(errors, 95)
-        assert median <= 0.01 and p95 <= 0.03, (feedforward, median, p95)
-        final = _joints(server_ip)
-        assert np.abs(final - sine[-1]).max() < 0.005, (feedforward, final - sine[-1])
-        reset = FrankaFR3(FrankaFR3Config(ip=server_ip))
-        reset.connect()
-        reset.move_to(start)
-        reset.disconnect()
-
-
-@pytest.mark.alone  # its 5 s deadline
-def test_gripper_closes_and_opens(robot):
-    obs = robot.get_observation()
-
-    def width_after(command: float) -> float:
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline:
-            _tick(robot, _action(obs, gripper=command))
-            width = robot.get_observation()["gripper.pos"]
-            if (command < 0.04 and width < 0.005) or (command >= 0.04 and width > 0.075):
-                break
-        return width
-
-    assert width_after(0.0) < 0.005
-    assert width_after(0.08) > 0.075
+def test_the_callers_thread_keeps_its_scheduler_and_the_control_loop_runs_real_time(server_ip):
+    """libfranka puts the thread that makes the Robot on SCHED_FIFO 99 where the user may (root here): the
+    whole of LeRobot's loop ran real-time, busy-waiting between ticks on a core no other process then got.
+    The plugin gives the caller its scheduler back; the control loop that franky starts per motion runs
+    real-time."""
+    before = thread_scheduling()
+    robot = FrankaFR3(FrankaFR3Config(ip=server_ip))
+    robot.connect()
+    try:
+        assert thread_scheduling() == before
+        obs = robot.get_observation()
+        robot.send_action(action_from(obs, fr3_joint1=obs["fr3_joint1.pos"] + 0.05))
+        others = [policy for tid, policy in _thread_schedulers().items() if tid != threading.get_native_id()]
+        assert thread_scheduling() == before
+        if os.geteuid() == 0:  # may raise its priority: the control thread does
+            assert os.SCHED_FIFO in others, others
+    finally:
+        robot.disconnect()
+    assert thread_scheduling() == before
 
 
 def test_a_pause_mid_stream_rests_at_the_last_target_then_the_stream_goes_on(robot):
     """A stream that stops sending for longer than a tick leaves the arm at rest at the last target (each
     target is planned to come to rest there), and picks up again from there."""
     obs = robot.get_observation()
-    start = _arm(obs)
+    start = arm(obs)
     step = np.r_[0.02, 0, 0, -0.02, 0, 0, 0]  # 0.4 rad/s on joints 1 and 4
     for k in range(1, 11):
-        _tick(robot, _arm_action(obs, start + k * step))
-    _settle(robot, 1.0)  # the pause
-    paused = _arm(robot.get_observation())
+        tick(robot, arm_action(obs, start + k * step))
+    settle(robot, 1.0)  # the pause
+    paused = arm(robot.get_observation())
     assert np.abs(paused - (start + 10 * step)).max() < 0.005, paused - (start + 10 * step)
     for k in range(11, 21):
-        _tick(robot, _arm_action(obs, start + k * step))
-    _settle(robot, 1.0)
-    assert np.abs(_arm(robot.get_observation()) - (start + 20 * step)).max() < 0.005
+        tick(robot, arm_action(obs, start + k * step))
+    settle(robot, 1.0)
+    assert np.abs(arm(robot.get_observation()) - (start + 20 * step)).max() < 0.005
     robot.move_to(start)
 
 
@@ -250,12 +114,12 @@ def test_disconnect_finishes_the_stream_at_the_last_target(server_ip):
     robot = FrankaFR3(FrankaFR3Config(ip=server_ip))
     robot.connect()
     obs = robot.get_observation()
-    start = _arm(obs)
+    start = arm(obs)
     goal = start + np.r_[0.3, 0, 0, -0.3, 0, 0, 0]
-    sent = robot.send_action(_arm_action(obs, goal))
+    sent = robot.send_action(arm_action(obs, goal))
     assert abs(sent["fr3_joint1.pos"] - goal[0]) > 0.2  # cut to one tick's move
     robot.disconnect()
-    assert np.abs(_joints(server_ip) - goal).max() < 0.005
+    assert np.abs(joints_at_rest(server_ip) - goal).max() < 0.005
     robot.connect()
     robot.move_to(start)
     robot.disconnect()
@@ -269,16 +133,16 @@ def test_a_command_that_runs_away_stops_the_arm_with_a_clear_error(server_ip):
     robot.connect()
     try:
         obs = robot.get_observation()
-        start = _arm(obs)
+        start = arm(obs)
         with pytest.raises(
             FrankaFR3Error, match=r"fr3_joint1 is 0\.\d+ rad from the last target sent.*arm was stopped"
         ):
             for k in range(1, 20):
-                _tick(robot, _arm_action(obs, start + np.r_[0.05 * k, 0, 0, 0, 0, 0, 0]))
-        _settle(robot, 0.3)
-        before = _arm(robot.get_observation())
-        _settle(robot, 0.2)
-        assert np.abs(_arm(robot.get_observation()) - before).max() < 1e-3  # at rest
+                tick(robot, arm_action(obs, start + np.r_[0.05 * k, 0, 0, 0, 0, 0, 0]))
+        settle(robot, 0.3)
+        before = arm(robot.get_observation())
+        settle(robot, 0.2)
+        assert np.abs(arm(robot.get_observation()) - before).max() < 1e-3  # at rest
         robot.move_to(start)
     finally:
         robot.disconnect()
@@ -288,11 +152,11 @@ def _run_away_and_keep_the_error(ip: str) -> None:
     robot = FrankaFR3(FrankaFR3Config(ip=ip, max_command_deviation=0.002))
     robot.connect()
     obs = robot.get_observation()
-    start = _arm(obs)
+    start = arm(obs)
     kept = None
     try:
         for k in range(1, 20):
-            _tick(robot, _arm_action(obs, start + np.r_[0.05 * k, 0, 0, 0, 0, 0, 0]))
+            tick(robot, arm_action(obs, start + np.r_[0.05 * k, 0, 0, 0, 0, 0, 0]))
     except FrankaFR3Error as err:
         kept = err  # its traceback holds this frame, which holds it: a cycle that outlives the call
     assert kept is not None, "the runaway guard did not trip"
@@ -323,23 +187,23 @@ def test_a_connect_after_an_error_kept_in_a_reference_cycle_does_not_wait_for_th
 
 def test_out_of_limit_and_too_large_commands_are_clamped(robot):
     obs = robot.get_observation()
-    sent = robot.send_action(_action(obs, fr3_joint4=0.5))  # FR3 joint 4 range is [-3.04, -0.15]
+    sent = robot.send_action(action_from(obs, fr3_joint4=0.5))  # FR3 joint 4 range is [-3.04, -0.15]
     assert "fr3_joint4.pos" in robot.last_clamp
     assert sent["fr3_joint4.pos"] <= robot.joint_upper[3] + 1e-9
     # from the joints measured at the send, which differ from obs by the resting arm's jitter (1e-7 rad)
     assert sent["fr3_joint4.pos"] - obs["fr3_joint4.pos"] <= robot.config.max_joint_step + 1e-6
     before = robot.clamp_count
-    sent = robot.send_action(_action(obs, fr3_joint1=obs["fr3_joint1.pos"] + 1.0))
+    sent = robot.send_action(action_from(obs, fr3_joint1=obs["fr3_joint1.pos"] + 1.0))
     assert robot.clamp_count == before + 1
     assert set(robot.last_clamp) >= {"fr3_joint1.pos"}
     assert sent["fr3_joint1.pos"] == pytest.approx(
         obs["fr3_joint1.pos"] + robot.config.max_joint_step, abs=1e-6
     )
     with pytest.raises(ValueError, match=r"action\[fr3_joint2.pos\]=nan"):
-        robot.send_action(_action(obs, fr3_joint2=float("nan")))
+        robot.send_action(action_from(obs, fr3_joint2=float("nan")))
     with pytest.raises(ValueError, match="missing"):
         robot.send_action({"fr3_joint1.pos": 0.0})
-    robot.move_to(_arm(obs))
+    robot.move_to(arm(obs))
 
 
 def test_wrong_ip_fails_fast_and_cleanly():
@@ -361,12 +225,12 @@ def test_server_that_stops_mid_motion_gives_a_clear_error():
         robot.connect()
         obs = robot.get_observation()
         for k in range(5):
-            _tick(robot, _action(obs, fr3_joint1=obs["fr3_joint1.pos"] + 0.03 * k))
+            tick(robot, action_from(obs, fr3_joint1=obs["fr3_joint1.pos"] + 0.03 * k))
         server.stop()
         start = time.monotonic()
         with pytest.raises(FrankaFR3Error, match=f"FR3 (gripper )?at {ip}"):
             for _ in range(100):
-                _tick(robot, _action(obs, fr3_joint1=obs["fr3_joint1.pos"] + 0.15))
+                tick(robot, action_from(obs, fr3_joint1=obs["fr3_joint1.pos"] + 0.15))
                 robot.get_observation()
         assert time.monotonic() - start < 5.0
         start = time.monotonic()
@@ -391,7 +255,7 @@ def test_a_failed_last_gripper_command_is_reported_at_disconnect(server_ip, monk
     robot = FrankaFR3(FrankaFR3Config(ip=server_ip, gripper_mode="continuous"))
     robot.connect()
     obs = robot.get_observation()
-    robot.send_action(_action(obs, gripper=0.02))  # the last command: nothing after it would report it
+    robot.send_action(action_from(obs, gripper=0.02))  # the last command: nothing after it would report it
     expected = f"FR3 gripper at {server_ip}: the last command failed: gripper jammed"
     with pytest.raises(FrankaFR3Error, match=expected):
         robot.disconnect()
@@ -443,23 +307,10 @@ def sim_recording(tmp_path_factory):
     return root
 
 
-def _joints(server_ip: str) -> np.ndarray:
-    """The arm's joints at rest, as a fresh client reads them (the server keeps its state between clients):
-    read after 0.5 s of the arm's clock, for franky-sim's joint controller to catch up with the command."""
-    robot = FrankaFR3(FrankaFR3Config(ip=server_ip))
-    robot.connect()
-    try:
-        _settle(robot)
-        obs = robot.get_observation()
-    finally:
-        robot.disconnect()
-    return _arm(obs)
-
-
 @pytest.mark.slow
 def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_recording, tmp_path):
     last = LeRobotDataset("local/ag2manip_PushDrawer", root=sim_recording)[-1]["action"].numpy()[:7]
-    before = _joints(server_ip)
+    before = joints_at_rest(server_ip)
     run_cli(
         [
             "lerobot-replay",
@@ -473,7 +324,7 @@ def test_lerobot_replay_plays_a_simulated_recording_on_the_arm(server_ip, sim_re
     )
     # From a start 0.3+ rad away, the arm ends at rest at the recording's last action: disconnect finishes
     # the stream there (the last ticks' targets are cut short when the arm lags the stream).
-    after = _joints(server_ip)
+    after = joints_at_rest(server_ip)
     assert np.abs(before - last).max() > 0.3
     assert np.abs(after - last).max() < 0.005, after - last
 

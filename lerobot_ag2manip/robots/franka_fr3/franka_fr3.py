@@ -15,6 +15,7 @@ from lerobot.cameras import make_cameras_from_configs
 from lerobot.robots import Robot
 
 from lerobot_ag2manip.errors import Ag2ManipError
+from lerobot_ag2manip.fileio import Scheduling, set_thread_scheduling, thread_scheduled_as, thread_scheduling
 from lerobot_ag2manip.robots.franka_fr3.config_franka_fr3 import FrankaFR3Config
 from lerobot_ag2manip.sim.env import ACTION_NAMES, STATE_NAMES
 from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, fr3_arm_limits
@@ -117,6 +118,7 @@ class FrankaFR3(Robot):
         self._gripper_closed: bool | None = None
         self._gripper_target: float | None = None
         self._gripper_worker: _GripperWorker | None = None
+        self._control_scheduling: Scheduling | None = None  # what libfranka gave the Robot's thread
         self._last_sent: np.ndarray | None = None  # the rate limit is applied to changes of this
         self._last_asked: np.ndarray | None = None  # within the joint limits; disconnect finishes there
         self._feedforward_limit = np.zeros(7)  # rad/s, set at connect from franky's limits
@@ -169,10 +171,20 @@ class FrankaFR3(Robot):
         # cycle keeps alive (an exception's traceback holds the frames that had it) would make this connect
         # wait for it forever (seen on franky-sim after a caught FrankaFR3Error).
         gc.collect()
+        caller = thread_scheduling()
         try:
             robot = franky.Robot(ip, realtime_config=realtime)
+            # libfranka puts the thread that makes the Robot on its real-time scheduler (SCHED_FIFO 99,
+            # where the user may) for a 1 kHz control loop it expects to run there. franky runs that loop
+            # on a thread of its own, started by each motion and inheriting the starter's scheduling. So the
+            # caller's thread goes back to its own, and motions are started under the real-time one: LeRobot's
+            # loop, which busy-waits between ticks, took a whole core from every other process
+            # (BENCHMARKS.md, "The caller's thread after connect").
+            self._control_scheduling = thread_scheduling()
+            set_thread_scheduling(caller)
             gripper = franky.Gripper(ip)
         except Exception as err:
+            set_thread_scheduling(caller)
             raise ConnectionError(f"FR3 at {ip}: {err}") from err
         if robot.has_errors:
             logger.warning("FR3 at %s reported errors on connect; running error recovery", ip)
@@ -289,7 +301,7 @@ class FrankaFR3(Robot):
         if target.shape != (7,) or not np.isfinite(target).all():
             raise ValueError(f"joint_positions={joint_positions!r}: expected 7 finite joint angles (rad)")
         self._surface_motion_errors(robot)
-        robot.move(franky.JointMotion(target.tolist()), asynchronous=True)
+        self._start_motion(robot, franky.JointMotion(target.tolist()))
         self._last_sent = self._last_asked = target
         if not robot.join_motion(timeout=timeout_s):
             robot.stop()
@@ -336,10 +348,15 @@ class FrankaFR3(Robot):
         else:
             motion = franky.JointMotion(sent.tolist())
         try:
-            robot.move(motion, asynchronous=True)
+            self._start_motion(robot, motion)
         except Exception as err:
             raise FrankaFR3Error(f"FR3 at {self.config.ip}: sending the joint target failed: {err}") from err
         return sent
+
+    def _start_motion(self, robot, motion) -> None:
+        """``robot.move(motion)``, not waiting; the control thread it starts gets libfranka's scheduling."""
+        with thread_scheduled_as(self._control_scheduling):
+            robot.move(motion, asynchronous=True)
 
     @staticmethod
     def _running_motion_ends_at(sent: np.ndarray, previous: np.ndarray) -> bool:
