@@ -18,6 +18,8 @@ from pathlib import Path  # noqa: E402
 import pytest  # noqa: E402
 from own_task import write_own_task  # noqa: E402
 
+pytest_plugins = ["fr3"]  # the franky-sim server and robot fixtures of the FR3 modules
+
 
 @pytest.fixture(scope="session")
 def own_task_cache(tmp_path_factory):
@@ -37,13 +39,18 @@ def own_task(tmp_path_factory):
 # that starts last would leave one core idle at the end. A module with `alone` tests goes last: an `alone`
 # test waits for the other worker's current test to end, which should then be a short one.
 LONG_MODULES = (
-    "test_learn.py",
-    "test_proxy.py",
-    "test_retarget.py",
-    "test_encoder.py",
-    "test_lerobot_integration.py",
-    "test_awr_policy.py",
-    "test_person.py",
+    "test_learn.py",  # 127 s (2026-12-25, one `-n 2` run: a module's tests and fixtures together)
+    "test_retarget.py",  # 110
+    "test_awr_policy.py",  # 80
+    "test_encoder.py",  # 73
+    "test_proxy.py",  # 70
+    "test_franka_fr3.py",  # 62
+    "test_replay_record.py",  # 55
+    "test_lerobot_integration.py",  # 49
+    "test_person.py",  # 35
+    "test_record.py",  # 31
+    "test_task_check.py",  # 23
+    "test_inpaint.py",  # 22
 )
 
 
