@@ -17,7 +17,14 @@
    and one that re-plans it every tick (before 2026-12-21), interleaved run by run;
 5. a policy in closed loop at the dataset's rate (``rollout``, ``--rollout_policy=<pretrained_model>``): the
    same two plugins interleaved, the tracking and end-of-stream measures of 2. A camera plays the training
-   dataset's first episode in place of a real one, so the policy sees demonstration frames, not this arm.
+   dataset's first episode in place of a real one, so the policy sees demonstration frames, not this arm;
+6. the caller's thread after connect (``caller``, root only): a 20 Hz sine streamed as LeRobot's loops do
+   (observation, ``--caller_work_ms`` of computing standing for a policy's inference and a camera's decode,
+   action, LeRobot's ``precise_sleep``, which spins the last 10 ms of each tick) beside one CPU-bound
+   process per core, with the caller's thread left on libfranka's SCHED_FIFO 99 (the plugin
+   before 2026-12-25) and given back its own (today), interleaved: the work the other processes got done
+   against the same processes alone, the loop's period error, the commanded joints' tracking and the arm
+   clock's rate.
 
   MUJOCO_GL=egl python benchmarks/bench_fr3.py --output benchmarks/results_fr3.json
 """
@@ -27,8 +34,11 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -37,7 +47,7 @@ import cv2
 import numpy as np
 
 from lerobot_ag2manip.datasets.recorder import record
-from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.fileio import normal_scheduling, set_thread_scheduling, write_file
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config, FrankaFR3Error
 from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
 from lerobot_ag2manip.sim.env import ACTION_NAMES
@@ -542,6 +552,110 @@ def bench_rollout(ip: str, args, work: Path) -> list[dict]:
     return rows
 
 
+# Counts loop turns until the deadline; prints the count (the machine's other work).
+_WORK = "import sys,time\nend=time.time()+float(sys.argv[1]);n=0\nwhile time.time()<end: n+=1\nprint(n)"
+
+
+def _other_work(seconds: float) -> list[subprocess.Popen]:
+    """One CPU-bound process per core on the normal scheduler, for ``seconds``."""
+    return [
+        subprocess.Popen(
+            [sys.executable, "-c", _WORK, str(seconds)], stdout=subprocess.PIPE, preexec_fn=normal_scheduling
+        )
+        for _ in range(os.cpu_count() or 1)
+    ]
+
+
+def _turns_per_s(others: list[subprocess.Popen], seconds: float) -> float:
+    return sum(int(p.communicate()[0]) for p in others) / seconds
+
+
+def _lerobot_loop(robot: FrankaFR3, hz: float, seconds: float, work_s: float) -> dict:
+    """A sine on joints 1 and 4 streamed as LeRobot's record / replay / rollout loops do, computing for
+    ``work_s`` each tick (a policy's inference)."""
+    from lerobot.utils.robot_utils import precise_sleep
+
+    start_q = _arm(robot.get_observation())
+    direction = np.r_[1.0, 0, 0, -1.0, 0, 0, 0]
+    ticks = int(seconds * hz)
+    periods, commanded, overruns = [], [], 0
+    previous_sent, last = None, time.perf_counter()
+    wall_start, arm_start = last, robot.controller_time_s
+    for k in range(ticks):
+        tick_start = time.perf_counter()
+        obs = robot.get_observation()
+        if previous_sent is not None:
+            commanded.append(np.abs(robot.commanded_joint_positions() - previous_sent).max())
+        busy_until = time.perf_counter() + work_s
+        while time.perf_counter() < busy_until:
+            pass
+        target = start_q + direction * 0.1 * np.sin(2 * np.pi * k / (2 * hz))  # 0.31 rad/s at most
+        action = dict(zip(ACTION_NAMES[:7], target.tolist(), strict=True)) | {
+            ACTION_NAMES[7]: obs[ACTION_NAMES[7]]
+        }
+        previous_sent = _arm(robot.send_action(action))
+        left = 1.0 / hz - (time.perf_counter() - tick_start)
+        overruns += left < 0
+        precise_sleep(max(left, 0.0))
+        now = time.perf_counter()
+        periods.append(abs(now - last - 1.0 / hz))
+        last = now
+    arm_rate = (robot.controller_time_s - arm_start) / (time.perf_counter() - wall_start)
+    robot.move_to(start_q)
+    return {
+        "period_error_ms": {k: 1e3 * v for k, v in _stats(np.array(periods[1:])).items()},
+        "commanded_error_rad": _stats(np.array(commanded)),
+        "arm_clock_rate": arm_rate,
+        "ticks_overrun": int(overruns),
+        "ticks": ticks,
+    }
+
+
+def bench_caller(ip: str, args) -> dict:
+    """The caller's thread on libfranka's SCHED_FIFO 99 after connect (before) or on its own (now)."""
+    if os.geteuid() != 0:
+        return {"skipped": "needs root (libfranka raises a thread's priority only where the user may)"}
+    rows, alone = [], []
+    seconds = args.caller_seconds
+    for repeat in range(args.caller_repeats):
+        alone.append(_turns_per_s(_other_work(seconds), seconds))
+        for variant in ("caller on SCHED_FIFO 99 (before)", "caller on its own scheduler (now)"):
+            robot = FrankaFR3(_config(ip, args))
+            robot.connect()
+            own = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+            try:
+                if "before" in variant:
+                    set_thread_scheduling((os.SCHED_FIFO, 99))  # where libfranka's connect had left it
+                others = _other_work(seconds)
+                row = _lerobot_loop(robot, 20.0, seconds, args.caller_work_ms / 1e3)
+                row["other_work_turns_per_s"] = _turns_per_s(others, seconds)
+            finally:
+                set_thread_scheduling(own)
+                robot.disconnect()
+            rows.append({"variant": variant, "repeat": repeat, **row})
+            print("caller", variant, {k: v for k, v in row.items() if k != "period_error_ms"}, flush=True)
+    base = statistics.median(alone)
+    summary = {}
+    for variant in dict.fromkeys(r["variant"] for r in rows):
+        mine = [r for r in rows if r["variant"] == variant]
+        summary[variant] = {
+            "other_work_share_of_alone": statistics.median(r["other_work_turns_per_s"] for r in mine) / base,
+            "period_error_ms_median": statistics.median(r["period_error_ms"]["median"] for r in mine),
+            "period_error_ms_p95": statistics.median(r["period_error_ms"]["p95"] for r in mine),
+            "commanded_error_rad_median": statistics.median(r["commanded_error_rad"]["median"] for r in mine),
+            "commanded_error_rad_p95": statistics.median(r["commanded_error_rad"]["p95"] for r in mine),
+            "arm_clock_rate": statistics.median(r["arm_clock_rate"] for r in mine),
+            "ticks_overrun_share": statistics.median(r["ticks_overrun"] / r["ticks"] for r in mine),
+        }
+    return {
+        "seconds": seconds,
+        "repeats": args.caller_repeats,
+        "other_work_alone_turns_per_s": base,
+        "rows": rows,
+        "summary": summary,
+    }
+
+
 def _stats(values: np.ndarray) -> dict:
     return {
         "median": float(np.median(values)),
@@ -555,7 +669,7 @@ def _config(ip: str, args, **changes) -> FrankaFR3Config:
     return FrankaFR3Config(ip=ip, max_joint_speed=args.max_joint_speed, **settings)
 
 
-SECTIONS = ("loop", "replay", "runaway", "stop", "rollout")
+SECTIONS = ("loop", "replay", "runaway", "stop", "rollout", "caller")
 
 
 def main() -> None:
@@ -569,6 +683,9 @@ def main() -> None:
     parser.add_argument("--rollout_policy", type=Path, help="a pretrained_model folder (rollout)")
     parser.add_argument("--rollouts", type=int, default=3, help="rollouts per variant (rollout)")
     parser.add_argument("--rollout_seconds", type=float, default=6.0)
+    parser.add_argument("--caller_seconds", type=float, default=8.0, help="each stream (caller)")
+    parser.add_argument("--caller_work_ms", type=float, default=35.0, help="computing per tick (caller)")
+    parser.add_argument("--caller_repeats", type=int, default=3, help="interleaved repeats (caller)")
     parser.add_argument("--ip", default="127.0.0.3")
     parser.add_argument(
         "--relative_dynamics_factor", type=float, default=FrankaFR3Config.relative_dynamics_factor
@@ -602,6 +719,8 @@ def main() -> None:
                 results["stop"] = bench_stop(ip, args)
             if "rollout" in sections:
                 results["rollout"] = bench_rollout(ip, args, work)
+            if "caller" in sections:
+                results["caller"] = bench_caller(ip, args)
     finally:
         shutil.rmtree(work)
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(results, indent=2)))
