@@ -649,6 +649,7 @@ def bench_caller(ip: str, args) -> dict:
         }
     return {
         "seconds": seconds,
+        "work_ms": args.caller_work_ms,
         "repeats": args.caller_repeats,
         "other_work_alone_turns_per_s": base,
         "rows": rows,
