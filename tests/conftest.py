@@ -22,6 +22,15 @@ pytest_plugins = ["fr3"]  # the franky-sim server and robot fixtures of the FR3 
 
 
 @pytest.fixture(scope="session")
+def run_cache(tmp_path_factory) -> Path:
+    """An ``AG2MANIP_CACHE`` root that every worker of this run shares, beside the run's locks (removed with
+    them): the built-in tasks' grasps are detected once per run, not once per module that needs them."""
+    root = tmp_path_factory.mktemp("run-cache") if _LOCKS is None else _LOCKS / "cache"
+    (root / "grasps").mkdir(parents=True, exist_ok=True)
+    return root
+
+
+@pytest.fixture(scope="session")
 def own_task_cache(tmp_path_factory):
     """``AG2MANIP_CACHE`` for runs of the own task: its grasps are detected once per session."""
     return tmp_path_factory.mktemp("own-task-cache")

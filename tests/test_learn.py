@@ -273,8 +273,10 @@ def test_cli_names_a_bad_input_in_one_line(tmp_path, monkeypatch, capsys):
     assert run("--stop_after=deploy") == [f"ag2manip-learn: stop_after='deploy': expected one of {STAGES}"]
 
 
-def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_report(tmp_path, monkeypatch):
-    monkeypatch.setenv("AG2MANIP_CACHE", str(tmp_path / "cache"))
+def test_a_stage_that_cannot_feed_the_next_stops_the_run_with_its_reason_and_a_report(
+    tmp_path, monkeypatch, run_cache
+):
+    monkeypatch.setenv("AG2MANIP_CACHE", str(run_cache))
     # The gate, not the longer budget of a run still learning (an oracle iteration may succeed).
     proxy = ProxyStageSettings(
         reward="oracle",

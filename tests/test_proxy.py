@@ -39,8 +39,8 @@ TASKS = ["PushDrawer", "CloseCabinet", "PickBag", "MoveBasket"]
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("grasp-cache")
+def cache(run_cache):
+    return run_cache / "grasps"
 
 
 @pytest.fixture(scope="module")

@@ -40,8 +40,8 @@ SEED = 11
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("grasp-cache")
+def cache(run_cache):
+    return run_cache / "grasps"
 
 
 @pytest.fixture(scope="module")
