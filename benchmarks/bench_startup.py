@@ -9,7 +9,10 @@ Measures, in one run on this machine:
      did before), on the same segmentation render; the RGB render of that camera beside them;
   3. lerobot-eval's env workers: LeRobot's ``make_env`` with an AsyncVectorEnv of N workers (forkserver) and
      its first reset, in a fresh process, with the forkserver preloading the package (the shipped default)
-     and with the preload emptied (every worker imports everything itself, as before).
+     and with the preload emptied (every worker imports everything itself, as before);
+  4. what a console script pays after its last line (``exit``): a process that imported the script's module
+     ends normally (as before) or through ``console_script``'s exit, which stops collecting garbage object
+     by object (the shipped default); seconds from its last write to its end.
 Interleaved repeats, medians (these machines are noisy). ``--sections`` runs some; the JSON keeps the others.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/bench_startup.py --output benchmarks/results_startup.json
@@ -155,12 +158,44 @@ def bench_mask(task: str, repeats: int, n: int = 40) -> dict:
     }
 
 
+EXIT_PROBE = (
+    "import sys, time\n"
+    "import lerobot_ag2manip.scripts.{module}\n"
+    "from lerobot_ag2manip.scripts import console_script\n"
+    "if {wrapped}:\n"
+    "    console_script('probe')(lambda: None)()\n"
+    "sys.stderr.write(f'{{time.time()}}\\n')\n"
+)
+
+
+def exit_seconds(module: str, wrapped: bool) -> float:
+    """Seconds from a process's last write to its end; it imported ``lerobot_ag2manip.scripts.<module>``."""
+    code = EXIT_PROBE.format(module=module, wrapped=wrapped)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return time.time() - float(proc.stderr.strip().splitlines()[-1])
+
+
+def bench_exit(module: str, repeats: int) -> dict:
+    normal, skipped = [], []
+    for _ in range(repeats):
+        normal.append(exit_seconds(module, wrapped=False))
+        skipped.append(exit_seconds(module, wrapped=True))
+    return {
+        "script_module": module,
+        "normal_exit_s": statistics.median(normal),
+        "console_script_exit_s": statistics.median(skipped),
+        "ratio_normal_vs_console_script": statistics.median(normal) / statistics.median(skipped),
+        "runs": {"normal": normal, "console_script": skipped},
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--tasks", default="PushDrawer,PickBag")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--workers", default="2,10", help="lerobot-eval batch sizes of the workers section")
-    parser.add_argument("--sections", default="build,mask,workers")
+    parser.add_argument("--sections", default="build,mask,workers,exit")
+    parser.add_argument("--exit_scripts", default="learn,mask,pretrain", help="script modules (exit)")
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_startup.json"))
     args = parser.parse_args()
     tasks, sections = args.tasks.split(","), args.sections.split(",")
@@ -173,9 +208,15 @@ def main() -> None:
     if "workers" in sections:
         counts = [int(n) for n in args.workers.split(",")]
         results["workers"] = [bench_workers(tasks[0], n, args.repeats) for n in counts]
+    if "exit" in sections:
+        modules = args.exit_scripts.split(",")
+        results["exit"] = [bench_exit(module, max(args.repeats, 5)) for module in modules]
     for section in sections:
         results.setdefault("commands", {})[section] = {"command": " ".join(sys.argv), "machine": machine}
     args.output.write_text(json.dumps(results, indent=2))
+    for row in results.get("exit", []):
+        normal, wrapped = row["normal_exit_s"], row["console_script_exit_s"]
+        print(f"{row['script_module']}: exit {normal:.2f} s normally, {wrapped:.2f} s through console_script")
     for row in results.get("workers", []):
         print(f"{row['workers']} workers: {row['preloaded_s']:.1f} s preloaded, {row['bare_s']:.1f} s bare")
     for row in results.get("build", []):

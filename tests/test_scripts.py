@@ -117,3 +117,23 @@ def test_an_interrupt_ends_in_one_line_with_exit_code_130(capsys):
     with pytest.raises(SystemExit) as exit_info:
         _fails_with(KeyboardInterrupt())()
     assert exit_info.value.code == 130 and capsys.readouterr().err == "ag2manip-probe: interrupted\n"
+
+
+EXIT_CHECK = """
+import atexit, gc
+from lerobot_ag2manip import scripts
+calls, frozen = [], gc.get_freeze_count()
+real = scripts.skip_collecting_at_exit
+scripts.skip_collecting_at_exit = lambda: calls.append(1) or real()
+atexit.register(lambda: print(len(calls), gc.isenabled(), gc.get_freeze_count() > frozen))  # runs last
+for _ in range(3):
+    scripts.console_script("ag2manip-probe")(lambda: None)()
+"""
+
+
+def test_a_console_script_ends_without_collecting_its_objects_one_by_one():
+    """At exit, a script's objects are frozen, not garbage-collected (torch and LeRobot's took 1.3-1.5 s),
+    by one handler however often the entry point ran."""
+    proc = subprocess.run([sys.executable, "-c", EXIT_CHECK], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["1", "False", "True"]

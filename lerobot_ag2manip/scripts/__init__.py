@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import functools
+import gc
 import os
 import sys
 from collections.abc import Callable
@@ -28,6 +30,15 @@ def parse_flags[T](config_class: type[T]) -> T:
         raise FlagError(str(cause or err)) from None
 
 
+def skip_collecting_at_exit() -> None:
+    """From now on, and at the interpreter's exit, the objects of this process are not garbage-collected one
+    by one: a process that imported torch and LeRobot spent 1.3-1.5 s shutting down, 0.3 s frozen
+    (BENCHMARKS.md, "What a process pays before its first step"). Exit still joins threads, runs atexit
+    handlers and clears modules, so files and datasets close as they do otherwise."""
+    gc.disable()
+    gc.freeze()
+
+
 def console_script(program: str) -> Callable[[Callable[[], None]], Callable[[], None]]:
     """The entry point of ``program``: bad input ends in one line on stderr with exit code 2, a run that
     cannot go on in one line with exit code 1 (``errors.exit_code``); a bug keeps its traceback, and so does
@@ -36,6 +47,8 @@ def console_script(program: str) -> Callable[[Callable[[], None]], Callable[[], 
     def wrap(main: Callable[[], None]) -> Callable[[], None]:
         @functools.wraps(main)
         def run() -> None:
+            atexit.unregister(skip_collecting_at_exit)  # once, however often run() is called in a process
+            atexit.register(skip_collecting_at_exit)
             try:
                 main()
             except KeyboardInterrupt:
