@@ -37,17 +37,16 @@ import logging
 import os
 import shutil
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
+from bench_scheduling import start_other_work, turns_per_s
 
 from lerobot_ag2manip.datasets.recorder import record
-from lerobot_ag2manip.fileio import normal_scheduling, set_thread_scheduling, write_file
+from lerobot_ag2manip.fileio import set_thread_scheduling, write_file
 from lerobot_ag2manip.robots.franka_fr3 import FrankaFR3, FrankaFR3Config, FrankaFR3Error
 from lerobot_ag2manip.robots.franka_fr3.sim_server import FrankySimServer
 from lerobot_ag2manip.sim.env import ACTION_NAMES
@@ -552,24 +551,6 @@ def bench_rollout(ip: str, args, work: Path) -> list[dict]:
     return rows
 
 
-# Counts loop turns until the deadline; prints the count (the machine's other work).
-_WORK = "import sys,time\nend=time.time()+float(sys.argv[1]);n=0\nwhile time.time()<end: n+=1\nprint(n)"
-
-
-def _other_work(seconds: float) -> list[subprocess.Popen]:
-    """One CPU-bound process per core on the normal scheduler, for ``seconds``."""
-    return [
-        subprocess.Popen(
-            [sys.executable, "-c", _WORK, str(seconds)], stdout=subprocess.PIPE, preexec_fn=normal_scheduling
-        )
-        for _ in range(os.cpu_count() or 1)
-    ]
-
-
-def _turns_per_s(others: list[subprocess.Popen], seconds: float) -> float:
-    return sum(int(p.communicate()[0]) for p in others) / seconds
-
-
 def _lerobot_loop(robot: FrankaFR3, hz: float, seconds: float, work_s: float) -> dict:
     """A sine on joints 1 and 4 streamed as LeRobot's record / replay / rollout loops do, computing for
     ``work_s`` each tick (a policy's inference)."""
@@ -618,7 +599,7 @@ def bench_caller(ip: str, args) -> dict:
     rows, alone = [], []
     seconds = args.caller_seconds
     for repeat in range(args.caller_repeats):
-        alone.append(_turns_per_s(_other_work(seconds), seconds))
+        alone.append(turns_per_s(start_other_work(seconds), seconds))
         for variant in ("caller on SCHED_FIFO 99 (before)", "caller on its own scheduler (now)"):
             robot = FrankaFR3(_config(ip, args))
             robot.connect()
@@ -626,9 +607,9 @@ def bench_caller(ip: str, args) -> dict:
             try:
                 if "before" in variant:
                     set_thread_scheduling((os.SCHED_FIFO, 99))  # where libfranka's connect had left it
-                others = _other_work(seconds)
+                others = start_other_work(seconds)
                 row = _lerobot_loop(robot, 20.0, seconds, args.caller_work_ms / 1e3)
-                row["other_work_turns_per_s"] = _turns_per_s(others, seconds)
+                row["other_work_turns_per_s"] = turns_per_s(others, seconds)
             finally:
                 set_thread_scheduling(own)
                 robot.disconnect()

@@ -44,24 +44,31 @@ def encode_av1(path: Path) -> None:
         container.mux(stream.encode())
 
 
+def start_other_work(seconds: float) -> list[subprocess.Popen]:
+    """One CPU-bound process per core for ``seconds``: the machine's normal work, on the normal scheduler
+    whatever this thread's is."""
+    return [
+        subprocess.Popen(
+            [sys.executable, "-c", WORK, str(seconds)], stdout=subprocess.PIPE, preexec_fn=normal_scheduling
+        )
+        for _ in range(os.cpu_count() or 1)
+    ]
+
+
+def turns_per_s(others: list[subprocess.Popen], seconds: float) -> float:
+    """The loop turns per second that ``start_other_work``'s processes got done, once they end."""
+    return sum(int(p.communicate()[0]) for p in others) / seconds
+
+
 def other_work_done(children: int, seconds: float) -> float:
     """Loop turns per second of one normal process per core while ``children`` busy ones run beside them
     (for the same seconds)."""
-    cores = os.cpu_count() or 1
-    # The others are the machine's normal work whatever this thread's scheduler is.
-    others = [
-        subprocess.Popen(
-            [sys.executable, "-c", WORK, str(seconds + 1.0)],
-            stdout=subprocess.PIPE,
-            preexec_fn=normal_scheduling,
-        )
-        for _ in range(cores)
-    ]
+    others = start_other_work(seconds + 1.0)
     busy = [subprocess.Popen([sys.executable, "-c", WORK, str(seconds)], stdout=subprocess.PIPE)
             for _ in range(children)]  # fmt: skip
     for p in busy:
         p.communicate()
-    return sum(int(p.communicate()[0]) for p in others) / seconds
+    return turns_per_s(others, seconds)
 
 
 def main() -> None:

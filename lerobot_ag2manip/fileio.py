@@ -159,7 +159,10 @@ def set_thread_scheduling(scheduling: Scheduling | None) -> None:
 
 @contextmanager
 def thread_scheduled_as(scheduling: Scheduling | None):
-    """Run the block on ``scheduling`` (a thread started in it keeps it), then go back."""
+    """Run the block on ``scheduling`` (a thread started in it keeps it), then go back; None: as it is."""
+    if scheduling is None:
+        yield
+        return
     before = thread_scheduling()
     set_thread_scheduling(scheduling)
     try:

@@ -4,6 +4,7 @@ Every server a test starts is killed by its process-group id when the test (or m
 
 import gc
 import os
+import resource
 import threading
 import time
 from pathlib import Path
@@ -83,8 +84,9 @@ def test_the_callers_thread_keeps_its_scheduler_and_the_control_loop_runs_real_t
         robot.send_action(action_from(obs, fr3_joint1=obs["fr3_joint1.pos"] + 0.05))
         others = [policy for tid, policy in _thread_schedulers().items() if tid != threading.get_native_id()]
         assert thread_scheduling() == before
-        if os.geteuid() == 0:  # may raise its priority: the control thread does
-            assert os.SCHED_FIFO in others, others
+        # where the user may raise a thread's priority (root, as CI runs, or an rtprio limit), libfranka does
+        may = os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] > 0
+        assert (os.SCHED_FIFO if may else before[0]) in others, others
     finally:
         robot.disconnect()
     assert thread_scheduling() == before

@@ -406,7 +406,6 @@ class Retargeter:
         self.ik = ArmIK(env.model, self.robot, self.settings.max_joint_speed, self.settings.collision_margin)
         self.dt = env.control_dt
         self.release = env.task_spec.success.get("type") in RELEASE_PREDICATES
-        # the Candidate.hold most of a dataset's episodes hold the body with; set by whoever plans them
         self.history = HoldRecord()  # of the dataset's episodes so far: set by whoever plans them
 
     # -- the public entry ----------------------------------------------------------------------------

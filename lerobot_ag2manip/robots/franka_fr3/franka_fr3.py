@@ -118,7 +118,7 @@ class FrankaFR3(Robot):
         self._gripper_closed: bool | None = None
         self._gripper_target: float | None = None
         self._gripper_worker: _GripperWorker | None = None
-        self._control_scheduling: Scheduling | None = None  # what libfranka gave the Robot's thread
+        self._control_scheduling: Scheduling | None = None  # what libfranka gave the Robot's thread, if other
         self._last_sent: np.ndarray | None = None  # the rate limit is applied to changes of this
         self._last_asked: np.ndarray | None = None  # within the joint limits; disconnect finishes there
         self._feedforward_limit = np.zeros(7)  # rad/s, set at connect from franky's limits
@@ -180,7 +180,8 @@ class FrankaFR3(Robot):
             # caller's thread goes back to its own, and motions are started under the real-time one: LeRobot's
             # loop, which busy-waits between ticks, took a whole core from every other process
             # (BENCHMARKS.md, "The caller's thread after connect").
-            self._control_scheduling = thread_scheduling()
+            given = thread_scheduling()
+            self._control_scheduling = None if given == caller else given  # None: nothing to switch
             set_thread_scheduling(caller)
             gripper = franky.Gripper(ip)
         except Exception as err:
