@@ -21,8 +21,8 @@ Weighting settings (``SETTINGS``, for a, c, d, e) vary k, tau, the normalisation
 Every stage and every cell (data set / task / variant / setting / training seed) skips work whose output
 exists, so an interrupted run continues; each cell keeps its entry in ``runs/<cell>/cell.json`` and
 ``--results`` is rewritten (merged) after each. Several runs of the script may share a work directory: a
-cell is claimed (``runs/<cell>.claim``) before it starts, and a claimed cell is left to its claimant (a run
-that was killed leaves its claim: delete it to rerun that cell). ``--diagnostics``
+cell is claimed (a lock on ``runs/<cell>.lock``) while it runs, and a claimed cell is left to its claimant
+(the kernel drops a killed run's lock: the next run takes its cell up). ``--diagnostics``
 also tabulates, without training, what each weighting does to the data (effective sample size, the share of
 the weight on failing demonstrations).
 
@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.fileio import advisory_lock, write_file
 from lerobot_ag2manip.learn.lerobot_jobs import child_env, run_command
 
 BIN = Path(sys.executable).parent
@@ -315,7 +315,7 @@ def run_cell(
         "eval_s": round(eval_s, 1),
         "torch_threads": None if act else cell.torch_threads,
     }
-    (out / "cell.json").write_text(json.dumps(entry, indent=2))
+    write_file(out / "cell.json", lambda tmp: tmp.write_text(json.dumps(entry, indent=2)))
     return name, entry
 
 
@@ -570,13 +570,14 @@ def main() -> None:
                         if name in results["runs"]:
                             print(f"[skip] {name}")
                             continue
-                        try:
-                            (layout.work / "runs" / f"{name}.claim").parent.mkdir(parents=True, exist_ok=True)
-                            (layout.work / "runs" / f"{name}.claim").mkdir()
-                        except FileExistsError:
-                            print(f"[skip] {name}: claimed by another run")
-                            continue
-                        name, entry = run_cell(layout, data, task, variant, setting, seed, cell, logs)
+                        with advisory_lock(layout.work / "runs" / f"{name}.lock") as holder:
+                            if holder is not None:
+                                print(f"[skip] {name}: claimed by another run (pid {holder})")
+                                continue
+                            if finished.is_file():  # another run finished it since this one looked
+                                results["runs"][name] = json.loads(finished.read_text())
+                                continue
+                            name, entry = run_cell(layout, data, task, variant, setting, seed, cell, logs)
                         results["runs"][name] = entry
                         print(f"       {name}: {entry['success']:.0f} % ({entry['train_s']:.0f} s train)")
                         save(results, args.results)

@@ -11,9 +11,10 @@ always uses the same reset seed.
 A lever is a name in ``LEVERS`` (``PolicyStageSettings`` fields, ``--policy.*`` flags and the number of
 demonstrations on top of ``ag2manip-learn``'s defaults); ``a+b`` combines levers (later ones win). Every cell
 (task / lever / training seed) writes ``runs/<task>/<lever>/<seed>/cell.json`` and is skipped when that
-exists; a cell is claimed (``<cell>.claim``) before it starts, so several runs may share a work directory
-(a killed run leaves its claim: delete it to rerun the cell). ``--results`` is merged and rewritten after
-every cell, with the markdown tables and the picture of success against the number of demonstrations.
+exists; a cell is claimed (a lock on ``<cell>.lock``) while it runs, so several runs may share a work
+directory (the kernel drops a killed run's lock: the next run takes its cell up). ``--results`` is merged and
+rewritten after every cell, with the markdown tables and the picture of success against the number of
+demonstrations.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/experiment_policy.py --work_dir=outputs/levers \\
         --tasks=PushDrawer,PickBag --levers=default,demos50,demos100,demos200 --seeds=1000
@@ -35,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_ag2manip.datasets.edit import without_environment_state
-from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.fileio import advisory_lock, write_file
 from lerobot_ag2manip.learn.commands import (
     EPISODES_DIR,
     policy_eval_args,
@@ -262,7 +263,7 @@ def run_cell(
         "train_s": round(train_s, 1),
         "eval_s": round(eval_s, 1),
     }
-    (out / "cell.json").write_text(json.dumps(entry, indent=2))
+    write_file(out / "cell.json", lambda tmp: tmp.write_text(json.dumps(entry, indent=2)))
     return entry
 
 
@@ -394,17 +395,18 @@ def main() -> None:
         for seed in (int(s) for s in args.seeds.split(",")):  # seed-major: a partial run has every lever
             for name in names:
                 key = f"{task}/{name}/{seed}"
-                claim = args.work_dir / "runs" / task / name / f"{seed}.claim"
                 if key in results["runs"]:
                     print(f"[skip] {key}")
                     continue
-                try:
-                    claim.parent.mkdir(parents=True, exist_ok=True)
-                    claim.mkdir()
-                except FileExistsError:
-                    print(f"[skip] {key}: claimed by another run")
-                    continue
-                entry = run_cell(args.work_dir, learn, task, name, seed, ev, logs)
+                with advisory_lock(args.work_dir / "runs" / task / name / f"{seed}.lock") as holder:
+                    if holder is not None:
+                        print(f"[skip] {key}: claimed by another run (pid {holder})")
+                        continue
+                    finished = args.work_dir / "runs" / task / name / str(seed) / "cell.json"
+                    if finished.is_file():  # another run finished it since this one started
+                        results["runs"][key] = json.loads(finished.read_text())
+                        continue
+                    entry = run_cell(args.work_dir, learn, task, name, seed, ev, logs)
                 results["runs"][key] = entry
                 causes = {c: n for c, n in entry["failures"]["causes"].items() if n}
                 seconds = f"{entry['train_s']:.0f} + {entry['eval_s']:.0f} s"

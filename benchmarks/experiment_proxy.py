@@ -1,88 +1,124 @@
 """Table I analog: "Ours (Proxy)" (proxy-agent PPO success) and "Ours" (the same skill retargeted to the FR3)
-per task, camera and seed, for several reward / encoder variants. Each cell is one real
-``ag2manip-train-proxy`` run (deterministic evaluation episodes), then, with ``--retarget_episodes N``, one
-``ag2manip-retarget`` run that rolls the trained policy out from N fresh seeds and checks every successful
-rollout on the FR3 (proxy and FR3 success on the same rollouts, so their difference is the retargeting loss).
+per task, camera, reward encoder and seed. Each cell is one real ``ag2manip-train-proxy`` run (at most
+``--total_steps`` env steps, stopped earlier only once the deterministic evaluation confirms the skill), then,
+with ``--retarget_episodes N``, one ``ag2manip-retarget`` run that rolls the trained policy out from N fresh
+seeds and checks every successful rollout on the FR3 (proxy and FR3 success on the same rollouts, so their
+difference is the retargeting loss).
 
-    python benchmarks/experiment_proxy.py --runs_dir /work/table1 \
-      --encoders ours=/work/table2/encoders/tcn/encoder,r3m=/work/table2/encoders/r3m/encoder,random=random \
-      --variants ours:shaped,random:shaped,ours:similarity,r3m:shaped --cameras front,left,right \
-      --seeds 0,1,2 --retarget_episodes 10
+    MUJOCO_GL=egl python benchmarks/experiment_proxy.py --runs_dir=outputs/table1 \\
+      --encoders=ours=default,r3m=outputs/table2/encoders/r3m/encoder,random=random \\
+      --variants=ours:shaped,r3m:shaped,random:shaped,oracle --cameras=left --seeds=0,1,2
 
-A cell whose ``summary.json`` exists is read, not rerun, so the script resumes after an interruption (cell by
-cell); ``--collect_only`` tabulates the finished cells and runs none.
-Writes the JSON of every cell, markdown tables and a figure (success per task and variant).
+A variant is ``encoder:reward`` (an ``--encoders`` name and a ``--reward`` of ``ag2manip-train-proxy``), or
+``oracle`` (the state-based reward: the ceiling, no encoder). Each cell keeps its entry in
+``<runs_dir>/<variant>/<task>-<camera>-<seed>/cell.json`` and is skipped once that exists; an interrupted
+cell resumes from its PPO checkpoint. Several runs of the script may share a runs dir (other variants,
+cameras or seeds, or the same ones to go faster): a cell is claimed (a lock on ``<cell>.lock``) while it runs
+and left to its claimant, and the kernel drops a killed run's lock, so the next run takes that cell up.
+``--cell_flags`` passes more flags to every cell's ``ag2manip-train-proxy`` (a fix under test: give it a runs
+dir of its own; a cell made with other flags is refused). The output (JSON, markdown, figure) tabulates every
+finished cell of the runs dir, whichever run made it; ``--collect_only`` does only that.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
+import shlex
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
+from lerobot_ag2manip.fileio import advisory_lock, write_file
+from lerobot_ag2manip.learn.lerobot_jobs import run_command
+
 TASKS = ("PushDrawer", "CloseCabinet", "PickBag", "MoveBasket")
 BIN = Path(sys.executable).parent
+FLOOR = "random:shaped"
+# What a cell keeps of the proxy's summary.json.
+SUMMARY_KEYS = (
+    "task", "camera", "seed", "eval_success_rate", "steps", "stopped_by", "wall_s", "steps_per_s",
+    "frames_encoded", "first_training_success", "grasp_taken",
+)  # fmt: skip
+RETARGET_KEYS = (
+    "attempts_total",
+    "proxy_success_rate",
+    "retargeted_success_rate",
+    "loss_points",
+    "failure_reasons",
+)
 
 
-def run_cell(runs_dir: Path, encoder: str, path: str, reward: str, task: str, camera: str, seed: int, args):
-    out = runs_dir / f"{encoder}-{reward}" / f"{task}-{camera}-{seed}"
-    summary = out / "summary.json"
-    if not summary.is_file() and args.collect_only:
-        return None
-    if not summary.is_file():
+def cell_dir(runs_dir: Path, variant: str, task: str, camera: str, seed: int) -> Path:
+    return runs_dir / variant.replace(":", "-") / f"{task}-{camera}-{seed}"
+
+
+def proxy_flags(variant: str, encoders: dict[str, str], args) -> list[str]:
+    """The ``ag2manip-train-proxy`` flags of ``variant`` (the reward and its encoder) and the budget."""
+    if variant == "oracle":
+        reward = ["--reward=oracle"]
+    else:
+        encoder, _, name = variant.partition(":")
+        if encoder not in encoders or not name:
+            raise ValueError(f"--variants: {variant!r}: expected ENCODER:REWARD with ENCODER in --encoders")
+        reward = [f"--reward={name}", f"--encoder.path={encoders[encoder]}"]
+    return [
+        *reward, f"--total_steps={args.total_steps}", f"--learning_factor={args.learning_factor}",
+        f"--max_minutes={args.max_minutes}", f"--eval_episodes={args.eval_episodes}",
+        *shlex.split(args.cell_flags),
+    ]  # fmt: skip
+
+
+def run(cmd: list[str], log: Path) -> float:
+    """``run_command`` (output in ``log``, a failure raises with its tail), timed: its wall seconds."""
+    start = time.perf_counter()
+    run_command(cmd, log)
+    return time.perf_counter() - start
+
+
+def run_cell(out: Path, variant: str, task: str, camera: str, seed: int, flags: list[str], args) -> dict:
+    """Train the cell's proxy (resuming its checkpoint), retarget it, and write ``cell.json``."""
+    out.mkdir(parents=True, exist_ok=True)
+    train_s = retarget_s = 0.0
+    if not (out / "summary.json").is_file():
         cmd = [
             str(BIN / "ag2manip-train-proxy"), f"--task={task}", f"--camera={camera}", f"--seed={seed}",
-            f"--encoder.path={path}", f"--reward={reward}", f"--output_dir={out}",
-            f"--max_minutes={args.max_minutes}", f"--total_steps={args.total_steps}",
-            f"--eval_episodes={args.eval_episodes}",
+            f"--output_dir={out}", "--resume=true", *flags,
         ]  # fmt: skip
-        env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}
-        start = time.perf_counter()
-        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-        if proc.returncode != 0:
-            print(f"FAILED {out}:\n{proc.stderr[-2000:]}", file=sys.stderr)
-            return None
-        print(f"{out.relative_to(runs_dir)}: {time.perf_counter() - start:.0f} s", flush=True)
-    result = json.loads(summary.read_text())
+        train_s = run(cmd, out / "train.log")
+    summary = json.loads((out / "summary.json").read_text())
+    retarget = None
     if args.retarget_episodes:
-        result["retarget"] = retarget_cell(out, args)
-    return result
+        retarget, retarget_s = retarget_cell(out, args.retarget_episodes)
+    entry = {
+        "variant": variant,
+        "flags": flags,
+        **{k: summary[k] for k in SUMMARY_KEYS},
+        "retarget": retarget,
+        "cell_s": {"train": round(train_s, 1), "retarget": round(retarget_s, 1)},
+    }
+    write_file(out / "cell.json", lambda tmp: tmp.write_text(json.dumps(entry, indent=1)))
+    return entry
 
 
-def retarget_cell(cell: Path, args) -> dict | None:
-    """The cell's policy retargeted to the FR3 on ``--retarget_episodes`` fresh rollouts (a small dataset:
-    the front camera at 64 px, no masks, no video: only the success counts are wanted here)."""
+def retarget_cell(cell: Path, episodes: int) -> tuple[dict, float]:
+    """The cell's policy retargeted to the FR3 on ``episodes`` fresh rollouts (a small dataset: the front
+    camera at 64 px, no masks, no video: only the success counts are wanted here), and its wall seconds. A
+    policy with no successful rollout has nothing to retarget: its entry says so."""
     out = cell / "retarget"
-    summary = out / "summary.json"
-    if not summary.is_file() and not args.collect_only:
-        cmd = [
-            str(BIN / "ag2manip-retarget"), f"--input={cell}", f"--output_dir={out}",
-            f"--episodes={args.retarget_episodes}", "--cameras=front", "--image_height=64",
-            "--image_width=64", "--masks=false", "--video=false", "--overwrite=true",
-        ]  # fmt: skip
-        env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}
-        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-        if proc.returncode != 0:  # no successful rollout at all: nothing to retarget
-            last = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
-            failed = {"attempts_total": args.retarget_episodes, "error": last[-300:]}
-            (cell / "retarget_failed.json").write_text(json.dumps(failed))
-    if not summary.is_file():
-        failed = cell / "retarget_failed.json"
-        return json.loads(failed.read_text()) if failed.is_file() else None
-    s = json.loads(summary.read_text())
-    keys = (
-        "attempts_total",
-        "proxy_success_rate",
-        "retargeted_success_rate",
-        "loss_points",
-        "failure_reasons",
-    )
-    return {k: s[k] for k in keys}
+    cmd = [
+        str(BIN / "ag2manip-retarget"), f"--input={cell}", f"--output_dir={out}", f"--episodes={episodes}",
+        "--cameras=front", "--image_height=64", "--image_width=64", "--masks=false", "--video=false",
+        "--overwrite=true",
+    ]  # fmt: skip
+    try:
+        seconds = run(cmd, cell / "retarget.log")
+    except RuntimeError:
+        lines = (cell / "retarget.log").read_text().strip().splitlines()
+        return {"attempts_total": episodes, "error": (lines[-1] if lines else "")[-300:]}, 0.0
+    summary = json.loads((out / "summary.json").read_text())
+    return {k: summary[k] for k in RETARGET_KEYS}, seconds
 
 
 def _rate(row: dict, metric: str) -> float | None:
@@ -94,32 +130,57 @@ def _rate(row: dict, metric: str) -> float | None:
     return retargeted.get("retargeted_success_rate", 0.0)  # an error means no rollout could be retargeted
 
 
+def _groups(rows: list[dict], variants: list[str]) -> list[tuple[str, str]]:
+    """(variant, camera) pairs that have cells, in ``variants`` order."""
+    return [(v, c) for v in variants for c in sorted({r["camera"] for r in rows if r["variant"] == v})]
+
+
+def _runs(rows: list[dict], variant: str, camera: str, task: str, metric: str) -> list[float]:
+    picked = [
+        _rate(r, metric) for r in rows if (r["variant"], r["camera"], r["task"]) == (variant, camera, task)
+    ]
+    return [100 * x for x in picked if x is not None]
+
+
+def _mean_std(runs: list[float]) -> str:
+    if not runs:
+        return "—"
+    spread = f" ± {statistics.stdev(runs):.0f}" if len(runs) > 1 else ""
+    return f"{statistics.mean(runs):.0f}{spread} % ({len(runs)})"
+
+
 def table(rows: list[dict], variants: list[str], metric: str = "proxy") -> str:
-    """Success per variant and camera (mean +- std over seeds, number of runs), ``metric`` = ``proxy`` (the
+    """Success per variant and camera (mean ± std over seeds, number of runs), ``metric`` = ``proxy`` (the
     proxy's evaluation) or ``fr3`` (retargeted)."""
     lines = [
         "| variant | camera | " + " | ".join(TASKS) + " | mean over tasks |",
         "|---|---|" + "---|" * (len(TASKS) + 1),
     ]
-    for variant in variants:
-        cameras = sorted({r["camera"] for r in rows if r["variant"] == variant})
-        for camera in [*cameras, "all"] if len(cameras) > 1 else cameras:
-            cells, means = [], []
-            for task in TASKS:
-                runs = [
-                    _rate(r, metric)
-                    for r in rows
-                    if r["variant"] == variant and r["task"] == task and camera in ("all", r["camera"])
-                ]
-                runs = [100 * x for x in runs if x is not None]
-                if not runs:
-                    cells.append("—")
-                    continue
-                means.append(statistics.mean(runs))
-                spread = f" ± {statistics.stdev(runs):.0f}" if len(runs) > 1 else ""
-                cells.append(f"{means[-1]:.0f}{spread} % ({len(runs)})")
-            mean = f"**{statistics.mean(means):.1f} %**" if len(means) == len(TASKS) else "—"
-            lines.append(f"| {variant} | {camera} | " + " | ".join(cells) + f" | {mean} |")
+    for variant, camera in _groups(rows, variants):
+        runs = [_runs(rows, variant, camera, task, metric) for task in TASKS]
+        mean = f"**{statistics.mean(statistics.mean(r) for r in runs):.1f} %**" if all(runs) else "—"
+        lines.append(f"| {variant} | {camera} | " + " | ".join(_mean_std(r) for r in runs) + f" | {mean} |")
+    return "\n".join(lines)
+
+
+def floor_table(rows: list[dict], variants: list[str], metric: str = "proxy") -> str:
+    """Each variant minus the untrained floor (``FLOOR``), paired by camera and seed (the same scene and PPO
+    seed): mean ± std of the per-seed differences in points, number of pairs."""
+    floor = {(r["camera"], r["task"], r["seed"]): _rate(r, metric) for r in rows if r["variant"] == FLOOR}
+    lines = ["| variant − floor | camera | " + " | ".join(TASKS) + " |", "|---|---|" + "---|" * len(TASKS)]
+    for variant, camera in _groups(rows, [v for v in variants if v != FLOOR]):
+        cells = []
+        for task in TASKS:
+            diffs = [
+                100 * (_rate(r, metric) - floor[camera, task, r["seed"]])
+                for r in rows
+                if (r["variant"], r["camera"], r["task"]) == (variant, camera, task)
+                and floor.get((camera, task, r["seed"])) is not None
+                and _rate(r, metric) is not None
+            ]
+            spread = f" ± {statistics.stdev(diffs):.0f}" if len(diffs) > 1 else ""
+            cells.append(f"{round(statistics.mean(diffs)):+d}{spread} ({len(diffs)})" if diffs else "—")
+        lines.append(f"| {variant} | {camera} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -127,8 +188,8 @@ def cells_table(rows: list[dict]) -> str:
     """Every finished cell: proxy evaluation, training, steps to the first successful training episode, and
     its retargeting (proxy and FR3 success on the same fresh rollouts, the loss, failure reasons)."""
     lines = [
-        "| variant | task | camera | seed | proxy eval | steps | wall s | env steps/s | frames encoded "
-        "| first success (steps) | rollouts: proxy / FR3 | loss | FR3 failures |",
+        "| variant | task | camera | seed | proxy eval | steps (stopped by) | wall s | env steps/s "
+        "| frames encoded | first success (steps) | rollouts: proxy / FR3 | loss | FR3 failures |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -143,40 +204,42 @@ def cells_table(rows: list[dict]) -> str:
             rollouts, loss, fails = ("0 / 0 %", "—", "no successful rollout") if rt else ("—", "—", "—")
         cell = f"| {r['variant']} | {r['task']} | {r['camera']} | {r['seed']} "
         lines.append(
-            f"{cell}| {100 * r['eval_success_rate']:.0f} % | {r['steps']:,} | {r['wall_s']:.0f} "
-            f"| {r['steps_per_s']:.0f} | {100 * r['frames_encoded'] / r['steps']:.0f} % | {first} "
-            f"| {rollouts} | {loss} | {fails} |"
+            f"{cell}| {100 * r['eval_success_rate']:.0f} % | {r['steps']:,} ({r['stopped_by']}) "
+            f"| {r['wall_s']:.0f} | {r['steps_per_s']:.0f} | {100 * r['frames_encoded'] / r['steps']:.0f} % "
+            f"| {first} | {rollouts} | {loss} | {fails} |"
         )
     return "\n".join(lines)
 
 
 def figure(rows: list[dict], variants: list[str], path: Path) -> None:
-    """Success per task and variant (mean over the finished cells): the proxy, and retargeted to the FR3."""
+    """Success per task, variant and camera (mean over seeds, std as error bars): the proxy, and retargeted
+    to the FR3."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.4), sharey=True)
-    width = 0.8 / max(len(variants), 1)
+    groups = _groups(rows, variants)
+    fig, axes = plt.subplots(1, 2, figsize=(14, 3.6), sharey=True)
+    width = 0.8 / max(len(groups), 1)
     for ax, metric, title in zip(
         axes, ("proxy", "fr3"), ("Ours (Proxy): proxy agent", "Ours: retargeted to the FR3"), strict=True
     ):
-        for k, variant in enumerate(variants):
-            rates = []
-            for task in TASKS:
-                runs = [_rate(r, metric) for r in rows if r["variant"] == variant and r["task"] == task]
-                runs = [x for x in runs if x is not None]
-                rates.append(100 * statistics.mean(runs) if runs else np.nan)
-            cameras = sorted({r["camera"] for r in rows if r["variant"] == variant})
-            label = f"{variant} (mean over {', '.join(cameras)})"
-            ax.bar(np.arange(len(TASKS)) + k * width, rates, width, label=label)
-        ax.set_xticks(np.arange(len(TASKS)) + width * (len(variants) - 1) / 2, TASKS, fontsize=8)
-        ax.set_ylim(0, 105)
+        for k, (variant, camera) in enumerate(groups):
+            runs = [_runs(rows, variant, camera, task, metric) for task in TASKS]
+            means = [statistics.mean(r) if r else np.nan for r in runs]
+            stds = [statistics.stdev(r) if len(r) > 1 else 0.0 for r in runs]
+            seeds = max(len(r) for r in runs)
+            ax.bar(
+                np.arange(len(TASKS)) + k * width, means, width, yerr=stds, capsize=2,
+                label=f"{variant}, {camera} ({seeds} seed{'s' if seeds > 1 else ''})",
+            )  # fmt: skip
+        ax.set_xticks(np.arange(len(TASKS)) + width * (len(groups) - 1) / 2, TASKS, fontsize=8)
+        ax.set_ylim(0, 110)
         ax.set_title(f"Table I analog, {title}", fontsize=9)
     axes[0].set_ylabel("success (%)")
-    axes[1].legend(fontsize=8, loc="upper right")
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -190,12 +253,12 @@ def rollout_strip(runs_dir: Path, variant: str, path: Path, frames_per_run: int 
 
     rows = []
     for task in TASKS:
-        runs = sorted((runs_dir / variant.replace(":", "-")).glob(f"{task}-*/rollout.mp4"))
+        # Finished cells only: a cell still training writes its rollout at every evaluation check.
+        finished = sorted((runs_dir / variant.replace(":", "-")).glob(f"{task}-*/cell.json"))
+        runs = [p.with_name("rollout.mp4") for p in finished if p.with_name("rollout.mp4").is_file()]
         if not runs:
             continue
-        best = max(
-            runs, key=lambda p: json.loads((p.parent / "summary.json").read_text())["eval_success_rate"]
-        )
+        best = max(runs, key=lambda p: json.loads(p.with_name("cell.json").read_text())["eval_success_rate"])
         with av.open(str(best)) as container:
             frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
         picks = np.linspace(0, len(frames) - 1, frames_per_run).round().astype(int)
@@ -204,20 +267,67 @@ def rollout_strip(runs_dir: Path, variant: str, path: Path, frames_per_run: int 
         Image.fromarray(np.concatenate(rows, axis=0)).save(path)
 
 
+def collect(runs_dir: Path, variants: list[str]) -> tuple[list[dict], list[str]]:
+    """Every finished cell of ``runs_dir`` (seed-major), and the variants: ``variants`` first, then others
+    found there."""
+    rows = [json.loads(p.read_text()) for p in runs_dir.glob("*/*/cell.json")]
+    rows.sort(key=lambda r: (r["seed"], r["camera"], r["variant"], TASKS.index(r["task"])))
+    found = sorted({r["variant"] for r in rows} - set(variants))
+    return rows, [v for v in variants if any(r["variant"] == v for r in rows)] + found
+
+
+def report(rows: list[dict], variants: list[str]) -> dict:
+    compute_s = sum(r["cell_s"]["train"] + r["cell_s"]["retarget"] for r in rows)
+    tables = {
+        "table": table(rows, variants),
+        "table_fr3": table(rows, variants, "fr3"),
+        "table_floor": floor_table(rows, variants),
+        "table_floor_fr3": floor_table(rows, variants, "fr3"),
+        "cells": cells_table(rows),
+    }
+    return {"rows": rows, "compute_hours": round(compute_s / 3600, 2), **tables}
+
+
+def write_outputs(runs_dir: Path, variants: list[str], args) -> dict:
+    rows, variants = collect(runs_dir, variants)
+    result = {"args": {k: str(v) for k, v in vars(args).items()}, **report(rows, variants)}
+    write_file(args.output, lambda tmp: tmp.write_text(json.dumps(result, indent=1)))
+    titles = {
+        "table": '"Ours (Proxy)", proxy evaluation success',
+        "table_fr3": '"Ours", retargeted to the FR3 (fresh rollouts; no successful rollout counts 0 %)',
+        "table_floor": "Each variant minus the untrained floor, proxy evaluation (points, paired by seed)",
+        "table_floor_fr3": "Each variant minus the untrained floor, on the FR3 (points, paired by seed)",
+        "cells": "Every cell",
+    }
+    markdown = "\n\n".join(f"{title}:\n\n{result[key]}" for key, title in titles.items())
+    markdown += f"\n\nCompute: {result['compute_hours']} hours of cells (train + retarget wall time).\n"
+    write_file(args.output.with_suffix(".md"), lambda tmp: tmp.write_text(markdown))
+    if rows:
+        args.figure.parent.mkdir(parents=True, exist_ok=True)
+        figure(rows, variants, args.figure)
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--runs_dir", type=Path, required=True)
-    parser.add_argument("--encoders", required=True, help="name=DIR[,name=DIR...]")
-    parser.add_argument("--variants", default="ours:shaped", help="encoder:reward[,...], in run order")
+    parser.add_argument(
+        "--encoders", default="ours=default", help="name=DIR[,name=DIR...] (DIR: default, random)"
+    )
+    parser.add_argument(
+        "--variants", default="ours:shaped", help="encoder:reward or oracle[,...], in run order"
+    )
     parser.add_argument("--tasks", default=",".join(TASKS))
-    parser.add_argument("--cameras", default="front,left,right")
+    parser.add_argument("--cameras", default="left")
     parser.add_argument("--seeds", default="0,1,2")
-    parser.add_argument("--max_minutes", type=float, default=10.0)
-    parser.add_argument("--total_steps", type=int, default=150_000)
+    parser.add_argument("--total_steps", type=int, default=54_000, help="every cell's env-step budget")
+    parser.add_argument("--learning_factor", type=float, default=1.0, help="1: the same budget in every cell")
+    parser.add_argument("--max_minutes", type=float, default=60.0, help="a backstop: steps are the budget")
     parser.add_argument("--eval_episodes", type=int, default=10)
-    parser.add_argument("--retarget_episodes", type=int, default=0, help="FR3 rollouts per cell (0: none)")
+    parser.add_argument("--retarget_episodes", type=int, default=10, help="FR3 rollouts per cell (0: none)")
+    parser.add_argument("--cell_flags", default="", help="more ag2manip-train-proxy flags for every cell")
     parser.add_argument("--collect_only", action="store_true", help="tabulate the finished cells, run none")
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_table1.json"))
     parser.add_argument("--figure", type=Path, default=Path("docs/table1.png"))
@@ -225,28 +335,34 @@ def main() -> None:
     args = parser.parse_args()
     encoders = dict(item.split("=", 1) for item in args.encoders.split(","))
     variants = args.variants.split(",")
-    rows = []
-    for seed in (int(s) for s in args.seeds.split(",")):
+    # Bad variants fail here, before any cell; tabulating needs no encoder.
+    flags = (
+        {} if args.collect_only else {variant: proxy_flags(variant, encoders, args) for variant in variants}
+    )
+    for seed in [] if args.collect_only else [int(s) for s in args.seeds.split(",")]:
         for camera in args.cameras.split(","):
             for variant in variants:
-                encoder, reward = variant.split(":")
                 for task in args.tasks.split(","):
-                    s = run_cell(args.runs_dir, encoder, encoders[encoder], reward, task, camera, seed, args)
-                    if s is None:
-                        continue
-                    rows.append({"variant": variant, "retarget": s.get("retarget"), **{k: s[k] for k in (
-                        "task", "camera", "seed", "eval_success_rate", "steps", "wall_s", "steps_per_s",
-                        "frames_encoded", "first_training_success", "grasp_taken")}})  # fmt: skip
-                    result = {"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows,
-                              "table": table(rows, variants),
-                              "table_fr3": table(rows, variants, "fr3"),
-                              "cells": cells_table(rows)}  # fmt: skip
-                    args.output.write_text(json.dumps(result, indent=1))
-    print(table(rows, variants))
-    print(table(rows, variants, "fr3"))
-    print(cells_table(rows))
-    args.figure.parent.mkdir(parents=True, exist_ok=True)
-    figure(rows, variants, args.figure)
+                    out = cell_dir(args.runs_dir, variant, task, camera, seed)
+                    name = out.relative_to(args.runs_dir)
+                    with advisory_lock(out.with_suffix(".lock")) as holder:
+                        if holder is not None:
+                            print(f"[skip] {name}: claimed by another run (pid {holder})", flush=True)
+                            continue
+                        if (out / "cell.json").is_file():
+                            made = json.loads((out / "cell.json").read_text())["flags"]
+                            if made != flags[variant]:
+                                raise ValueError(f"{name} was made with {made}, not {flags[variant]}")
+                            print(f"[skip] {name}", flush=True)
+                            continue
+                        print(f"[run ] {name}", flush=True)
+                        entry = run_cell(out, variant, task, camera, seed, flags[variant], args)
+                    s = entry["eval_success_rate"]
+                    print(f"       {name}: proxy {100 * s:.0f} % ({sum(entry['cell_s'].values()):.0f} s)")
+                    write_outputs(args.runs_dir, variants, args)
+    result = write_outputs(args.runs_dir, variants, args)
+    for key in ("table", "table_fr3", "table_floor", "cells"):
+        print(result[key], end="\n\n")
     rollout_strip(args.runs_dir, variants[0], args.rollouts)
 
 

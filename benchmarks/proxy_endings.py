@@ -2,9 +2,10 @@
 
 For each run directory (``<output_dir>/proxy``, a finished ``ag2manip-train-proxy`` output), ``--episodes``
 deterministic episodes from the evaluation's seeds: whether the sphere reached the object, whether the task
-succeeded, how far the objects' task-space state is from the solved state at the start and at the end (m
-for free bodies, rad or m for joints), and whether every moving body's centre is inside the reward
-camera's image at the end (the reward cannot judge what it does not see).
+succeeded at the end (as the evaluation counts it) and the first step its predicate held, how far the
+objects' task-space state is from the solved state at the start and at the end (m for free bodies, rad or m
+for joints), the fastest moving body's speed at the end, and whether every moving body's centre is inside the
+reward camera's image at the end (the reward cannot judge what it does not see).
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/proxy_endings.py --task_file=examples/tasks/push_block.yaml \\
       --runs=outputs/novel/push_block/seed0/proxy,outputs/novel/push_block/seed1/proxy \\
@@ -34,11 +35,13 @@ def endings(run_dir: Path, episodes: int) -> list[dict]:
     rows = []
     try:
         for k in range(episodes):
-            seed = EVAL_SEED_OFFSET + run.seed + k
+            seed = EVAL_SEED_OFFSET + 1000 * run.seed + k  # the training run's evaluation seeds
             obs, _ = env.reset(seed=seed)
-            truncated = False
+            truncated, first_success = False, None
             while not truncated:
                 obs, _, _, truncated, info = env.step(run.act(obs))
+                if info["is_success"] and first_success is None:
+                    first_success = env.t
             gap = {
                 when: float(np.linalg.norm(info[f"{when}_state"] - info["solved_state"]))
                 for when in ("start", "object")
@@ -47,10 +50,16 @@ def endings(run_dir: Path, episodes: int) -> list[dict]:
                 {
                     "seed": seed,
                     "reached": env.phase == INTERACTION,
-                    "success": bool(info["is_success"]),
+                    "success": bool(info["is_success"]),  # at the end, as the evaluation counts it
+                    "first_success_step": first_success,  # the predicate may have held earlier and stopped
                     "distance_to_solved_start": round(gap["start"], 3),
                     "distance_to_solved_end": round(gap["object"], 3),
                     "in_view_at_end": env.objects_in_view(),
+                    # the fastest moving body's linear speed at the end (m/s): a task judged at rest fails
+                    # on an object still pushed about, wherever it is
+                    "speed_at_end": round(
+                        float(np.linalg.norm(env.data.cvel[env.moving_bodies, 3:], axis=1).max()), 3
+                    ),
                 }
             )
     finally:
@@ -78,10 +87,13 @@ def main() -> None:
         ends = [r["distance_to_solved_end"] for r in rows]
         start = np.median([r["distance_to_solved_start"] for r in rows])
         counts = {key: sum(r[key] for r in rows) for key in ("reached", "success", "in_view_at_end")}
+        undone = sum(not r["success"] and r["first_success_step"] is not None for r in rows)
+        moving = sum(r["speed_at_end"] > 0.05 for r in rows)
         print(
-            f"{run_dir}: reached {counts['reached']}/{len(rows)}, success {counts['success']}, distance to "
-            f"solved {start:.3f} at the start -> {np.median(ends):.3f} at the end (median; "
-            f"{min(ends):.3f}-{max(ends):.3f}), in view at the end {counts['in_view_at_end']}",
+            f"{run_dir}: reached {counts['reached']}/{len(rows)}, success {counts['success']} "
+            f"(held earlier, then not: {undone}), distance to solved {start:.3f} at the start -> "
+            f"{np.median(ends):.3f} at the end (median; {min(ends):.3f}-{max(ends):.3f}), "
+            f"moving (> 5 cm/s) at the end {moving}, in view at the end {counts['in_view_at_end']}",
             flush=True,
         )
     results["machine"] = {"cpus": os.cpu_count(), "platform": platform.platform()}

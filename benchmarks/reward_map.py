@@ -1,13 +1,18 @@
 """Where a free object's picture scores: the visual reward's progress over the object's position on the table.
 
 The task's free object is put at every point of a grid over the table (its start height and orientation
-kept), rendered agent-free from the reward camera and scored by the shipped encoder's progress toward the
-task's rendered goal image (0 at the start, 1 at the goal; what Eq. 4 transforms). Each point is also marked
-in or out of bounds (``ProxyEnv.objects_in_bounds``: the proxy's workspace box and the camera's view), the
-frames the proxy's ``--out_of_bounds=worst`` scores at the floor. Writes the grid as JSON and a heat map.
+kept), rendered agent-free from the reward camera and scored by each encoder's progress toward the task's
+rendered goal image (0 at the start, 1 at the goal; what Eq. 4 transforms). Each point is also marked in or
+out of bounds (``ProxyEnv.objects_in_bounds``: the proxy's workspace box and the camera's view), the frames
+the proxy's ``--out_of_bounds=worst`` scores at the floor. Per encoder, ``order_rho`` is the Spearman
+correlation of progress with closeness to the goal over the in-bounds points: how well the reward alone ranks
+where the object is (1: every step toward the goal scores higher). Writes the grids as JSON and heat maps.
 
-    MUJOCO_GL=egl .venv/bin/python benchmarks/reward_map.py --task_file=examples/tasks/push_block.yaml \\
+    MUJOCO_GL=egl .venv/bin/python benchmarks/reward_map.py --task_file=examples/tasks/push_block.yaml \
       --output=benchmarks/results_reward_map_push_block.json --figure=docs/reward_map_push_block.png
+    MUJOCO_GL=egl .venv/bin/python benchmarks/reward_map.py --task=MoveBasket \\
+      --encoders=ours=default,random=random --output=benchmarks/results_reward_map_move_basket.json \\
+      --figure=docs/reward_map_move_basket.png
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import torch
+from scipy.stats import spearmanr
 
 from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
 from lerobot_ag2manip.encoder.objectives import progress_fraction
@@ -30,8 +36,9 @@ from lerobot_ag2manip.proxy.reward import embed
 from lerobot_ag2manip.sim.tasks import register_task_file
 
 
-def progress_map(env: ProxyEnv, encoder, xs: np.ndarray, ys: np.ndarray, seed: int) -> dict:
-    """(len(xs), len(ys)) progress and in-bounds flags of the object's centre at each grid point."""
+def grid_images(env: ProxyEnv, xs: np.ndarray, ys: np.ndarray, seed: int) -> dict:
+    """The reward images of the start, the goal and the object's centre at each grid point, and the
+    in-bounds flags of those points."""
     m = env.model
     env.reset(seed=seed)
     goal = env.goal_image(seed)
@@ -41,7 +48,7 @@ def progress_map(env: ProxyEnv, encoder, xs: np.ndarray, ys: np.ndarray, seed: i
         raise SystemExit(f"task {env.task}: its object joint {joint.name!r} is not a free joint")
     address = joint.qposadr[0]
     start = d.qpos[address : address + 3].copy()
-    z_start, z_goal = embed(encoder, np.stack([env.reward_image(), goal]))
+    start_image = env.reward_image()
     images, bounds = [], []
     for x in xs:
         for y in ys:
@@ -49,38 +56,63 @@ def progress_map(env: ProxyEnv, encoder, xs: np.ndarray, ys: np.ndarray, seed: i
             mujoco.mj_forward(m, d)
             images.append(env.reward_image())
             bounds.append(env.objects_in_bounds())
-    z = embed(encoder, np.stack(images))
-    kind = encoder.config.similarity
-    progress = progress_fraction(z, z_start.expand_as(z), z_goal.expand_as(z), kind).numpy().ravel()
     shape = (len(xs), len(ys))
     return {
         "start": start[:2].tolist(),
-        "progress": progress.reshape(shape).round(4).tolist(),
-        "in_bounds": np.array(bounds).reshape(shape).tolist(),
+        "images": np.stack(images),
+        "ends": np.stack([start_image, goal]),
+        "in_bounds": np.array(bounds).reshape(shape),
+    }
+
+
+def progress_map(encoder, grid: dict, shape: tuple[int, int]) -> np.ndarray:
+    """(len(xs), len(ys)) progress of each grid point's image toward the goal image."""
+    z_start, z_goal = embed(encoder, grid["ends"])
+    z = embed(encoder, grid["images"])
+    kind = encoder.config.similarity
+    return progress_fraction(z, z_start.expand_as(z), z_goal.expand_as(z), kind).numpy().reshape(shape)
+
+
+def summarize(progress: np.ndarray, inside: np.ndarray, xs, ys, start, goal) -> dict:
+    nearest = lambda p: (np.abs(xs - p[0]).argmin(), np.abs(ys - p[1]).argmin())  # noqa: E731
+    distance = np.hypot(xs[:, None] - goal[0], ys[None, :] - goal[1])
+    return {
+        "max_in_bounds": float(progress[inside].max()),
+        "median_out_of_bounds": float(np.median(progress[~inside])) if (~inside).any() else None,
+        "share_out_of_bounds": float((~inside).mean()),
+        "at_goal": float(progress[nearest(goal)]),
+        "at_start": float(progress[nearest(start)]),
+        "order_rho": float(spearmanr(progress[inside], -distance[inside]).statistic),
     }
 
 
 def draw(result: dict, path: Path, title: str) -> None:
+    """One heat map per encoder."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     xs, ys = np.array(result["x"]), np.array(result["y"])
-    progress = np.array(result["progress"])
-    fig, ax = plt.subplots(figsize=(6, 5))
-    extent = [ys[0], ys[-1], xs[-1], xs[0]]
-    image = ax.imshow(progress, extent=extent, cmap="viridis", aspect="equal")
     outside = ~np.array(result["in_bounds"])
-    ax.contourf(ys, xs, outside, levels=[0.5, 1.5], colors="none", hatches=["//"])
-    ax.plot(*result["start"][::-1], "w^", markersize=9, label="start")
-    if result.get("goal") is not None:
+    names = list(result["encoders"])
+    fig, axes = plt.subplots(1, len(names), figsize=(6 * len(names), 5), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        extent = [ys[0], ys[-1], xs[-1], xs[0]]
+        image = ax.imshow(np.array(result["encoders"][name]["progress"]), extent=extent, cmap="viridis")
+        ax.contourf(ys, xs, outside, levels=[0.5, 1.5], colors="none", hatches=["//"])
+        ax.plot(*result["start"][::-1], "w^", markersize=9, label="start")
         ax.plot(*result["goal"][::-1], "r*", markersize=12, label="goal")
-    ax.set_xlabel("y (m)")
-    ax.set_ylabel("x (m), away from the robot")
-    ax.legend(loc="lower right", fontsize=8)
-    ax.set_title(title + "\nhatched: out of bounds (scored -1 by --out_of_bounds=worst)", fontsize=9)
-    fig.colorbar(image, ax=ax, label="progress toward the goal image")
+        ax.set_xlabel("y (m)")
+        ax.set_ylabel("x (m), away from the robot")
+        ax.legend(loc="lower right", fontsize=8)
+        rho = result["encoders"][name]["summary"]["order_rho"]
+        ax.set_title(
+            f"{title}, encoder {name} (order rho {rho:.2f})\n"
+            "hatched: out of bounds (scored -1 by --out_of_bounds=worst)",
+            fontsize=9,
+        )
+        fig.colorbar(image, ax=ax, label="progress toward the goal image")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -91,8 +123,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--task_file", type=Path, required=True, help="a task whose object is a free body")
-    parser.add_argument("--camera", default="left")
+    task_arg = parser.add_mutually_exclusive_group(required=True)
+    task_arg.add_argument("--task", help="a built-in task whose object is a free body")
+    task_arg.add_argument("--task_file", type=Path, help="a task file of one's own (a free object)")
+    parser.add_argument("--encoders", default="ours=default", help="name=PATH[,...] (default, random)")
+    parser.add_argument("--camera", default=None, help="default: the task's reward camera")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--x", default="0.1,1.3,25", help="start,stop,count of the grid in x (m)")
     parser.add_argument("--y", default="-0.7,0.7,29", help="start,stop,count of the grid in y (m)")
@@ -100,47 +135,49 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    encoder = load_encoder("default")
-    task = register_task_file(args.task_file).name
-    env = ProxyEnv(task, args.camera, encoder.config.image_size)
+    encoders = {
+        name: load_encoder(path) for name, path in (e.split("=", 1) for e in args.encoders.split(","))
+    }
+    task = args.task or register_task_file(args.task_file).name
     grid = {
         axis: np.linspace(*map(float, spec.split(",")[:2]), int(spec.split(",")[2]))
         for axis, spec in (("x", args.x), ("y", args.y))
     }
-    try:
-        result = progress_map(env, encoder, grid["x"], grid["y"], args.seed)
-        solved = env.solved_state
-    finally:
-        env.close()
+    shape = (len(grid["x"]), len(grid["y"]))
+    renders = {}  # image size -> the grid's reward images at that size (each encoder sees its own input size)
+    for size in sorted({encoder.config.image_size for encoder in encoders.values()}):
+        env = ProxyEnv(task, args.camera, size)
+        try:
+            renders[size] = grid_images(env, grid["x"], grid["y"], args.seed)
+            solved, camera = env.solved_state, env.camera
+        finally:
+            env.close()
+    first = next(iter(renders.values()))
+    inside = first["in_bounds"]
     result = {
         "task": task,
-        "camera": args.camera,
+        "camera": camera,
         "seed": args.seed,
         "x": grid["x"].round(4).tolist(),
         "y": grid["y"].round(4).tolist(),
+        "start": first["start"],
         "goal": solved[:2].tolist(),
-        **result,
+        "in_bounds": inside.tolist(),
+        "encoders": {},
     }
-    progress, inside = np.array(result["progress"]), np.array(result["in_bounds"])
-    result["summary"] = {
-        "max_in_bounds": float(progress[inside].max()),
-        "median_out_of_bounds": float(np.median(progress[~inside])) if (~inside).any() else None,
-        "share_out_of_bounds": float((~inside).mean()),
-        "at_goal": float(
-            progress[np.abs(grid["x"] - solved[0]).argmin(), np.abs(grid["y"] - solved[1]).argmin()]
-        ),
-        "at_start": float(
-            progress[
-                np.abs(grid["x"] - result["start"][0]).argmin(),
-                np.abs(grid["y"] - result["start"][1]).argmin(),
-            ]
-        ),
-    }
+    for name, encoder in encoders.items():
+        progress = progress_map(encoder, renders[encoder.config.image_size], shape)
+        summary = summarize(progress, inside, grid["x"], grid["y"], first["start"], solved[:2])
+        result["encoders"][name] = {
+            "image_size": encoder.config.image_size,
+            "progress": progress.round(4).tolist(),
+            "summary": summary,
+        }
     result["machine"] = {"cpus": os.cpu_count(), "platform": platform.platform()}
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(result, indent=1)))
-    print(json.dumps(result["summary"]))
+    print(json.dumps({name: e["summary"] for name, e in result["encoders"].items()}))
     if args.figure is not None:
-        draw(result, args.figure, f"{task}, camera {args.camera}, seed {args.seed}")
+        draw(result, args.figure, f"{task}, camera {camera}, seed {args.seed}")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import hashlib
 import json
 import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -55,6 +55,16 @@ def write_file(target: Path, write: Callable[[Path], object]) -> None:
         tmp.unlink(missing_ok=True)  # a write that failed leaves nothing behind
 
 
+def with_defaults(recorded: dict, defaults: dict) -> dict:
+    """``recorded`` (a run's settings as written then) with ``defaults`` for the keys it lacks, also inside a
+    nested settings dict: a field added since, at the value the older run ran."""
+    filled = {**defaults, **recorded}
+    for key, default in defaults.items():
+        if isinstance(default, dict) and isinstance(recorded.get(key), dict):
+            filled[key] = {**default, **recorded[key]}
+    return filled
+
+
 def previous_run(
     output_dir: Path,
     *,
@@ -86,11 +96,7 @@ def previous_run(
         )
     if not (output_dir / summary).is_file():
         raise FileNotFoundError(f"--resume: {output_dir} has no {summary}; it is not a finished {what}")
-    loaded = json.loads((output_dir / summary).read_text())
-    previous = {**(defaults or {}), **loaded}
-    for key, default in (defaults or {}).items():
-        if isinstance(default, dict) and isinstance(loaded.get(key), dict):
-            previous[key] = {**default, **loaded[key]}
+    previous = with_defaults(json.loads((output_dir / summary).read_text()), defaults or {})
     for key, value in identity.items():
         made = previous.get(key)
         if made != value:
@@ -106,25 +112,36 @@ class InUseError(Ag2ManipError):
 
 
 @contextmanager
-def exclusive(lock_file: Path, what: str):
-    """Hold ``lock_file`` (an advisory lock the kernel drops when the process ends, however it ends) for the
-    block; raises ``InUseError`` naming ``what`` and the holder's pid when another process holds it."""
+def advisory_lock(lock_file: Path) -> Iterator[str | None]:
+    """Try to hold ``lock_file`` (an advisory lock the kernel drops when the process ends, however it ends)
+    for the block, without waiting: yields None while this process holds it, or the holder's pid (as
+    written in the file) when another process does. A killed holder's lock is free again at once."""
     lock_file.parent.mkdir(parents=True, exist_ok=True)
     with open(lock_file, "a+") as handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             handle.seek(0)
-            holder = handle.read().strip() or "?"
-            raise InUseError(f"{what} is in use by another process (pid {holder})") from None
+            yield handle.read().strip() or "?"
+            return
         handle.seek(0)
         handle.truncate()
         handle.write(str(os.getpid()))
         handle.flush()
         try:
-            yield
+            yield None
         finally:
             fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+@contextmanager
+def exclusive(lock_file: Path, what: str):
+    """Hold ``lock_file`` (see ``advisory_lock``) for the block; raises ``InUseError`` naming ``what`` and the
+    holder's pid when another process holds it."""
+    with advisory_lock(lock_file) as holder:
+        if holder is not None:
+            raise InUseError(f"{what} is in use by another process (pid {holder})")
+        yield
 
 
 def cache_dir(kind: str) -> Path:

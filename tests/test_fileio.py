@@ -1,10 +1,13 @@
 """The shared output rules: what an output dir may hold before a run starts, resumes or replaces it."""
 
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 
-from lerobot_ag2manip.fileio import previous_run
+from lerobot_ag2manip.fileio import advisory_lock, previous_run
 
 
 def test_previous_run_starts_resumes_or_replaces_only_what_it_may(tmp_path):
@@ -38,3 +41,23 @@ def test_previous_run_starts_resumes_or_replaces_only_what_it_may(tmp_path):
     other = {**with_field, "identity": {"retarget": {"speed": 1.2, "max_joint_acceleration": 7.0}}}
     with pytest.raises(ValueError, match="was made with retarget.max_joint_acceleration=None, not 7.0"):
         previous_run(out, resume=True, overwrite=False, **other)
+
+
+def test_an_advisory_lock_names_its_live_holder_and_is_free_once_the_holder_is_killed(tmp_path):
+    lock = tmp_path / "cell.lock"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from pathlib import Path; "
+         "from lerobot_ag2manip.fileio import advisory_lock\n"
+         "with advisory_lock(Path(sys.argv[1])):\n    print('held', flush=True); time.sleep(60)", str(lock)],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with advisory_lock(lock) as other:
+            assert other == str(holder.pid)
+    finally:
+        holder.kill()
+        holder.wait()
+    with advisory_lock(lock) as other:
+        assert other is None
+        assert lock.read_text() == str(os.getpid())

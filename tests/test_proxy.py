@@ -19,7 +19,7 @@ from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings, TrainProxyConfig
 from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
-from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, reach_rewards
+from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, effort_rewards, reach_rewards
 from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
 from lerobot_ag2manip.proxy.train import (
     CHECKPOINT,
@@ -149,6 +149,48 @@ def test_the_attached_force_solves_each_task(task, cache):
     assert env.model.dof_damping[env.proxy_dof].tolist() == [env.settings.carry_damping * carried] * 3
     env.reset(seed=6)
     assert env.model.body_gravcomp[held] == 0.0 and not env.model.dof_damping[env.proxy_dof].any()
+
+
+@pytest.mark.parametrize("share", [1.0, 0.5])
+def test_a_held_basket_stays_where_it_is_let_be_only_when_its_whole_weight_is_carried(share, cache):
+    """``carry_gravcomp``: lifted for 0.2 s, then let be 4 s (no force), a held basket whose whole weight the
+    sphere carries stays up; with half of it carried it sinks back onto the table, and the scripted proxy
+    (which holds the rest of the weight up) still solves the task."""
+    env = make_env("MoveBasket", cache, render_reward=False, settings=ProxySettings(carry_gravcomp=share))
+    env.reset(seed=0)
+    basket, table_z = env.object_body, float(env.data.xpos[env.object_body, 2])
+    policy = ScriptedProxy()
+    while env.phase == EXPLORATION:
+        env.step(policy.act(env))
+    assert env.model.body_gravcomp[basket] == share
+    for _ in range(3):
+        env.step(np.array([0.0, 0.0, 1.0]))
+    lifted = float(env.data.xpos[basket, 2])
+    assert lifted > table_z + 0.08, lifted
+    for _ in range(60):  # at about (1 - share) m g / carry_damping = 4.9 cm/s for half the weight
+        env.step(np.zeros(3))
+    let_be = float(env.data.xpos[basket, 2])
+    if share == 1.0:
+        assert abs(let_be - lifted) < 0.02, (lifted, let_be)
+    else:
+        assert abs(let_be - table_z) < 0.01, (table_z, let_be)
+    assert run_scripted_episode(env, seed=5, policy=policy)[-1]["is_success"]
+
+
+def test_the_effort_term_charges_only_the_force_on_a_held_object(cache):
+    env = make_env("MoveBasket", cache, render_reward=False)
+    env.reset(seed=0)
+    policy, reach = ScriptedProxy(), []
+    while env.phase == EXPLORATION:
+        reach.append(env.step(policy.act(env))[4])
+    assert [info["effort"] for info in reach] == [0.0] * len(reach)  # moving the sphere costs nothing
+    held = env.step(np.array([0.6, 0.0, 0.8]))[4]  # |a| = 1: the largest force
+    pushed_harder = env.step(np.array([1.0, 1.0, 1.0]))[4]  # clipped to max_force: no dearer
+    let_be = env.step(np.zeros(3))[4]
+    assert [held["effort"], pushed_harder["effort"], let_be["effort"]] == pytest.approx([1.0, 1.0, 0.0])
+    assert effort_rewards([reach[0], held], 2.0).tolist() == [0.0, -2.0]
+    with pytest.raises(ValueError, match="effort_cost=-1.0: expected >= 0"):
+        TrainProxyConfig(reward="oracle", effort_cost=-1.0)
 
 
 def test_the_proxy_env_is_a_registered_gymnasium_env(cache, monkeypatch):
@@ -459,6 +501,17 @@ def test_train_proxy_learns_with_the_visual_reward_and_resumes_through_the_cli(t
         check_resumable(out / CHECKPOINT, TrainProxyConfig(**common).run_identity())
     legacy_identity = TrainProxyConfig(**common, out_of_bounds="image").run_identity()
     check_resumable(out / CHECKPOINT, legacy_identity)
+    # A proxy setting added since (carry_gravcomp): the older run ran its default, and only that resumes.
+    legacy["proxy"] = {k: v for k, v in legacy["proxy"].items() if k != "carry_gravcomp"}
+    identity_file.write_text(json.dumps(legacy))
+    check_resumable(out / CHECKPOINT, legacy_identity)
+    with pytest.raises(ValueError, match=r"this one changes \['proxy'\]"):
+        check_resumable(
+            out / CHECKPOINT,
+            TrainProxyConfig(
+                **common, out_of_bounds="image", proxy=ProxySettings(carry_gravcomp=0.5)
+            ).run_identity(),
+        )
     # The encoder is named by its weights' hash, so a run moved to another checkout or virtual environment
     # resumes; a checkpoint that recorded the folder is fingerprinted where the folder still loads.
     weights = json.loads((default_encoder_dir() / "provenance.json").read_text())["sha256"][

@@ -13,7 +13,9 @@ from own_task import write_own_task
 from lerobot_ag2manip.learn.config import LearnConfig
 from lerobot_ag2manip.learn.run import LearnInputError, LearnRun
 from lerobot_ag2manip.learn.task_check import check_task_file
+from lerobot_ag2manip.proxy.config import TrainProxyConfig
 from lerobot_ag2manip.proxy.env import ProxySettings
+from lerobot_ag2manip.sim.tasks import TaskSpec, get_task, register_task_file
 
 NAMES = [
     "parses",
@@ -133,3 +135,22 @@ def test_the_command_and_ag2manip_learn_refuse_a_broken_task(tmp_path):
     assert lines[0].startswith("[ok] parses") and lines[-1].startswith("[FAIL] solved state")
     with pytest.raises(LearnInputError, match="fails the check 'solved state'.*ag2manip-check-task"):
         LearnRun(LearnConfig(task_file=broken, output_dir=tmp_path / "run"))
+
+
+def test_a_task_names_the_camera_its_reward_sees_unless_the_run_names_another(tmp_path):
+    assert {
+        get_task(name).reward_camera for name in ("PushDrawer", "CloseCabinet", "PickBag", "MoveBasket")
+    } == {"left"}
+    assert LearnConfig().camera == "left" and TrainProxyConfig(reward="oracle").camera == "left"
+    own = write_own_task(tmp_path, name="RightDrawer", reward_camera="right")
+    assert LearnConfig(task_file=own).camera == "right"
+    assert LearnConfig(task_file=own, camera="front").camera == "front"
+    register_task_file(own)
+    assert TrainProxyConfig(task="RightDrawer", reward="oracle").camera == "right"
+    # A scene without a ``left`` camera: its first one.
+    no_left = write_own_task(tmp_path, name="NoLeft", cameras=["right", "front"])
+    assert TaskSpec.from_file(no_left).reward_camera == "right"
+    with pytest.raises(ValueError, match=r"reward_camera='top': expected one of its cameras \('front',"):
+        TaskSpec.from_file(write_own_task(tmp_path, name="Top", reward_camera="top"))
+    # A task that does not load leaves the camera to LearnRun, which refuses the task in its own words.
+    assert LearnConfig(task_file=tmp_path / "nowhere.yaml").camera is None

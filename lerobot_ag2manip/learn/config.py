@@ -17,6 +17,7 @@ from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings, TrainPro
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import PRECISIONS, PROXY_REWARDS
 from lerobot_ag2manip.retarget.planner import RetargetSettings
+from lerobot_ag2manip.sim.tasks import TaskSpec, get_task
 
 STAGES = ("goal", "proxy", "retarget", "mask", "train", "eval")
 
@@ -33,6 +34,7 @@ class ProxyStageSettings:
         out_of_bounds: how a frame with a moving body out of the workspace or the camera's view is scored:
             ``worst`` (-1) or ``image``; see ``TrainProxyConfig``.
         reach_shaping: c of the reach's potential-based reward term (0: off); see ``TrainProxyConfig``.
+        effort_cost: c of the interaction's effort term (0: off); see ``TrainProxyConfig``.
         max_minutes: wall-clock budget of PPO, a backstop for a slow or busy machine: ``total_steps`` is
             the budget (the same on every machine), and training stops earlier once the deterministic
             evaluation confirms the skill (``confirm_success_rate``).
@@ -66,6 +68,7 @@ class ProxyStageSettings:
     reward: str = TrainProxyConfig.reward
     out_of_bounds: str = TrainProxyConfig.out_of_bounds
     reach_shaping: float = TrainProxyConfig.reach_shaping
+    effort_cost: float = TrainProxyConfig.effort_cost
     max_minutes: float = 20.0
     total_steps: int = 54_000
     learning_factor: float = 2.0
@@ -227,9 +230,9 @@ class LearnConfig:
         task_file: a task YAML of your own (its MJCF beside it); its task replaces ``task``.
         goal_image: the goal image (RGB, any size: centre-cropped and resized with a warning). Default: the
             task's rendered agent-free goal image (the solved state from the ``seed`` scene).
-        camera: the camera the reward and the policy see (one of the task's cameras). ``left`` by default:
-            the one camera from which the proxy learned all four tasks in the Table I analog (front: a
-            lift toward the camera barely changes the image, PickBag and MoveBasket were not learned).
+        camera: the camera the reward and the policy see (one of the task's cameras); default: the task's
+            ``reward_camera`` (``left`` for the built-in tasks: the one camera from which the proxy learned
+            all four in the Table I analog).
         policy_cameras: the cameras recorded into the FR3 dataset and seen by the policy, comma-separated
             (unset: ``camera`` alone). ``camera`` must be among them: its agent-agnostic frames give the
             progress toward the goal image that weights the policy's samples; the others are seen only.
@@ -259,7 +262,7 @@ class LearnConfig:
     task: str = "PushDrawer"
     task_file: Path | None = None
     goal_image: Path | None = None
-    camera: str = "left"
+    camera: str | None = None
     policy_cameras: str | None = None
     image_size: int = 96
     encoder: EncoderSettings = field(default_factory=EncoderSettings)
@@ -276,6 +279,8 @@ class LearnConfig:
     eval: EvalStageSettings = field(default_factory=EvalStageSettings)
 
     def __post_init__(self):
+        if self.camera is None:
+            self.camera = _reward_camera(self.task, self.task_file)
         if not 32 <= self.image_size <= 512:
             raise ValueError(f"image_size={self.image_size}: expected 32 to 512 px")
         if self.episodes < 1:
@@ -286,7 +291,7 @@ class LearnConfig:
             raise ValueError(f"stop_after={self.stop_after!r}: expected one of {STAGES}")
         if self.max_attempts < self.episodes:
             raise ValueError(f"max_attempts={self.max_attempts}: expected at least episodes={self.episodes}")
-        if self.policy_cameras is not None and self.camera not in self.policy_camera_names:
+        if self.policy_cameras is not None and self.camera not in (*self.policy_camera_names, None):
             raise ValueError(
                 f"policy_cameras={self.policy_cameras!r}: expected the reward camera {self.camera!r} among "
                 "them (its frames give the progress that weights the policy's samples)"
@@ -301,6 +306,15 @@ class LearnConfig:
         """The cameras the dataset records and the policy sees: ``camera`` first, then the others."""
         names = [c.strip() for c in (self.policy_cameras or self.camera).split(",") if c.strip()]
         return tuple(dict.fromkeys([self.camera, *names] if self.camera in names else names))
+
+
+def _reward_camera(task: str, task_file: Path | None) -> str | None:
+    """The task's ``reward_camera``, or None for a task that does not load: ``LearnRun`` refuses it then, in
+    the words of its checks, before any stage."""
+    try:
+        return (get_task(task) if task_file is None else TaskSpec.from_file(task_file)).reward_camera
+    except Exception:
+        return None
 
 
 def learn_command(cfg: LearnConfig, **overrides) -> str:

@@ -15,6 +15,7 @@ from lerobot_ag2manip.encoder.modeling_encoder import encoder_fingerprint, encod
 from lerobot_ag2manip.fileio import file_sha256
 from lerobot_ag2manip.proxy.env import ProxySettings
 from lerobot_ag2manip.proxy.reward import DEFAULT_PRECISION, OUT_OF_BOUNDS, PRECISIONS, PROXY_REWARDS
+from lerobot_ag2manip.sim.tasks import get_task
 
 
 @dataclass
@@ -58,7 +59,8 @@ class TrainProxyConfig:
 
     Attributes:
         task: the task (see ``ag2manip-record --help`` for the list).
-        camera: the camera whose agent-free image the reward sees.
+        camera: the camera whose agent-free image the reward sees (default: the task's ``reward_camera``,
+            ``left`` for the built-in tasks).
         seed: seed of PPO, the envs and the grasp detection scene.
         encoder: ``--encoder.path`` (see ``EncoderSettings``); not needed for ``--reward=oracle``.
         reward: ``shaped`` (the paper's Eq. 4, default), ``similarity`` (the ablation), ``authors`` (the
@@ -73,6 +75,9 @@ class TrainProxyConfig:
             times how far (m) the sphere is outside the nearest interactable region (0 once attached): it
             slopes the reach, where the picture does not change, and leaves the optimal policies as they
             are. 0 (default) is off.
+        effort_cost: c of an effort term, -c (|F| / F_max)^2 per step while the sphere holds an object: the
+            cheapest course where the picture no longer improves is then to stop pushing (a learned
+            MoveBasket proxy kept sliding the basket about in its zone instead). 0 (default) is off.
         reward_precision: the encoder's: ``fp32`` (default), ``bf16`` autocast or ``auto`` (bf16 where the
             CPU computes it natively, fp32 elsewhere: emulated bf16 is about 6.6x slower). The two give
             slightly different rewards, so PPO takes another course: fp32 is the default because it takes
@@ -114,13 +119,14 @@ class TrainProxyConfig:
     """
 
     task: str = "PushDrawer"
-    camera: str = "front"
+    camera: str | None = None
     seed: int = 0
     encoder: EncoderSettings = field(default_factory=EncoderSettings)
     reward: str = "shaped"
     alpha: float = 3.0
     out_of_bounds: str = "worst"
     reach_shaping: float = 0.0
+    effort_cost: float = 0.0
     reward_precision: str = DEFAULT_PRECISION
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/proxy")
@@ -140,6 +146,8 @@ class TrainProxyConfig:
     torch_threads: int | None = 1
 
     def __post_init__(self):
+        if self.camera is None:
+            self.camera = get_task(self.task).reward_camera
         if self.torch_threads is not None and self.torch_threads < 1:
             raise ValueError(f"torch_threads={self.torch_threads}: expected at least 1, or None")
         if self.reward not in PROXY_REWARDS:
@@ -150,6 +158,8 @@ class TrainProxyConfig:
             raise ValueError(f"out_of_bounds={self.out_of_bounds!r}: expected one of {OUT_OF_BOUNDS}")
         if not self.reach_shaping >= 0:
             raise ValueError(f"reach_shaping={self.reach_shaping}: expected >= 0 (0 = off)")
+        if not self.effort_cost >= 0:
+            raise ValueError(f"effort_cost={self.effort_cost}: expected >= 0 (0 = off)")
         if self.total_steps <= 0 or self.eval_episodes <= 0:
             raise ValueError(
                 f"total_steps={self.total_steps}, eval_episodes={self.eval_episodes}: expected > 0"
@@ -177,7 +187,7 @@ class TrainProxyConfig:
         """What a resumed run must share with the checkpoint it continues (budgets, evaluation and outputs
         may change; the task, the reward and the learner may not)."""
         goal = None if self.goal_image is None else file_sha256(self.goal_image)
-        keep = ("task", "camera", "seed", "reward", "alpha", "out_of_bounds", "reach_shaping")
+        keep = ("task", "camera", "seed", "reward", "alpha", "out_of_bounds", "reach_shaping", "effort_cost")
         return {
             **{k: getattr(self, k) for k in keep},
             "encoder": None if self.reward == "oracle" else self._encoder_fingerprint(),

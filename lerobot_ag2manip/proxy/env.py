@@ -72,6 +72,10 @@ class ProxySettings:
             about F / c (at most 0.4 m/s, like the exploration phase's 3 cm per step) in any direction; with
             neither, PPO (even with the oracle reward) learned never to touch the bag (seen while this env
             was built; no benchmark keeps that run). Doors and drawers hang on their joints and get neither.
+        carry_gravcomp: the share of a held free object's weight the sphere carries: 1 (default) holds it
+            up wherever it is let be; below 1 the rest of its weight pulls it down at about
+            (1 - share) m g / ``carry_damping``, so that it settles onto the table unless held up, as a hand
+            that carries a weight does.
         kp: PD stiffness of the slide servos (N/m); damping is critical for ``mass``.
         control_hz: control rate; physics runs at the scene's timestep in between.
         episode_steps: control steps per episode (the paper uses 75).
@@ -86,6 +90,7 @@ class ProxySettings:
     max_delta: float = 0.03
     max_force: float = 10.0
     carry_damping: float = 25.0
+    carry_gravcomp: float = 1.0
     kp: float = 40.0
     control_hz: int = 15
     episode_steps: int = 75
@@ -100,6 +105,8 @@ class ProxySettings:
                 raise ValueError(f"proxy {name}={getattr(self, name)}: expected a positive number")
         if self.carry_damping < 0:
             raise ValueError(f"proxy carry_damping={self.carry_damping}: expected >= 0")
+        if not 0 <= self.carry_gravcomp <= 1:
+            raise ValueError(f"proxy carry_gravcomp={self.carry_gravcomp}: expected a share in [0, 1]")
         if self.control_hz <= 0 or self.episode_steps <= 0:
             raise ValueError(
                 f"control_hz={self.control_hz}, episode_steps={self.episode_steps}: expected positive ints"
@@ -161,7 +168,8 @@ class ProxyEnv(gym.Env):
 
     Args:
         task: task name.
-        camera: the camera whose agent-free image is the reward image.
+        camera: the camera whose agent-free image is the reward image (default: the task's
+            ``reward_camera``).
         image_size: side of the reward image (the encoder's input size).
         settings: the proxy and episode settings.
         grasps: interactable regions; ``None`` detects them (cached per scene and ``grasp_seed``).
@@ -180,7 +188,7 @@ class ProxyEnv(gym.Env):
     def __init__(
         self,
         task: str,
-        camera: str = "front",
+        camera: str | None = None,
         image_size: int = 64,
         settings: ProxySettings | None = None,
         grasps: list[Grasp] | None = None,
@@ -191,6 +199,7 @@ class ProxyEnv(gym.Env):
         reuse_static_frames: bool = True,
     ):
         self.task_spec = get_task(task)
+        camera = self.task_spec.reward_camera if camera is None else camera
         self.task_spec.check_camera(camera)
         self.task, self.camera = self.task_spec.name, camera
         self.settings = settings or ProxySettings()
@@ -314,7 +323,7 @@ class ProxyEnv(gym.Env):
         action = np.clip(action, -1.0, 1.0)
         m, d, s = self.model, self.data, self.settings
         gap_before = self._gap
-        entered = False
+        entered, effort = False, 0.0
         if self.phase == EXPLORATION:
             self._target = np.clip(
                 self._target + s.max_delta * action, self.workspace_low, self.workspace_high
@@ -324,9 +333,9 @@ class ProxyEnv(gym.Env):
         else:
             force = s.max_force * action
             norm = np.linalg.norm(force)
-            d.xfrc_applied[self.proxy_body, :3] = (
-                force if norm <= s.max_force else force * (s.max_force / norm)
-            )
+            force = force if norm <= s.max_force else force * (s.max_force / norm)
+            d.xfrc_applied[self.proxy_body, :3] = force
+            effort = float(np.sum((force / s.max_force) ** 2))
             mujoco.mj_step(m, d, nstep=self.n_substeps)
         self.t += 1
         self._gap = self.reach_gap()
@@ -341,6 +350,7 @@ class ProxyEnv(gym.Env):
             "solved_state": self._solved_state,
             "start_state": self._start_state,
             "reach_gap": (gap_before, self._gap),
+            "effort": effort,  # (|force| / max_force)^2 of the interaction phase, 0 while exploring
         }
         if self.render_reward:
             static = self.reuse_static_frames and self._rendered_poses is not None
@@ -511,7 +521,7 @@ class ProxyEnv(gym.Env):
             m.eq_data[eq, 3:6] = 0.0
             m.eq_data[eq, 6:10] = d.xquat[body]
             m.eq_data[eq, 10] = 1.0
-            m.body_gravcomp[body] = 1.0
+            m.body_gravcomp[body] = self.settings.carry_gravcomp
             m.dof_damping[self.proxy_dof] = self.settings.carry_damping
         else:
             # Connect: the sphere's centre (body1 frame origin) meets the grasp point (body2 frame).

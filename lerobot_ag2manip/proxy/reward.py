@@ -16,6 +16,11 @@ novel PushBlock, BENCHMARKS.md "New tasks"); no robot could reach such a state a
 how far the sphere is outside the nearest interactable region (``ProxyEnv.reach_gap``): a slope during the
 reach, where the picture does not change, that leaves the optimal policies as they are (Ng et al., 1999).
 
+``effort_cost`` (c, off by default) subtracts c (|F| / F_max)^2 for the force the sphere applies while it
+holds an object (``info["effort"]``): an effort, as a hand spends, so that where the picture no longer
+improves the cheapest course is to stop pushing. Without it a learned MoveBasket proxy kept sliding the
+basket about inside its zone (0.13-0.36 m/s at the end, where the task wants it at rest).
+
 ``reward="oracle"`` is a diagnostic only: the same Eq. 4 transform applied to the object's task-space state
 (joint values, free-body centres) against the solved state, with no image involved.
 """
@@ -72,6 +77,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
         out_of_bounds: ``worst`` (a frame with a moving body out of bounds scores ``OUT_OF_BOUNDS_REWARD``)
             or ``image`` (scored by its picture like any other); see ``score_out_of_bounds``.
         reach_shaping: c of the reach's potential-based term (0: none); see ``reach_rewards``.
+        effort_cost: c of the interaction's effort term (0: none); see ``effort_rewards``.
         gamma: PPO's discount, which the potential-based term must use.
     """
 
@@ -86,6 +92,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
         out_of_bounds: str = "worst",
         reach_shaping: float = 0.0,
         gamma: float = 0.99,
+        effort_cost: float = 0.0,
     ):
         super().__init__(venv)
         if reward not in PROXY_REWARDS:
@@ -93,7 +100,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
         if out_of_bounds not in OUT_OF_BOUNDS:
             raise ValueError(f"out_of_bounds={out_of_bounds!r}: expected one of {OUT_OF_BOUNDS}")
         self.out_of_bounds = out_of_bounds
-        self.reach_shaping, self.gamma = reach_shaping, gamma
+        self.reach_shaping, self.gamma, self.effort_cost = reach_shaping, gamma, effort_cost
         self.precision = resolve_precision(precision)
         self.reward, self.alpha = reward, alpha
         self.encoder = encoder
@@ -136,6 +143,7 @@ class VisualRewardVecEnv(VecEnvWrapper):
                 self.z_start[done] = self._embed(starts)
                 self.z_last[done] = self.z_start[done]
         rewards = rewards + reach_rewards(infos, self.reach_shaping, self.gamma)
+        rewards = rewards + effort_rewards(infos, self.effort_cost)
         for info, r in zip(infos, rewards, strict=True):
             info.pop("reward_image", None)  # the monitor and the rollout buffer need not carry images
             info["reward"] = float(r)
@@ -159,6 +167,11 @@ def reach_rewards(infos: list[dict], coefficient: float, gamma: float) -> np.nda
     infos (zeros when ``coefficient`` is 0)."""
     gaps = np.array([info["reach_gap"] for info in infos], dtype=np.float64).reshape(len(infos), 2)
     return (coefficient * (gaps[:, 0] - gamma * gaps[:, 1])).astype(np.float32)
+
+
+def effort_rewards(infos: list[dict], coefficient: float) -> np.ndarray:
+    """(N,) -``coefficient`` x (|F| / F_max)^2 of N ``ProxyEnv`` step infos (zeros while exploring)."""
+    return (-coefficient * np.array([info["effort"] for info in infos], dtype=np.float64)).astype(np.float32)
 
 
 def oracle_rewards(infos: list[dict], alpha: float) -> np.ndarray:

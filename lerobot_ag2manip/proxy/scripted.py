@@ -33,8 +33,10 @@ class ScriptedProxy:
         if m.jnt_type[joint] == mujoco.mjtJoint.mjJNT_FREE:
             dof = m.jnt_dofadr[joint]
             velocity = d.qvel[dof : dof + 3]
-            # The env carries the weight and damps the motion (velocity ~ force / carry_damping).
-            force = self.position_gain * (target - state) - 2.0 * velocity
+            # The env carries (a share of) the weight and damps the motion (velocity ~ force / carry_damping);
+            # the rest of the weight is held up here.
+            weight = (1.0 - s.carry_gravcomp) * m.body_mass[body] * -m.opt.gravity
+            force = self.position_gain * (target - state) - 2.0 * velocity + weight
             return np.clip(force / s.max_force, -1.0, 1.0)
         dof = m.jnt_dofadr[joint]
         index = env.objects.joint_names.index(m.joint(joint).name)

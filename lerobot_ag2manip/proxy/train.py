@@ -24,13 +24,14 @@ from tqdm import tqdm
 
 from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, encoder_fingerprint, load_encoder
 from lerobot_ag2manip.encoder.objectives import check_goal_differs, visual_reward
-from lerobot_ag2manip.fileio import partial_dir, swap_into_place, write_file
+from lerobot_ag2manip.fileio import partial_dir, swap_into_place, with_defaults, write_file
 from lerobot_ag2manip.images import read_goal_image, write_video
-from lerobot_ag2manip.proxy.config import TrainProxyConfig, not_an_encoder
-from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv
+from lerobot_ag2manip.proxy.config import PPOSettings, TrainProxyConfig, not_an_encoder
+from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import (
     VisualRewardVecEnv,
+    effort_rewards,
     embed,
     oracle_rewards,
     reach_rewards,
@@ -142,7 +143,13 @@ class TrainingProgress(BaseCallback):
         return None
 
 
-LEGACY_IDENTITY = {"out_of_bounds": "image", "reach_shaping": 0.0}
+LEGACY_IDENTITY = {"out_of_bounds": "image", "reach_shaping": 0.0, "effort_cost": 0.0}
+# A proxy or PPO setting added since a checkpoint was written (proxy.carry_gravcomp) is read at its default,
+# which is what the older run ran.
+SETTINGS_DEFAULTS = {
+    "proxy": json.loads(json.dumps(asdict(ProxySettings()), default=str)),
+    "ppo": json.loads(json.dumps(asdict(PPOSettings()), default=str)),
+}
 
 
 def save_checkpoint(model: PPO, out: Path, history: list[dict], identity: dict) -> None:
@@ -164,7 +171,7 @@ def check_resumable(checkpoint: Path, identity: dict) -> None:
             "reward cannot be checked; pass --resume=false or another --output_dir"
         )
     # Fields recorded since, at the values that kept the older runs' behaviour.
-    previous = {**LEGACY_IDENTITY, **json.loads(file.read_text())}
+    previous = with_defaults(json.loads(file.read_text()), {**LEGACY_IDENTITY, **SETTINGS_DEFAULTS})
     previous["encoder"] = _fingerprint_of_recorded(previous)
     changed = sorted(k for k in identity if previous.get(k) != identity[k])
     if changed:
@@ -253,6 +260,7 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
         cfg.out_of_bounds,
         cfg.reach_shaping,
         cfg.ppo.gamma,
+        cfg.effort_cost,
     )
     venv = VecMonitor(venv, info_keywords=("is_success",))
     history: list[dict] = []
@@ -397,7 +405,7 @@ def evaluate(model: PPO, venv: VecNormalize, cfg, image_size, grasps, encoder, g
 
 
 def _episode_rewards(cfg, encoder, env: ProxyEnv, z_goal, images, infos) -> np.ndarray:
-    reach = reach_rewards(infos, cfg.reach_shaping, cfg.ppo.gamma)
+    reach = reach_rewards(infos, cfg.reach_shaping, cfg.ppo.gamma) + effort_rewards(infos, cfg.effort_cost)
     if cfg.reward == "oracle":
         return oracle_rewards(infos, cfg.alpha) + reach
     z = embed(encoder, np.stack(images), cfg.reward_precision)

@@ -39,6 +39,10 @@ class TaskSpec:
         success: the success predicate, ``{type: ..., ...}`` (see ``make_success``).
         solved: a solved state, ``{joints: {name: value}}`` and/or ``{bodies: {name: {offset | to_site}}}``.
         cameras: the named cameras of the scene.
+        reward_camera: the camera whose agent-free image the proxy's reward sees unless a run names another
+            (``--camera`` of ``ag2manip-train-proxy`` and ``ag2manip-learn``). Default ``left`` (the one
+            camera from which the proxy learned all four built-in tasks in the Table I analog: a lift toward
+            the front camera barely changes its image), or the scene's first camera where it has no ``left``.
         expert: the scripted expert's plan (see ``sim/scripted/plan.py``).
         hand: where the human hand (``embodiment="hand"``) holds its grip point relative to the expert's tool
             frame: ``yaw_deg`` about the approach axis, ``offset`` in metres (see ``sim/hand.py``).
@@ -55,8 +59,18 @@ class TaskSpec:
     success: Mapping[str, Any] = field(default_factory=dict)
     solved: Mapping[str, Any] = field(default_factory=dict)
     cameras: tuple[str, ...] = CAMERAS
+    reward_camera: str | None = None
     expert: tuple[Mapping[str, Any], ...] = ()
     hand: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.reward_camera is None:
+            object.__setattr__(self, "reward_camera", "left" if "left" in self.cameras else self.cameras[0])
+        elif self.reward_camera not in self.cameras:
+            raise ValueError(
+                f"task {self.name}: reward_camera={self.reward_camera!r}: expected one of its cameras "
+                f"{self.cameras}"
+            )
 
     def check_camera(self, camera: str) -> None:
         """Refuse a camera this task's scene does not declare, naming the ones it does."""

@@ -9,6 +9,7 @@ start_joints: {door_hinge: [1.1, 1.3]}
 success: {type: joint_within, joint: door_hinge, target: 0.0, tolerance: 0.1}
 solved: {joints: {door_hinge: 0.0}}
 cameras: [front, left, right]
+reward_camera: left
 # The human hand pushes the door with its knuckles (palm down).
 hand: {yaw_deg: 0, offset: [0.007, 0.0, 0.03]}
 expert:

@@ -8,6 +8,7 @@ randomize: {position: [0.03, 0.03, 0.0], yaw_deg: 6, robot_joints: 0.05}
 success: {type: rests_in_zone, body: basket, site: target_zone, radius: 0.05, upright_cos: 0.95, max_speed: 0.05}
 solved: {bodies: {basket: {to_site: target_zone}}}
 cameras: [front, left, right]
+reward_camera: left
 # The human hand's fingers wrap across the handle bar, forearm toward the robot's side of the table.
 hand: {yaw_deg: -90, offset: [0.0, 0.0, 0.0]}
 expert:

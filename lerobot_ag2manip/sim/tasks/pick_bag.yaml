@@ -8,6 +8,7 @@ randomize: {position: [0.04, 0.05, 0.0], yaw_deg: 6, robot_joints: 0.05}
 success: {type: lifted_and_held, body: bag, height: 0.10, hold_s: 0.5}
 solved: {bodies: {bag: {offset: [0.0, 0.0, 0.15]}}}
 cameras: [front, left, right]
+reward_camera: left
 # The human hand's fingers wrap across the strap, forearm toward the robot's side of the table.
 hand: {yaw_deg: -90, offset: [0.0, 0.0, 0.0]}
 expert:

@@ -9,6 +9,7 @@ start_joints: {drawer_slide: [0.18, 0.22]}
 success: {type: joint_within, joint: drawer_slide, target: 0.0, tolerance: 0.02}
 solved: {joints: {drawer_slide: 0.0}}
 cameras: [front, left, right]
+reward_camera: left
 # The human hand pushes with its knuckles (palm down) at the handle bar's height.
 hand: {yaw_deg: 0, offset: [0.005, 0.0, 0.03]}
 # Offsets are in the target site's frame: its z axis points down the fingers, so -z is "back up".
