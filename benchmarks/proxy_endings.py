@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_ag2manip.fileio import write_file
-from lerobot_ag2manip.proxy.env import INTERACTION
+from lerobot_ag2manip.proxy.env import EXPLORATION
 from lerobot_ag2manip.proxy.run import ProxyRun
 from lerobot_ag2manip.proxy.train import EVAL_SEED_OFFSET
 from lerobot_ag2manip.sim.tasks import register_task_file
@@ -49,7 +49,7 @@ def endings(run_dir: Path, episodes: int) -> list[dict]:
             rows.append(
                 {
                     "seed": seed,
-                    "reached": env.phase == INTERACTION,
+                    "reached": env.phase != EXPLORATION,
                     "success": bool(info["is_success"]),  # at the end, as the evaluation counts it
                     "first_success_step": first_success,  # the predicate may have held earlier and stopped
                     "distance_to_solved_start": round(gap["start"], 3),

@@ -17,10 +17,10 @@ from lerobot_ag2manip.encoder.modeling_encoder import default_encoder_dir, rando
 from lerobot_ag2manip.encoder.objectives import check_goal_differs, visual_reward
 from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.proxy.config import EncoderSettings, PPOSettings, TrainProxyConfig
-from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, ProxyEnv, ProxySettings
+from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, RELEASED, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps, load_grasps
 from lerobot_ag2manip.proxy.reward import VisualRewardVecEnv, effort_rewards, reach_rewards
-from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode
+from lerobot_ag2manip.proxy.scripted import ScriptedProxy, run_scripted_episode, scripted_trajectory
 from lerobot_ag2manip.proxy.train import (
     CHECKPOINT,
     CONFIRM_GAP,
@@ -175,6 +175,46 @@ def test_a_held_basket_stays_where_it_is_let_be_only_when_its_whole_weight_is_ca
     else:
         assert abs(let_be - table_z) < 0.01, (table_z, let_be)
     assert run_scripted_episode(env, seed=5, policy=policy)[-1]["is_success"]
+
+
+def test_the_release_action_lets_go_for_good_after_its_steps_and_the_basket_settles(cache):
+    """``release_steps``: a fourth action opens the grip by a / n per held step; fully open, the proxy lets go
+    of the basket (lifted 15 cm up), which falls and comes to rest on the table; nothing after that (a full
+    force, a re-entry of the region) touches it again."""
+    n = 8
+    env = make_env("MoveBasket", cache, render_reward=False, settings=ProxySettings(release_steps=n))
+    assert env.action_space.shape == (4,)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"proxy action has shape \(3,\): expected \(4,\)"):
+        env.step(np.zeros(3))
+    basket, table_z = env.object_body, float(env.data.xpos[env.object_body, 2])
+    policy = ScriptedProxy()
+    while env.phase == EXPLORATION:
+        obs, *_ = env.step(np.append(policy.act(env)[:3], 1.0))  # opening while exploring does nothing
+    assert obs[-1] == 0.0 and env.grip_open == 0.0
+    for _ in range(3):
+        env.step(np.array([0.0, 0.0, 1.0, -1.0]))
+    assert float(env.data.xpos[basket, 2]) > table_z + 0.12
+    for k in range(1, n + 1):
+        obs, *_ = env.step(np.array([0.0, 0.0, 0.0, 1.0]))
+        assert obs[-1] == pytest.approx(k / n)
+        assert env.phase == (RELEASED if k == n else INTERACTION), k
+    assert not env.data.eq_active.any() and env.model.body_gravcomp[basket] == 0.0
+    assert not env.model.dof_damping[env.proxy_dof].any()
+    sphere = env.sphere_position()
+    for _ in range(30):
+        _, _, _, _, info = env.step(np.ones(4))
+    assert info["phase"] == RELEASED and info["effort"] == 0.0 and info["reach_gap"] == (0.0, 0.0)
+    assert abs(float(env.data.xpos[basket, 2]) - table_z) < 0.005
+    assert np.linalg.norm(env.data.cvel[basket, 3:]) < 1e-3  # at rest
+    assert np.linalg.norm(env.sphere_position() - sphere) < 0.01  # the sphere stayed where it let go
+    # The scripted proxy lets go once the basket is on the zone; it then rests there to the end.
+    trajectory = scripted_trajectory(env, seed=5)
+    assert trajectory.success and trajectory.actions.shape == (env.settings.episode_steps, 4)
+    assert trajectory.release_row is not None and (trajectory.phase[trajectory.release_row :] == RELEASED).all()
+    assert ProxyTrajectory(**{**trajectory.__dict__}).release_row == trajectory.release_row
+    with pytest.raises(ValueError, match="release_steps=-1: expected an int >= 0"):
+        ProxySettings(release_steps=-1)
 
 
 def test_the_effort_term_charges_only_the_force_on_a_held_object(cache):

@@ -15,10 +15,10 @@ from cli import run_cli
 
 from lerobot_ag2manip.geometry import Pose
 from lerobot_ag2manip.proxy.config import TrainProxyConfig
-from lerobot_ag2manip.proxy.env import ProxyEnv
-from lerobot_ag2manip.proxy.scripted import scripted_trajectory
+from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv, ProxySettings
+from lerobot_ag2manip.proxy.scripted import ScriptedProxy, scripted_trajectory
 from lerobot_ag2manip.proxy.train import train_proxy
-from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory
+from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, record_rollout
 from lerobot_ag2manip.retarget.execute import ExecutionCheck, plan_and_check
 from lerobot_ag2manip.retarget.pipeline import RetargetConfig, plan_for, retarget
 from lerobot_ag2manip.retarget.planner import (
@@ -31,7 +31,7 @@ from lerobot_ag2manip.retarget.planner import (
     turned_about_jaw,
 )
 from lerobot_ag2manip.sim.env import Ag2ManipEnv
-from lerobot_ag2manip.sim.scene import fr3_arm_limits
+from lerobot_ag2manip.sim.scene import GRIPPER_MAX_WIDTH, fr3_arm_limits
 from lerobot_ag2manip.sim.scripted.fr3 import MAX_JOINT_SPEED
 from lerobot_ag2manip.sim.tasks import register_task_file
 
@@ -87,6 +87,34 @@ def test_scripted_proxy_trajectory_retargeted_succeeds_on_the_fr3(task, trajecto
     assert plan.position_error[held][plan.waypoint[held]].max() <= RetargetSettings().lag_tolerance
     assert report["max_slip_m"] <= 0.03
     env.close()
+
+
+def test_the_fr3_lets_go_where_the_proxy_did(cache):
+    """A proxy trajectory with a release (here on PushDrawer, whose predicate needs none) is followed up to
+    the last held row; then the FR3 opens and backs off, and the drawer still ends closed. The same rows
+    without the release keep the drawer held to the end."""
+    env = ProxyEnv("PushDrawer", cache_dir=cache, render_reward=False, settings=ProxySettings(release_steps=4))
+    policy = ScriptedProxy()
+
+    def let_go_once_shut(_):
+        action = policy.act(env)
+        return np.append(action[:3], 1.0 if env.phase == INTERACTION and env.is_success else -1.0)
+
+    trajectory = record_rollout(env, let_go_once_shut, SEED)
+    env.close()
+    assert trajectory.success and trajectory.release_row is not None
+    assert trajectory.release_row < trajectory.steps - 10
+    held = replace(trajectory, phase=np.minimum(trajectory.phase, INTERACTION))
+    plans = {}
+    for name, rows in (("released", trajectory), ("held", held)):
+        plan, report = plan_for(rows)
+        assert report["success"], (name, report["reason"], plan.summary())
+        plans[name] = plan
+    assert [name for name, _, _ in plans["released"].segments][-3:] == ["hold", "release", "retreat"]
+    assert plans["released"].release and plans["released"].actions[-1, 7] == pytest.approx(GRIPPER_MAX_WIDTH)
+    assert [name for name, _, _ in plans["held"].segments][-1] == "hold" and not plans["held"].release
+    follow = {name: np.subtract(*plan.segment("follow")[::-1]) for name, plan in plans.items()}
+    assert follow["released"] <= follow["held"], follow
 
 
 def test_a_plan_timed_within_an_acceleration_limit_keeps_it_and_still_succeeds(trajectories):

@@ -7,9 +7,14 @@ interaction phase: a connect constraint ties the sphere to the grasp point of th
 onto it by the constraint, no teleport), the PD servos and the sphere's contacts switch off, and the action
 becomes a force of at most ``max_force`` newtons applied through the sphere at the grasp point.
 
+With ``release_steps`` > 0 the action has a fourth component that opens the grip while holding; once it is
+fully open the object is let go for good (the released phase): the object falls or settles under physics
+alone, the sphere stays where it let go, and the rest of the episode's actions do nothing.
+
 The sphere lives in the agent geom group: it collides in exploration, but the reward image never shows it.
-Observation (float32): sphere position (3) and velocity (3), phase flag (1), the object's root pose (7),
-and every object joint's qpos and qvel — the paper's robot state r_t and environment state s_t.
+Observation (float32): sphere position (3) and velocity (3), phase (1), the object's root pose (7), every
+object joint's qpos and qvel — the paper's robot state r_t and environment state s_t — and, with a release
+action, how far the grip is open (1).
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ from lerobot_ag2manip.sim.tasks import (
 
 PROXY_BODY = "proxy"
 PROXY_GEOM = "proxy_sphere"
-EXPLORATION, INTERACTION = 0, 1
+EXPLORATION, INTERACTION, RELEASED = 0, 1, 2
 # The sphere tracks a target that moves at most max_delta (3 cm) per control step; 10 cm beyond r_int it
 # cannot enter a region within one step, so the entry test may skip that step's substeps.
 ENTRY_CHECK_MARGIN = 0.1
@@ -76,6 +81,12 @@ class ProxySettings:
             up wherever it is let be; below 1 the rest of its weight pulls it down at about
             (1 - share) m g / ``carry_damping``, so that it settles onto the table unless held up, as a hand
             that carries a weight does.
+        release_steps: 0 (default): the proxy holds on to the end of the episode. n > 0: a fourth action
+            component a opens the grip by a / n per interaction step (clipped to closed..open), and the proxy
+            lets go when it is fully open (n steps of a = 1). The untrained policy's random actions open it
+            fully in 11-23 % of 40-60-step holds at n = 8 (42-60 % at 5, 4-11 % at 10: a clipped Gaussian
+            random walk), so PPO tries letting go without doing it at once. Tasks judged with the object at
+            rest (MoveBasket) otherwise end with the object held, where the proxy's pushes undo them.
         kp: PD stiffness of the slide servos (N/m); damping is critical for ``mass``.
         control_hz: control rate; physics runs at the scene's timestep in between.
         episode_steps: control steps per episode (the paper uses 75).
@@ -91,6 +102,7 @@ class ProxySettings:
     max_force: float = 10.0
     carry_damping: float = 25.0
     carry_gravcomp: float = 1.0
+    release_steps: int = 0
     kp: float = 40.0
     control_hz: int = 15
     episode_steps: int = 75
@@ -105,6 +117,8 @@ class ProxySettings:
                 raise ValueError(f"proxy {name}={getattr(self, name)}: expected a positive number")
         if self.carry_damping < 0:
             raise ValueError(f"proxy carry_damping={self.carry_damping}: expected >= 0")
+        if not (isinstance(self.release_steps, int) and self.release_steps >= 0):
+            raise ValueError(f"proxy release_steps={self.release_steps!r}: expected an int >= 0")
         if not 0 <= self.carry_gravcomp <= 1:
             raise ValueError(f"proxy carry_gravcomp={self.carry_gravcomp}: expected a share in [0, 1]")
         if self.control_hz <= 0 or self.episode_steps <= 0:
@@ -262,11 +276,12 @@ class ProxyEnv(gym.Env):
             raise ValueError(f"grasps lie on {sorted(unknown)}: expected bodies of {self.attachable}")
         self._grasp_body = np.array([m.body(g.body).id for g in self.grasps])
         self._grasp_local = np.array([g.pos_local for g in self.grasps])
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
-        n_obs = 7 + 7 + sum(self.objects.qpos_width) + sum(self.objects.dof_width)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (4 if s.release_steps else 3,), dtype=np.float32)
+        n_obs = 7 + 7 + sum(self.objects.qpos_width) + sum(self.objects.dof_width) + (s.release_steps > 0)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), dtype=np.float32)
         self.phase, self.grasp_index, self.t = EXPLORATION, -1, 0
         self.attach_distance = float("nan")
+        self.grip_open = 0.0  # closed 0 .. 1 open, where the object is let go (release_steps > 0)
         self._gap = 0.0  # reach_gap() after the last step (or reset)
         self._target = np.zeros(3)
         self._start_image: np.ndarray | None = None
@@ -316,8 +331,8 @@ class ProxyEnv(gym.Env):
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
-        if action.shape != (3,):
-            raise ValueError(f"proxy action has shape {action.shape}: expected (3,)")
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"proxy action has shape {action.shape}: expected {self.action_space.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"proxy action {action.tolist()}: expected finite numbers")
         action = np.clip(action, -1.0, 1.0)
@@ -326,16 +341,23 @@ class ProxyEnv(gym.Env):
         entered, effort = False, 0.0
         if self.phase == EXPLORATION:
             self._target = np.clip(
-                self._target + s.max_delta * action, self.workspace_low, self.workspace_high
+                self._target + s.max_delta * action[:3], self.workspace_low, self.workspace_high
             )
             d.ctrl[self.proxy_actuators] = self._target
             entered = self._explore(self.n_substeps)
-        else:
-            force = s.max_force * action
-            norm = np.linalg.norm(force)
-            force = force if norm <= s.max_force else force * (s.max_force / norm)
-            d.xfrc_applied[self.proxy_body, :3] = force
-            effort = float(np.sum((force / s.max_force) ** 2))
+        elif self.phase == INTERACTION:
+            if s.release_steps:
+                self.grip_open = float(np.clip(self.grip_open + action[3] / s.release_steps, 0.0, 1.0))
+            if self.grip_open >= 1.0:
+                self._release()  # before this step's physics, which then runs without a force
+            else:
+                force = s.max_force * action[:3]
+                norm = np.linalg.norm(force)
+                force = force if norm <= s.max_force else force * (s.max_force / norm)
+                d.xfrc_applied[self.proxy_body, :3] = force
+                effort = float(np.sum((force / s.max_force) ** 2))
+            mujoco.mj_step(m, d, nstep=self.n_substeps)
+        else:  # released: physics alone
             mujoco.mj_step(m, d, nstep=self.n_substeps)
         self.t += 1
         self._gap = self.reach_gap()
@@ -405,7 +427,14 @@ class ProxyEnv(gym.Env):
             "dof_damping",
         )
         params = {name: getattr(m, name).copy() for name in fields}
-        episode = (self.phase, self.grasp_index, self.t, self._target.copy(), self.attach_distance)
+        episode = (
+            self.phase,
+            self.grasp_index,
+            self.t,
+            self._target.copy(),
+            self.attach_distance,
+            self.grip_open,
+        )
         try:
             self._reset_state(np.random.default_rng(seed))
             apply_solved_state(m, self.data, self.task_spec)
@@ -414,7 +443,7 @@ class ProxyEnv(gym.Env):
             self.data = saved
             for name, value in params.items():
                 getattr(m, name)[:] = value
-            self.phase, self.grasp_index, self.t, self._target, self.attach_distance = episode
+            self.phase, self.grasp_index, self.t, self._target, self.attach_distance, self.grip_open = episode
 
     def object_state(self) -> np.ndarray:
         """Task-space object state the oracle compares: joint values (articulated) or the centre of mass of
@@ -423,7 +452,7 @@ class ProxyEnv(gym.Env):
 
     def reach_gap(self) -> float:
         """How far (m) the sphere's centre is outside the nearest interactable region; 0 once attached."""
-        if self.phase == INTERACTION:
+        if self.phase != EXPLORATION:
             return 0.0
         return max(self._nearest_grasp()[1] - self.settings.interact_radius, 0.0)
 
@@ -467,6 +496,7 @@ class ProxyEnv(gym.Env):
         d.eq_active[:] = 0
         self.phase, self.grasp_index, self.t = EXPLORATION, -1, 0
         self.attach_distance = float("nan")
+        self.grip_open = 0.0
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, nstep=SETTLE_SUBSTEPS)
 
@@ -534,6 +564,21 @@ class ProxyEnv(gym.Env):
         m.geom_contype[self.proxy_geom] = m.geom_conaffinity[self.proxy_geom] = 0
         self.phase, self.grasp_index = INTERACTION, index
 
+    def _release(self) -> None:
+        """Let go of the held object for good: it keeps its momentum and nothing carries or damps it; the
+        sphere's servos hold it where it let go, its contacts stay off (it sits inside the grasped part)."""
+        m, d = self.model, self.data
+        body = m.body(self.grasps[self.grasp_index].body).id
+        d.eq_active[self.attach_eq[self.grasps[self.grasp_index].body]] = 0
+        m.body_gravcomp[body] = self._gravcomp[body]
+        m.dof_damping[self.proxy_dof] = 0.0
+        d.xfrc_applied[self.proxy_body] = 0.0
+        self._target = d.xpos[self.proxy_body].copy()
+        d.ctrl[self.proxy_actuators] = self._target
+        m.actuator_gainprm[self.proxy_actuators] = self._servo_gain
+        m.actuator_biasprm[self.proxy_actuators] = self._servo_bias
+        self.phase = RELEASED
+
     def _solved_object_state(self) -> np.ndarray:
         return solved_task_space(self.model, self.data, self.task_spec, self.objects)
 
@@ -551,4 +596,6 @@ class ProxyEnv(gym.Env):
             parts.append(d.qpos[adr : adr + width])
         for adr, width in zip(o.dof_adr, o.dof_width, strict=True):
             parts.append(d.qvel[adr : adr + width])
+        if self.settings.release_steps:
+            parts.append([self.grip_open])
         return np.concatenate(parts).astype(np.float32)

@@ -3,7 +3,8 @@ in tests and benchmarks (a privileged controller, never a training signal).
 
 Exploration: fly to the best grasp. Interaction: a PD law on the object state toward the task's solved state,
 turned into a force at the grasp (through the grasp point's Jacobian for a hinge or slide; directly on the
-centre of mass for a free object, whose weight the env carries).
+centre of mass for a free object, whose weight the env carries). With the env's release action, a free
+object is let go once its centre of mass is within ``release_within`` of the solved state.
 """
 
 from __future__ import annotations
@@ -11,18 +12,35 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from lerobot_ag2manip.proxy.env import EXPLORATION, ProxyEnv
+from lerobot_ag2manip.proxy.env import EXPLORATION, INTERACTION, RELEASED, ProxyEnv
 from lerobot_ag2manip.proxy.trajectory import ProxyTrajectory, record_rollout
 
 
 class ScriptedProxy:
-    """``act(env) -> (3,)`` action in [-1, 1]. ``grasp``: which grasp to fly to (default: the best)."""
+    """``act(env) -> (A,)`` action in [-1, 1] (the env's action size). ``grasp``: which grasp to fly to
+    (default: the best)."""
 
-    def __init__(self, grasp: int = 0, joint_gain: float = 8.0, position_gain: float = 80.0):
+    def __init__(
+        self, grasp: int = 0, joint_gain: float = 8.0, position_gain: float = 80.0, release_within: float = 0.01
+    ):
         self.grasp, self.joint_gain, self.position_gain = grasp, joint_gain, position_gain
+        self.release_within = release_within
 
     def act(self, env: ProxyEnv) -> np.ndarray:
+        action = self._move(env)
+        if not env.settings.release_steps:
+            return action
+        return np.append(action, 1.0 if self._lets_go(env) else -1.0)
+
+    def _lets_go(self, env: ProxyEnv) -> bool:
+        if env.phase != INTERACTION or not env.attachable[env.grasps[env.grasp_index].body]:
+            return False
+        return bool(np.linalg.norm(env.solved_state - env.object_state()) <= self.release_within)
+
+    def _move(self, env: ProxyEnv) -> np.ndarray:
         m, d, s = env.model, env.data, env.settings
+        if env.phase == RELEASED:
+            return np.zeros(3)
         if env.phase == EXPLORATION:
             offset = env.grasp_positions()[self.grasp] - env.sphere_position()
             return np.clip(offset / s.max_delta, -1.0, 1.0)

@@ -27,7 +27,7 @@ from lerobot_ag2manip.encoder.objectives import check_goal_differs, visual_rewar
 from lerobot_ag2manip.fileio import partial_dir, swap_into_place, with_defaults, write_file
 from lerobot_ag2manip.images import read_goal_image, write_video
 from lerobot_ag2manip.proxy.config import PPOSettings, TrainProxyConfig, not_an_encoder
-from lerobot_ag2manip.proxy.env import INTERACTION, ProxyEnv, ProxySettings
+from lerobot_ag2manip.proxy.env import EXPLORATION, ProxyEnv, ProxySettings
 from lerobot_ag2manip.proxy.grasps import draw_grasps
 from lerobot_ag2manip.proxy.reward import (
     VisualRewardVecEnv,
@@ -77,7 +77,7 @@ class TrainingProgress(BaseCallback):
                     {
                         "return": info["episode"]["r"],
                         "success": bool(info.get("is_success")),
-                        "reached": info.get("phase") == INTERACTION,  # the phase never switches back
+                        "reached": info.get("phase") != EXPLORATION,  # the phase never switches back
                     }
                 )
         return True

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_ag2manip.fileio import write_file
+from lerobot_ag2manip.proxy.env import RELEASED
 from lerobot_ag2manip.proxy.grasps import Grasp
 
 TRAJECTORY_VERSION = 1
@@ -49,17 +50,18 @@ class ProxyTrajectory:
     joint_qpos_width: list[int]  # qpos entries per joint (1 hinge/slide, 7 free)
     sphere_pos: np.ndarray  # (T+1, 3) m
     sphere_quat: np.ndarray  # (T+1, 4) w x y z (the sphere does not turn: identity)
-    phase: np.ndarray  # (T+1,) int8: 0 exploration, 1 interaction
+    phase: np.ndarray  # (T+1,) int8: 0 exploration, 1 interaction, 2 released
     grasp: np.ndarray  # (T+1,) int16 index into ``grasps``, -1 while exploring
     body_pos: np.ndarray  # (T+1, B, 3) m
     body_quat: np.ndarray  # (T+1, B, 4)
     joint_qpos: np.ndarray  # (T+1, sum(joint_qpos_width))
-    actions: np.ndarray  # (T, 3) in [-1, 1]
+    actions: np.ndarray  # (T, A) in [-1, 1]: A = 3, or 4 with the release action
     rewards: np.ndarray  # (T,)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
         steps = len(self.actions)
+        width = np.shape(self.actions)[1] if np.ndim(self.actions) == 2 else 3
         expected = {
             "sphere_pos": (steps + 1, 3),
             "sphere_quat": (steps + 1, 4),
@@ -68,7 +70,7 @@ class ProxyTrajectory:
             "body_pos": (steps + 1, len(self.body_names), 3),
             "body_quat": (steps + 1, len(self.body_names), 4),
             "joint_qpos": (steps + 1, sum(self.joint_qpos_width)),
-            "actions": (steps, 3),
+            "actions": (steps, width if width in (3, 4) else 3),
             "rewards": (steps,),
         }
         for name, shape in expected.items():
@@ -80,6 +82,12 @@ class ProxyTrajectory:
     @property
     def steps(self) -> int:
         return len(self.actions)
+
+    @property
+    def release_row(self) -> int | None:
+        """The first state row after the proxy let go (its step ran without the object), or None."""
+        released = np.flatnonzero(self.phase == RELEASED)
+        return int(released[0]) if released.size else None
 
     @property
     def attached_grasp(self) -> Grasp | None:
@@ -163,7 +171,7 @@ class TrajectoryRecorder:
             "body_pos": np.array(r["body_pos"]),
             "body_quat": np.array(r["body_quat"]),
             "joint_qpos": np.array(r["joint_qpos"]),
-            "actions": np.array(r["actions"], dtype=np.float32).reshape(-1, 3),
+            "actions": np.array(r["actions"], dtype=np.float32).reshape(-1, env.action_space.shape[0]),
             "rewards": np.asarray(rewards, dtype=np.float32),
         }
         return ProxyTrajectory(

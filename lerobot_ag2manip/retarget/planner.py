@@ -612,7 +612,8 @@ class Retargeter:
         builder.segment("follow", follow, duration, smooth=False)
         final = follow(1.0)
         builder.segment("hold", lambda _: final, s.hold_s)
-        if self.release:
+        release = self.release or path.released
+        if release:
             builder.segment("release", lambda _: final, s.release_s, width=_ramp(closed, GRIPPER_MAX_WIDTH))
             retreat = final.translated(np.array([0.0, 0.0, -s.retreat_distance]))
             builder.segment("retreat", _line(final, retreat), max(0.5, s.retreat_distance / s.descend_speed))
@@ -624,7 +625,7 @@ class Retargeter:
             proxy_grasp=path.proxy_grasp,
             held_body=path.body_name,
             tcp_in_body=tcp_in_body,
-            release=self.release,
+            release=release,
             object_target=path.body_pose(path.last).pos if path.free else None,
             place_offset=offset,
         )
@@ -709,7 +710,7 @@ class _PlanBuilder:
 
 class _ObjectPath:
     """The held body's recorded path, from the row before the proxy attached to ``past_success_s`` after its
-    success row (or the end)."""
+    success row (or the end), or to the last row it held the body where it let go (``released``)."""
 
     def __init__(self, env: Ag2ManipEnv, trajectory: ProxyTrajectory, past_success_s: float = 0.0):
         attach = int(np.argmax(trajectory.phase > 0))
@@ -723,6 +724,9 @@ class _ObjectPath:
         else:
             extra = round(past_success_s / trajectory.control_dt)
             self.last = min(trajectory.steps, int(trajectory.success_step) + extra)
+        self.released = trajectory.release_row is not None
+        if self.released:
+            self.last = min(self.last, trajectory.release_row - 1)
         self.last = max(self.last, self.first)
         index = trajectory.body_names.index(self.body_name)
         self.pos, self.quat = trajectory.body_pos[:, index], trajectory.body_quat[:, index]
