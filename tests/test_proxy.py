@@ -211,7 +211,8 @@ def test_the_release_action_lets_go_for_good_after_its_steps_and_the_basket_sett
     # The scripted proxy lets go once the basket is on the zone; it then rests there to the end.
     trajectory = scripted_trajectory(env, seed=5)
     assert trajectory.success and trajectory.actions.shape == (env.settings.episode_steps, 4)
-    assert trajectory.release_row is not None and (trajectory.phase[trajectory.release_row :] == RELEASED).all()
+    assert trajectory.release_row is not None
+    assert (trajectory.phase[trajectory.release_row :] == RELEASED).all()
     assert ProxyTrajectory(**{**trajectory.__dict__}).release_row == trajectory.release_row
     with pytest.raises(ValueError, match="release_steps=-1: expected an int >= 0"):
         ProxySettings(release_steps=-1)

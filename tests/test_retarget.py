@@ -93,7 +93,9 @@ def test_the_fr3_lets_go_where_the_proxy_did(cache):
     """A proxy trajectory with a release (here on PushDrawer, whose predicate needs none) is followed up to
     the last held row; then the FR3 opens and backs off, and the drawer still ends closed. The same rows
     without the release keep the drawer held to the end."""
-    env = ProxyEnv("PushDrawer", cache_dir=cache, render_reward=False, settings=ProxySettings(release_steps=4))
+    env = ProxyEnv(
+        "PushDrawer", cache_dir=cache, render_reward=False, settings=ProxySettings(release_steps=4)
+    )
     policy = ScriptedProxy()
 
     def let_go_once_shut(_):

@@ -21,7 +21,11 @@ class ScriptedProxy:
     (default: the best)."""
 
     def __init__(
-        self, grasp: int = 0, joint_gain: float = 8.0, position_gain: float = 80.0, release_within: float = 0.01
+        self,
+        grasp: int = 0,
+        joint_gain: float = 8.0,
+        position_gain: float = 80.0,
+        release_within: float = 0.01,
     ):
         self.grasp, self.joint_gain, self.position_gain = grasp, joint_gain, position_gain
         self.release_within = release_within
