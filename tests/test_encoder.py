@@ -14,7 +14,12 @@ from lerobot_ag2manip.datasets.frames import Clip, load_clips
 from lerobot_ag2manip.datasets.recorder import record
 from lerobot_ag2manip.encoder.configuration_encoder import EncoderConfig
 from lerobot_ag2manip.encoder.data import FrameTupleSampler, scene_change_start
-from lerobot_ag2manip.encoder.modeling_encoder import AgentAgnosticEncoder, load_encoder, random_encoder
+from lerobot_ag2manip.encoder.modeling_encoder import (
+    AgentAgnosticEncoder,
+    encoder_fingerprint,
+    load_encoder,
+    random_encoder,
+)
 from lerobot_ag2manip.encoder.objectives import tcn_loss, vip_loss, visual_reward
 from lerobot_ag2manip.encoder.train import PretrainConfig, pretrain
 from lerobot_ag2manip.progress.consistency import ground_truth_metrics, object_progress, progress_correlation
@@ -73,6 +78,12 @@ def test_save_load_is_bit_exact_and_bad_checkpoints_are_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="is a file, not a directory"):
         AgentAgnosticEncoder.from_pretrained(tmp_path / "enc" / "config.json")
     assert load_encoder("random:3").config == EncoderConfig()
+    # The floor at the learned encoders' 64 px: the same seed's weights, only the input size differs.
+    small = load_encoder("random:3@64")
+    assert small.config.image_size == 64 and encoder_fingerprint("random:3@64") == "random:3@64"
+    torch.testing.assert_close(small.trunk.conv1.weight, load_encoder("random:3").trunk.conv1.weight)
+    with pytest.raises(ValueError, match="encoder 'random:x': expected random, random:SEED"):
+        load_encoder("random:x")
 
 
 def test_trunk_starts_from_a_local_torchvision_checkpoint_and_sizes_can_be_pinned(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 from pathlib import Path
 
 import numpy as np
@@ -217,11 +218,11 @@ def encoder_directory(path_or_repo_id: str | Path) -> Path:
 
 
 def encoder_fingerprint(path_or_repo_id: str | Path) -> str:
-    """What names an encoder whatever folder it is loaded from: ``random[:SEED]`` as written, else
+    """What names an encoder whatever folder it is loaded from: ``random[:SEED][@PX]`` as written, else
     ``sha256:`` and its weights' hash, so that a run moved to another checkout or virtual environment (where
     the shipped encoder's folder is another) still resumes."""
     text = str(path_or_repo_id)
-    if text == "random" or text.startswith("random:"):
+    if _random_spec(text) is not None:
         return text
     return "sha256:" + file_sha256(encoder_directory(text) / WEIGHTS_NAME)
 
@@ -235,12 +236,24 @@ def _looks_local(text: str) -> bool:
 
 
 def load_encoder(spec: str | Path, device: str = "cpu") -> AgentAgnosticEncoder:
-    """``random`` / ``random:<seed>``: the untrained floor; ``default``: the shipped encoder; else a path or
-    Hub id for ``from_pretrained``."""
-    text = str(spec)
-    if text == "random" or text.startswith("random:"):
-        return random_encoder(seed=int(text.split(":")[1]) if ":" in text else 0).to(device)
+    """``random[:SEED][@PX]``: the untrained floor (seed 0 and 128 px unless given); ``default``: the shipped
+    encoder; else a path or Hub id for ``from_pretrained``."""
+    random_spec = _random_spec(str(spec))
+    if random_spec is not None:
+        seed, image_size = random_spec
+        return random_encoder(EncoderConfig(image_size=image_size), seed=seed).to(device)
     return AgentAgnosticEncoder.from_pretrained(spec, device)
+
+
+def _random_spec(text: str) -> tuple[int, int] | None:
+    """``(seed, image_size)`` of a ``random[:SEED][@PX]`` spec, None for any other spec."""
+    if text != "random" and not text.startswith(("random:", "random@")):
+        return None
+    match = re.fullmatch(r"random(?::(\d+))?(?:@(\d+))?", text)
+    if match is None:
+        raise ValueError(f"encoder {text!r}: expected random, random:SEED, random@PX or random:SEED@PX")
+    seed, image_size = match.groups()
+    return int(seed or 0), int(image_size or EncoderConfig().image_size)
 
 
 def _read_state_dict(path: Path) -> dict:
