@@ -6,7 +6,8 @@ rendered goal image (0 at the start, 1 at the goal; what Eq. 4 transforms). Each
 out of bounds (``ProxyEnv.objects_in_bounds``: the proxy's workspace box and the camera's view), the frames
 the proxy's ``--out_of_bounds=worst`` scores at the floor. Per encoder, ``order_rho`` is the Spearman
 correlation of progress with closeness to the goal over the in-bounds points: how well the reward alone ranks
-where the object is (1: every step toward the goal scores higher). Writes the grids as JSON and heat maps.
+where the object is (1: every step toward the goal scores higher); ``drop_one_step`` is how much lower the
+points one grid step from the goal score (the peak's sharpness). Writes the grids as JSON and heat maps.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/reward_map.py --task_file=examples/tasks/push_block.yaml \
       --output=benchmarks/results_reward_map_push_block.json --figure=docs/reward_map_push_block.png
@@ -76,6 +77,8 @@ def progress_map(encoder, grid: dict, shape: tuple[int, int]) -> np.ndarray:
 def summarize(progress: np.ndarray, inside: np.ndarray, xs, ys, start, goal) -> dict:
     nearest = lambda p: (np.abs(xs - p[0]).argmin(), np.abs(ys - p[1]).argmin())  # noqa: E731
     distance = np.hypot(xs[:, None] - goal[0], ys[None, :] - goal[1])
+    step = min(np.diff(xs).min(), np.diff(ys).min())
+    ring = inside & (distance > 0.5 * step) & (distance < 1.5 * step)
     return {
         "max_in_bounds": float(progress[inside].max()),
         "median_out_of_bounds": float(np.median(progress[~inside])) if (~inside).any() else None,
@@ -83,6 +86,9 @@ def summarize(progress: np.ndarray, inside: np.ndarray, xs, ys, start, goal) -> 
         "at_goal": float(progress[nearest(goal)]),
         "at_start": float(progress[nearest(start)]),
         "order_rho": float(spearmanr(progress[inside], -distance[inside]).statistic),
+        # what a shove of one grid step off the goal costs (the mean over the ring of points at that
+        # distance): a flat peak leaves an object pushed about inside its zone unpunished
+        "drop_one_step": float(progress[nearest(goal)] - progress[ring].mean()),
     }
 
 
