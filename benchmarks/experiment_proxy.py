@@ -17,7 +17,9 @@ cameras or seeds, or the same ones to go faster): a cell is claimed (a lock on `
 and left to its claimant, and the kernel drops a killed run's lock, so the next run takes that cell up.
 ``--cell_flags`` passes more flags to every cell's ``ag2manip-train-proxy`` (a fix under test: give it a runs
 dir of its own; a cell made with other flags is refused). The output (JSON, markdown, figure) tabulates every
-finished cell of the runs dir, whichever run made it; ``--collect_only`` does only that.
+finished cell of the runs dir, whichever run made it; ``--collect_only`` does only that. ``--baseline`` (the
+results JSON of the cells without the fix) adds each cell minus the same variant's cell there, paired by seed;
+with ``--baseline_variants``, minus those variants' cells instead (a new floor against the table's).
 """
 
 from __future__ import annotations
@@ -163,21 +165,25 @@ def table(rows: list[dict], variants: list[str], metric: str = "proxy") -> str:
     return "\n".join(lines)
 
 
-def floor_table(rows: list[dict], variants: list[str], metric: str = "proxy") -> str:
-    """Each variant minus the untrained floor (``FLOOR``), paired by camera and seed (the same scene and PPO
-    seed): mean ± std of the per-seed differences in points, number of pairs."""
-    floor = {(r["camera"], r["task"], r["seed"]): _rate(r, metric) for r in rows if r["variant"] == FLOOR}
-    lines = ["| variant − floor | camera | " + " | ".join(TASKS) + " |", "|---|---|" + "---|" * len(TASKS)]
-    for variant, camera in _groups(rows, [v for v in variants if v != FLOOR]):
+def paired_table(
+    rows: list[dict], against: list[dict], variants: list[str], against_variant: str | None, metric: str
+) -> str:
+    """Each variant of ``rows`` minus ``against_variant``'s cells in ``against`` (None: the same variant's),
+    paired by camera, task and seed (the same scene, PPO seed and evaluation seeds): mean ± std of the
+    per-seed differences in points, number of pairs."""
+    base = {(r["variant"], r["camera"], r["task"], r["seed"]): _rate(r, metric) for r in against}
+    label = f"variant − {against_variant}" if against_variant else "variant − itself there"
+    lines = [f"| {label} | camera | " + " | ".join(TASKS) + " |", "|---|---|" + "---|" * len(TASKS)]
+    for variant, camera in _groups(rows, variants):
         cells = []
         for task in TASKS:
-            diffs = [
-                100 * (_rate(r, metric) - floor[camera, task, r["seed"]])
-                for r in rows
-                if (r["variant"], r["camera"], r["task"]) == (variant, camera, task)
-                and floor.get((camera, task, r["seed"])) is not None
-                and _rate(r, metric) is not None
-            ]
+            diffs = []
+            for r in rows:
+                if (r["variant"], r["camera"], r["task"]) != (variant, camera, task):
+                    continue
+                other = base.get((against_variant or variant, camera, task, r["seed"]))
+                if other is not None and _rate(r, metric) is not None:
+                    diffs.append(100 * (_rate(r, metric) - other))
             spread = f" ± {statistics.stdev(diffs):.0f}" if len(diffs) > 1 else ""
             cells.append(f"{round(statistics.mean(diffs)):+d}{spread} ({len(diffs)})" if diffs else "—")
         lines.append(f"| {variant} | {camera} | " + " | ".join(cells) + " |")
@@ -276,29 +282,42 @@ def collect(runs_dir: Path, variants: list[str]) -> tuple[list[dict], list[str]]
     return rows, [v for v in variants if any(r["variant"] == v for r in rows)] + found
 
 
-def report(rows: list[dict], variants: list[str]) -> dict:
+def report(rows: list[dict], variants: list[str], baseline: list[dict], baseline_variants: list[str]) -> dict:
+    """The tables; with ``baseline`` rows (another results JSON's), each variant against them too: against
+    the same variant (``baseline_variants`` empty: what this run's ``--cell_flags`` change), or against each
+    of ``baseline_variants``."""
     compute_s = sum(r["cell_s"]["train"] + r["cell_s"]["retarget"] for r in rows)
+    others = [v for v in variants if v != FLOOR]
     tables = {
         "table": table(rows, variants),
         "table_fr3": table(rows, variants, "fr3"),
-        "table_floor": floor_table(rows, variants),
-        "table_floor_fr3": floor_table(rows, variants, "fr3"),
-        "cells": cells_table(rows),
+        "table_floor": paired_table(rows, rows, others, FLOOR, "proxy"),
+        "table_floor_fr3": paired_table(rows, rows, others, FLOOR, "fr3"),
     }
-    return {"rows": rows, "compute_hours": round(compute_s / 3600, 2), **tables}
+    for against in (baseline_variants or [None]) if baseline else []:
+        key = "table_vs_baseline" + (f"_{against}" if against else "")
+        tables[key] = paired_table(rows, baseline, variants, against, "proxy")
+        tables[key + "_fr3"] = paired_table(rows, baseline, variants, against, "fr3")
+    return {"rows": rows, "compute_hours": round(compute_s / 3600, 2), **tables, "cells": cells_table(rows)}
 
 
 def write_outputs(runs_dir: Path, variants: list[str], args) -> dict:
     rows, variants = collect(runs_dir, variants)
-    result = {"args": {k: str(v) for k, v in vars(args).items()}, **report(rows, variants)}
+    baseline = json.loads(args.baseline.read_text())["rows"] if args.baseline else []
+    against = [v for v in args.baseline_variants.split(",") if v]
+    result = {"args": {k: str(v) for k, v in vars(args).items()}, **report(rows, variants, baseline, against)}
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(result, indent=1)))
     titles = {
         "table": '"Ours (Proxy)", proxy evaluation success',
         "table_fr3": '"Ours", retargeted to the FR3 (fresh rollouts; no successful rollout counts 0 %)',
         "table_floor": "Each variant minus the untrained floor, proxy evaluation (points, paired by seed)",
         "table_floor_fr3": "Each variant minus the untrained floor, on the FR3 (points, paired by seed)",
-        "cells": "Every cell",
     }
+    for key in result:
+        if key.startswith("table_vs_baseline"):
+            on = "on the FR3" if key.endswith("_fr3") else "proxy evaluation"
+            titles[key] = f"Against {args.baseline}'s cells, {on} (points, paired by seed)"
+    titles["cells"] = "Every cell"
     markdown = "\n\n".join(f"{title}:\n\n{result[key]}" for key, title in titles.items())
     markdown += f"\n\nCompute: {result['compute_hours']} hours of cells (train + retarget wall time).\n"
     write_file(args.output.with_suffix(".md"), lambda tmp: tmp.write_text(markdown))
@@ -329,6 +348,12 @@ def main() -> None:
     parser.add_argument("--retarget_episodes", type=int, default=10, help="FR3 rollouts per cell (0: none)")
     parser.add_argument("--cell_flags", default="", help="more ag2manip-train-proxy flags for every cell")
     parser.add_argument("--collect_only", action="store_true", help="tabulate the finished cells, run none")
+    parser.add_argument(
+        "--baseline", type=Path, default=None, help="another results JSON: each cell against its cells too"
+    )
+    parser.add_argument(
+        "--baseline_variants", default="", help="variants of --baseline to pair with (default: the same)"
+    )
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_table1.json"))
     parser.add_argument("--figure", type=Path, default=Path("docs/table1.png"))
     parser.add_argument("--rollouts", type=Path, default=Path("docs/proxy_rollouts.png"))

@@ -46,3 +46,10 @@ def test_table1_cells_are_claimed_run_once_resumed_and_tabulated(tmp_path, run_c
     # Another budget in the same runs dir would mix two tables: refused, naming the cell.
     proc = run_cli([*tiny, "--tasks=PushDrawer", "--total_steps=320"], cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "oracle/PushDrawer-left-0 was made with" in proc.stderr
+
+    # A fix's cells against another table's, paired by seed: here the table against itself.
+    vs = tmp_path / "vs.json"
+    run_cli(
+        [*tiny, "--collect_only", f"--baseline={tmp_path / 'table1.json'}", f"--output={vs}"], cwd=tmp_path
+    )
+    assert "| oracle | left | +0 (1) | — | — | — |" in json.loads(vs.read_text())["table_vs_baseline"]
