@@ -82,8 +82,15 @@ def test_save_load_is_bit_exact_and_bad_checkpoints_are_named(tmp_path):
     small = load_encoder("random:3@64")
     assert small.config.image_size == 64 and encoder_fingerprint("random:3@64") == "random:3@64"
     torch.testing.assert_close(small.trunk.conv1.weight, load_encoder("random:3").trunk.conv1.weight)
-    with pytest.raises(ValueError, match="encoder 'random:x': expected random, random:SEED"):
+    with pytest.raises(
+        ValueError, match="encoder 'random:x': expected random or random:SEED, optionally @PX"
+    ):
         load_encoder("random:x")
+    # Any encoder at another input size: the same weights, frames resized to it; the size is in its name.
+    resized = load_encoder(f"{tmp_path / 'enc'}@96")
+    assert resized.config.image_size == 96 and resized.embed(frames).shape == (5, 32)
+    torch.testing.assert_close(resized.trunk.conv1.weight, loaded.trunk.conv1.weight, rtol=0, atol=0)
+    assert encoder_fingerprint(f"{tmp_path / 'enc'}@96") == encoder_fingerprint(tmp_path / "enc") + "@96"
 
 
 def test_trunk_starts_from_a_local_torchvision_checkpoint_and_sizes_can_be_pinned(tmp_path):

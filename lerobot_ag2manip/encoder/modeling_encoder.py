@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import re
@@ -218,13 +219,14 @@ def encoder_directory(path_or_repo_id: str | Path) -> Path:
 
 
 def encoder_fingerprint(path_or_repo_id: str | Path) -> str:
-    """What names an encoder whatever folder it is loaded from: ``random[:SEED][@PX]`` as written, else
+    """What names an encoder whatever folder it is loaded from: ``random[:SEED]`` as written, else
     ``sha256:`` and its weights' hash, so that a run moved to another checkout or virtual environment (where
-    the shipped encoder's folder is another) still resumes."""
-    text = str(path_or_repo_id)
-    if _random_spec(text) is not None:
-        return text
-    return "sha256:" + file_sha256(encoder_directory(text) / WEIGHTS_NAME)
+    the shipped encoder's folder is another) still resumes; an ``@PX`` input size stays in the name."""
+    text, image_size = _split_input_size(str(path_or_repo_id))
+    size = "" if image_size is None else f"@{image_size}"
+    if _random_seed(text) is not None:
+        return text + size
+    return "sha256:" + file_sha256(encoder_directory(text) / WEIGHTS_NAME) + size
 
 
 def _looks_local(text: str) -> bool:
@@ -236,24 +238,31 @@ def _looks_local(text: str) -> bool:
 
 
 def load_encoder(spec: str | Path, device: str = "cpu") -> AgentAgnosticEncoder:
-    """``random[:SEED][@PX]``: the untrained floor (seed 0 and 128 px unless given); ``default``: the shipped
-    encoder; else a path or Hub id for ``from_pretrained``."""
-    random_spec = _random_spec(str(spec))
-    if random_spec is not None:
-        seed, image_size = random_spec
-        return random_encoder(EncoderConfig(image_size=image_size), seed=seed).to(device)
-    return AgentAgnosticEncoder.from_pretrained(spec, device)
+    """``random`` / ``random:SEED``: the untrained floor (128 px); ``default``: the shipped encoder; else a
+    path or Hub id for ``from_pretrained``. Any of them ``@PX`` (``default@128``, ``random:0@64``): frames
+    resized to PX instead of the size in its config (a ResNet takes any size; what it learned may not)."""
+    text, image_size = _split_input_size(str(spec))
+    seed = _random_seed(text)
+    encoder = random_encoder(seed=seed) if seed is not None else AgentAgnosticEncoder.from_pretrained(text)
+    if image_size is not None:
+        encoder.config = dataclasses.replace(encoder.config, image_size=image_size)
+    return encoder.to(device)
 
 
-def _random_spec(text: str) -> tuple[int, int] | None:
-    """``(seed, image_size)`` of a ``random[:SEED][@PX]`` spec, None for any other spec."""
-    if text != "random" and not text.startswith(("random:", "random@")):
+def _split_input_size(text: str) -> tuple[str, int | None]:
+    """``(spec, PX)`` of ``spec@PX``; ``(text, None)`` without the suffix."""
+    match = re.fullmatch(r"(.+)@(\d+)", text)
+    return (match[1], int(match[2])) if match else (text, None)
+
+
+def _random_seed(text: str) -> int | None:
+    """The seed of a ``random[:SEED]`` spec, None for any other spec."""
+    if text != "random" and not text.startswith("random:"):
         return None
-    match = re.fullmatch(r"random(?::(\d+))?(?:@(\d+))?", text)
+    match = re.fullmatch(r"random(?::(\d+))?", text)
     if match is None:
-        raise ValueError(f"encoder {text!r}: expected random, random:SEED, random@PX or random:SEED@PX")
-    seed, image_size = match.groups()
-    return int(seed or 0), int(image_size or EncoderConfig().image_size)
+        raise ValueError(f"encoder {text!r}: expected random or random:SEED, optionally @PX")
+    return int(match[1] or 0)
 
 
 def _read_state_dict(path: Path) -> dict:
