@@ -18,8 +18,8 @@ and left to its claimant, and the kernel drops a killed run's lock, so the next 
 ``--cell_flags`` passes more flags to every cell's ``ag2manip-train-proxy`` (a fix under test: give it a runs
 dir of its own; a cell made with other flags is refused). The output (JSON, markdown, figure) tabulates every
 finished cell of the runs dir, whichever run made it; ``--collect_only`` does only that. ``--baseline`` (the
-results JSON of the cells without the fix) adds each cell minus the same variant's cell there, paired by seed;
-with ``--baseline_variants``, minus those variants' cells instead (a new floor against the table's).
+results JSONs of the cells without the fix) adds each cell minus the same variant's cell there, paired by
+seed; with ``--baseline_variants``, minus those variants' cells instead (a new floor against the table's).
 """
 
 from __future__ import annotations
@@ -303,7 +303,9 @@ def report(rows: list[dict], variants: list[str], baseline: list[dict], baseline
 
 def write_outputs(runs_dir: Path, variants: list[str], args) -> dict:
     rows, variants = collect(runs_dir, variants)
-    baseline = json.loads(args.baseline.read_text())["rows"] if args.baseline else []
+    baseline = [
+        row for path in args.baseline.split(",") if path for row in json.loads(Path(path).read_text())["rows"]
+    ]
     against = [v for v in args.baseline_variants.split(",") if v]
     result = {"args": {k: str(v) for k, v in vars(args).items()}, **report(rows, variants, baseline, against)}
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(result, indent=1)))
@@ -316,7 +318,7 @@ def write_outputs(runs_dir: Path, variants: list[str], args) -> dict:
     for key in result:
         if key.startswith("table_vs_baseline"):
             on = "on the FR3" if key.endswith("_fr3") else "proxy evaluation"
-            titles[key] = f"Against {args.baseline}'s cells, {on} (points, paired by seed)"
+            titles[key] = f"Against the cells of {args.baseline}, {on} (points, paired by seed)"
     titles["cells"] = "Every cell"
     markdown = "\n\n".join(f"{title}:\n\n{result[key]}" for key, title in titles.items())
     markdown += f"\n\nCompute: {result['compute_hours']} hours of cells (train + retarget wall time).\n"
@@ -349,7 +351,7 @@ def main() -> None:
     parser.add_argument("--cell_flags", default="", help="more ag2manip-train-proxy flags for every cell")
     parser.add_argument("--collect_only", action="store_true", help="tabulate the finished cells, run none")
     parser.add_argument(
-        "--baseline", type=Path, default=None, help="another results JSON: each cell against its cells too"
+        "--baseline", default="", help="other results JSONs (comma-separated): each cell against theirs too"
     )
     parser.add_argument(
         "--baseline_variants", default="", help="variants of --baseline to pair with (default: the same)"
