@@ -86,7 +86,8 @@ class ProxySettings:
             lets go when it is fully open (n steps of a = 1). The untrained policy's random actions open it
             fully in 11-23 % of 40-60-step holds at n = 8 (42-60 % at 5, 4-11 % at 10: a clipped Gaussian
             random walk), so PPO tries letting go without doing it at once. Tasks judged with the object at
-            rest (MoveBasket) otherwise end with the object held, where the proxy's pushes undo them.
+            rest (MoveBasket) otherwise end with the object held, where the proxy's pushes undo them (at 3
+            seeds it did not lift MoveBasket beyond the seed spread: BENCHMARKS, "A release action").
         kp: PD stiffness of the slide servos (N/m); damping is critical for ``mass``.
         control_hz: control rate; physics runs at the scene's timestep in between.
         episode_steps: control steps per episode (the paper uses 75).
