@@ -32,6 +32,7 @@ import sys
 import time
 from pathlib import Path
 
+from lerobot_ag2manip.encoder.modeling_encoder import parse_encoders
 from lerobot_ag2manip.fileio import advisory_lock, write_file
 from lerobot_ag2manip.learn.lerobot_jobs import run_command
 
@@ -52,8 +53,12 @@ RETARGET_KEYS = (
 )
 
 
+def variant_dir(runs_dir: Path, variant: str) -> Path:
+    return runs_dir / variant.replace(":", "-")
+
+
 def cell_dir(runs_dir: Path, variant: str, task: str, camera: str, seed: int) -> Path:
-    return runs_dir / variant.replace(":", "-") / f"{task}-{camera}-{seed}"
+    return variant_dir(runs_dir, variant) / f"{task}-{camera}-{seed}"
 
 
 def proxy_flags(variant: str, encoders: dict[str, str], args) -> list[str]:
@@ -144,11 +149,12 @@ def _runs(rows: list[dict], variant: str, camera: str, task: str, metric: str) -
     return [100 * x for x in picked if x is not None]
 
 
+def _spread(values: list[float]) -> str:
+    return f" ± {statistics.stdev(values):.0f}" if len(values) > 1 else ""
+
+
 def _mean_std(runs: list[float]) -> str:
-    if not runs:
-        return "—"
-    spread = f" ± {statistics.stdev(runs):.0f}" if len(runs) > 1 else ""
-    return f"{statistics.mean(runs):.0f}{spread} % ({len(runs)})"
+    return f"{statistics.mean(runs):.0f}{_spread(runs)} % ({len(runs)})" if runs else "—"
 
 
 def table(rows: list[dict], variants: list[str], metric: str = "proxy") -> str:
@@ -184,8 +190,9 @@ def paired_table(
                 other = base.get((against_variant or variant, camera, task, r["seed"]))
                 if other is not None and _rate(r, metric) is not None:
                     diffs.append(100 * (_rate(r, metric) - other))
-            spread = f" ± {statistics.stdev(diffs):.0f}" if len(diffs) > 1 else ""
-            cells.append(f"{round(statistics.mean(diffs)):+d}{spread} ({len(diffs)})" if diffs else "—")
+            cells.append(
+                f"{round(statistics.mean(diffs)):+d}{_spread(diffs)} ({len(diffs)})" if diffs else "—"
+            )
         lines.append(f"| {variant} | {camera} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -260,7 +267,7 @@ def rollout_strip(runs_dir: Path, variant: str, path: Path, frames_per_run: int 
     rows = []
     for task in TASKS:
         # Finished cells only: a cell still training writes its rollout at every evaluation check.
-        finished = sorted((runs_dir / variant.replace(":", "-")).glob(f"{task}-*/cell.json"))
+        finished = sorted(variant_dir(runs_dir, variant).glob(f"{task}-*/cell.json"))
         runs = [p.with_name("rollout.mp4") for p in finished if p.with_name("rollout.mp4").is_file()]
         if not runs:
             continue
@@ -360,7 +367,7 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, default=Path("docs/table1.png"))
     parser.add_argument("--rollouts", type=Path, default=Path("docs/proxy_rollouts.png"))
     args = parser.parse_args()
-    encoders = dict(item.split("=", 1) for item in args.encoders.split(","))
+    encoders = parse_encoders(args.encoders)
     variants = args.variants.split(",")
     # Bad variants fail here, before any cell; tabulating needs no encoder.
     flags = (

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from scipy.stats import spearmanr
 
-from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
+from lerobot_ag2manip.encoder.modeling_encoder import load_encoder, parse_encoders
 from lerobot_ag2manip.encoder.objectives import progress_fraction
 from lerobot_ag2manip.fileio import write_file
 from lerobot_ag2manip.proxy.env import ProxyEnv
@@ -141,9 +141,7 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    encoders = {
-        name: load_encoder(path) for name, path in (e.split("=", 1) for e in args.encoders.split(","))
-    }
+    encoders = {name: load_encoder(path) for name, path in parse_encoders(args.encoders).items()}
     task = args.task or register_task_file(args.task_file).name
     grid = {
         axis: np.linspace(*map(float, spec.split(",")[:2]), int(spec.split(",")[2]))

@@ -249,6 +249,19 @@ def load_encoder(spec: str | Path, device: str = "cpu") -> AgentAgnosticEncoder:
     return encoder.to(device)
 
 
+def parse_encoders(spec: str) -> dict[str, str]:
+    """``name=SPEC[,...]`` (a bare ``random`` names itself) as {name: spec} for ``load_encoder``."""
+    out = {}
+    for item in (s.strip() for s in spec.split(",")):
+        if not item:
+            continue
+        name, _, path = item.partition("=")
+        out[name] = path or name
+    if not out:
+        raise ValueError("encoders is empty: pass --encoders=name=DIR[,name=DIR...][,random]")
+    return out
+
+
 def _split_input_size(text: str) -> tuple[str, int | None]:
     """``(spec, PX)`` of ``spec@PX``; ``(text, None)`` without the suffix."""
     match = re.fullmatch(r"(.+)@(\d+)", text)

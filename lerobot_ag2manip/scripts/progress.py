@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from lerobot_ag2manip.datasets.frames import camera_keys, check_dataset_root, load_clips
-from lerobot_ag2manip.encoder.modeling_encoder import load_encoder
+from lerobot_ag2manip.encoder.modeling_encoder import load_encoder, parse_encoders
 from lerobot_ag2manip.images import read_goal_image
 from lerobot_ag2manip.progress.consistency import evaluate_progress, format_report, plot_curves, summarize
 from lerobot_ag2manip.scripts import console_script, parse_flags
@@ -40,18 +40,6 @@ class ProgressConfig:
     goal_image: Path | None = None
     output_dir: Path = Path("outputs/progress")
     device: str = "cpu"
-
-
-def parse_encoders(spec: str) -> dict[str, str]:
-    out = {}
-    for item in (s.strip() for s in spec.split(",")):
-        if not item:
-            continue
-        name, _, path = item.partition("=")
-        out[name] = path or name
-    if not out:
-        raise ValueError("encoders is empty: pass --encoders=name=DIR[,name=DIR...][,random]")
-    return out
 
 
 def camera_image_shape(roots: list[Path], camera: str) -> tuple[int, int, int]:
