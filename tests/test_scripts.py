@@ -47,7 +47,27 @@ def test_every_console_script_has_a_bad_input_case():
 
 @pytest.mark.parametrize("program", sorted(BAD_INPUT))
 def test_a_console_script_names_bad_input_in_one_line(program, tmp_path, monkeypatch, capsys):
-    flags, fragment = BAD_INPUT[program]
+    _refuses_in_one_line(program, *BAD_INPUT[program], tmp_path, monkeypatch, capsys)
+
+
+@pytest.mark.parametrize(
+    "flags, fragment",
+    [
+        (
+            ["--encoder.path=default@20"],
+            "--encoder.path=default@20 does not load as an encoder: image_size=20",
+        ),
+        (["--encoder.path=random:x"], "'random:x': expected random or random:SEED, optionally @PX"),
+        (["--proxy.release_steps=-1"], "proxy release_steps=-1: expected an int >= 0"),
+    ],
+)
+def test_train_proxy_names_a_bad_encoder_size_or_release_in_one_line(
+    flags, fragment, tmp_path, monkeypatch, capsys
+):
+    _refuses_in_one_line("ag2manip-train-proxy", flags, fragment, tmp_path, monkeypatch, capsys)
+
+
+def _refuses_in_one_line(program, flags, fragment, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)  # nothing may be written, and nothing lands in the checkout if it were
     monkeypatch.setattr(sys, "argv", [program, *flags])
     monkeypatch.delenv(DEBUG_ENV, raising=False)

@@ -231,9 +231,9 @@ def _train_proxy(cfg: TrainProxyConfig) -> dict:
     identity = cfg.run_identity()  # hashes the goal image once per run
     if cfg.resume and (out / CHECKPOINT / "policy.zip").is_file():
         check_resumable(out / CHECKPOINT, identity)  # before anything here is overwritten
-    out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
-    encoder = _load(cfg)
+    encoder = _load(cfg)  # an encoder that does not load is refused before the output dir is made
+    out.mkdir(parents=True, exist_ok=True)
     image_size = encoder.config.image_size if encoder is not None else 64
     # One env up front: it detects (or loads) the grasps and checks the goal before any training starts.
     probe = ProxyEnv(cfg.task, cfg.camera, image_size, cfg.proxy, grasp_seed=cfg.seed)
