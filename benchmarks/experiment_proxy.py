@@ -1,9 +1,10 @@
 """Table I analog: "Ours (Proxy)" (proxy-agent PPO success) and "Ours" (the same skill retargeted to the FR3)
 per task, camera, reward encoder and seed. Each cell is one real ``ag2manip-train-proxy`` run (at most
-``--total_steps`` env steps, stopped earlier only once the deterministic evaluation confirms the skill), then,
-with ``--retarget_episodes N``, one ``ag2manip-retarget`` run that rolls the trained policy out from N fresh
-seeds and checks every successful rollout on the FR3 (proxy and FR3 success on the same rollouts, so their
-difference is the retargeting loss).
+``--total_steps`` env steps, or ``--learning_factor`` times that for a cell still learning there, by default
+the budget of ``ag2manip-learn``'s proxy stage; stopped earlier only once the deterministic evaluation
+confirms the skill), then, with ``--retarget_episodes N``, one ``ag2manip-retarget`` run that rolls the
+trained policy out from N fresh seeds and checks every successful rollout on the FR3 (proxy and FR3 success
+on the same rollouts, so their difference is the retargeting loss).
 
     MUJOCO_GL=egl python benchmarks/experiment_proxy.py --runs_dir=outputs/table1 \\
       --encoders=ours=default,r3m=outputs/table2/encoders/r3m/encoder,random=random \\
@@ -20,6 +21,9 @@ dir of its own; a cell made with other flags is refused). The output (JSON, mark
 finished cell of the runs dir, whichever run made it; ``--collect_only`` does only that. ``--baseline`` (the
 results JSONs of the cells without the fix) adds each cell minus the same variant's cell there, paired by
 seed; with ``--baseline_variants``, minus those variants' cells instead (a new floor against the table's).
+``--carry_converged`` (earlier results JSONs) grows a table's budget without rerunning what converged: an
+earlier cell that stopped on a confirmed success within this runs dir's budget, with the same flags otherwise,
+stands in for a cell not run here (see ``carry_converged``).
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from pathlib import Path
 
 from lerobot_ag2manip.encoder.modeling_encoder import parse_encoders
 from lerobot_ag2manip.fileio import advisory_lock, write_file
+from lerobot_ag2manip.learn.config import ProxyStageSettings
 from lerobot_ag2manip.learn.lerobot_jobs import run_command
 
 TASKS = ("PushDrawer", "CloseCabinet", "PickBag", "MoveBasket")
@@ -44,6 +49,8 @@ SUMMARY_KEYS = (
     "task", "camera", "seed", "eval_success_rate", "steps", "stopped_by", "wall_s", "steps_per_s",
     "frames_encoded", "first_training_success", "grasp_taken",
 )  # fmt: skip
+# The flags of a cell's budget: a cell that stopped on a confirmed success within two budgets ran the same.
+BUDGET_FLAGS = ("--total_steps=", "--learning_factor=", "--max_minutes=")
 RETARGET_KEYS = (
     "attempts_total",
     "proxy_success_rate",
@@ -126,6 +133,53 @@ def retarget_cell(cell: Path, episodes: int) -> tuple[dict, float]:
         return {"attempts_total": episodes, "error": (lines[-1] if lines else "")[-300:]}, 0.0
     summary = json.loads((out / "summary.json").read_text())
     return {k: summary[k] for k in RETARGET_KEYS}, seconds
+
+
+def _key(row: dict) -> tuple:
+    return row["variant"], row["task"], row["camera"], row["seed"]
+
+
+def _run_flags(row: dict) -> list[str]:
+    """The cell's flags less its budget."""
+    return [f for f in row["flags"] if not f.startswith(BUDGET_FLAGS)]
+
+
+def _budget(row: dict) -> int:
+    return int(next(f for f in row["flags"] if f.startswith("--total_steps=")).partition("=")[2])
+
+
+def carry_converged(rows: list[dict], earlier: list[dict]) -> tuple[list[dict], dict]:
+    """The cells of ``earlier`` (other results JSONs' rows) that this runs dir lacks and that stopped on a
+    confirmed success within its budget, with its variant's flags otherwise: a larger budget runs such a cell
+    the same way (PPO, the envs and the evaluation are seeded; threads and precision are fixed), so it stops
+    at the same step with the same policy. Checked on the cells both have: each must have reproduced (the
+    same stop, steps and evaluation), and with none to compare or one that differs nothing is carried.
+
+    Returns the carried rows (marked ``carried``) and the check: compared, reproduced, the cells that
+    differ, carried."""
+    flags = {r["variant"]: _run_flags(r) for r in rows}
+    budget = {r["variant"]: _budget(r) for r in rows}
+    here = {_key(r): r for r in rows}
+
+    def converged(old: dict) -> bool:
+        variant = old["variant"]
+        return (
+            variant in flags
+            and _run_flags(old) == flags[variant]
+            and old["stopped_by"] == "success"
+            and old["steps"] <= budget[variant]
+        )
+
+    compared = [(old, here[_key(old)]) for old in earlier if converged(old) and _key(old) in here]
+    outcome = ("stopped_by", "steps", "eval_success_rate")
+    differ = [
+        "/".join(map(str, _key(old))) for old, new in compared if any(old[k] != new[k] for k in outcome)
+    ]
+    check = {"compared": len(compared), "reproduced": len(compared) - len(differ), "differ": differ}
+    carried = []
+    if compared and not differ:
+        carried = [{**old, "carried": True} for old in earlier if converged(old) and _key(old) not in here]
+    return carried, {**check, "carried": len(carried)}
 
 
 def _rate(row: dict, metric: str) -> float | None:
@@ -217,7 +271,8 @@ def cells_table(rows: list[dict]) -> str:
             rollouts, loss, fails = ("0 / 0 %", "—", "no successful rollout") if rt else ("—", "—", "—")
         cell = f"| {r['variant']} | {r['task']} | {r['camera']} | {r['seed']} "
         lines.append(
-            f"{cell}| {100 * r['eval_success_rate']:.0f} % | {r['steps']:,} ({r['stopped_by']}) "
+            f"{cell}| {100 * r['eval_success_rate']:.0f} % | {r['steps']:,} ({r['stopped_by']}"
+            f"{', carried' if r.get('carried') else ''}) "
             f"| {r['wall_s']:.0f} | {r['steps_per_s']:.0f} | {100 * r['frames_encoded'] / r['steps']:.0f} % "
             f"| {first} | {rollouts} | {loss} | {fails} |"
         )
@@ -280,11 +335,15 @@ def rollout_strip(runs_dir: Path, variant: str, path: Path, frames_per_run: int 
         Image.fromarray(np.concatenate(rows, axis=0)).save(path)
 
 
+def _seed_major(row: dict) -> tuple:
+    return row["seed"], row["camera"], row["variant"], TASKS.index(row["task"])
+
+
 def collect(runs_dir: Path, variants: list[str]) -> tuple[list[dict], list[str]]:
     """Every finished cell of ``runs_dir`` (seed-major), and the variants: ``variants`` first, then others
     found there."""
     rows = [json.loads(p.read_text()) for p in runs_dir.glob("*/*/cell.json")]
-    rows.sort(key=lambda r: (r["seed"], r["camera"], r["variant"], TASKS.index(r["task"])))
+    rows.sort(key=_seed_major)
     found = sorted({r["variant"] for r in rows} - set(variants))
     return rows, [v for v in variants if any(r["variant"] == v for r in rows)] + found
 
@@ -293,7 +352,7 @@ def report(rows: list[dict], variants: list[str], baseline: list[dict], baseline
     """The tables; with ``baseline`` rows (another results JSON's), each variant against them too: against
     the same variant (``baseline_variants`` empty: what this run's ``--cell_flags`` change), or against each
     of ``baseline_variants``."""
-    compute_s = sum(r["cell_s"]["train"] + r["cell_s"]["retarget"] for r in rows)
+    compute_s = sum(r["cell_s"]["train"] + r["cell_s"]["retarget"] for r in rows if not r.get("carried"))
     others = [v for v in variants if v != FLOOR]
     tables = {
         "table": table(rows, variants),
@@ -308,13 +367,22 @@ def report(rows: list[dict], variants: list[str], baseline: list[dict], baseline
     return {"rows": rows, "compute_hours": round(compute_s / 3600, 2), **tables, "cells": cells_table(rows)}
 
 
+def _read_rows(paths: str) -> list[dict]:
+    """The rows of comma-separated results JSONs."""
+    return [row for path in paths.split(",") if path for row in json.loads(Path(path).read_text())["rows"]]
+
+
 def write_outputs(runs_dir: Path, variants: list[str], args) -> dict:
     rows, variants = collect(runs_dir, variants)
-    baseline = [
-        row for path in args.baseline.split(",") if path for row in json.loads(Path(path).read_text())["rows"]
-    ]
+    carried, check = carry_converged(rows, _read_rows(args.carry_converged))
+    rows = sorted(rows + carried, key=_seed_major)
     against = [v for v in args.baseline_variants.split(",") if v]
-    result = {"args": {k: str(v) for k, v in vars(args).items()}, **report(rows, variants, baseline, against)}
+    result = {
+        "args": {k: str(v) for k, v in vars(args).items()},
+        **report(rows, variants, _read_rows(args.baseline), against),
+    }
+    if args.carry_converged:
+        result["carry_check"] = check
     write_file(args.output, lambda tmp: tmp.write_text(json.dumps(result, indent=1)))
     titles = {
         "table": '"Ours (Proxy)", proxy evaluation success',
@@ -328,7 +396,15 @@ def write_outputs(runs_dir: Path, variants: list[str], args) -> dict:
             titles[key] = f"Against the cells of {args.baseline}, {on} (points, paired by seed)"
     titles["cells"] = "Every cell"
     markdown = "\n\n".join(f"{title}:\n\n{result[key]}" for key, title in titles.items())
-    markdown += f"\n\nCompute: {result['compute_hours']} hours of cells (train + retarget wall time).\n"
+    markdown += f"\n\nCompute: {result['compute_hours']} hours of cells (train + retarget wall time"
+    markdown += ", the carried cells not counted).\n" if carried else ").\n"
+    if args.carry_converged:
+        markdown += (
+            f"\nCarried from {args.carry_converged}: {check['carried']} cells that converged within this "
+            f"budget; of the {check['compared']} run here too, {check['reproduced']} reproduced"
+            + (f" (differ: {', '.join(check['differ'])}; nothing carried)" if check["differ"] else "")
+            + ".\n"
+        )
     write_file(args.output.with_suffix(".md"), lambda tmp: tmp.write_text(markdown))
     if rows:
         args.figure.parent.mkdir(parents=True, exist_ok=True)
@@ -350,8 +426,14 @@ def main() -> None:
     parser.add_argument("--tasks", default=",".join(TASKS))
     parser.add_argument("--cameras", default="left")
     parser.add_argument("--seeds", default="0,1,2")
-    parser.add_argument("--total_steps", type=int, default=54_000, help="every cell's env-step budget")
-    parser.add_argument("--learning_factor", type=float, default=1.0, help="1: the same budget in every cell")
+    budget = ProxyStageSettings()  # ag2manip-learn's: the table measures the product's proxy stage
+    parser.add_argument("--total_steps", type=int, default=budget.total_steps, help="each cell's step budget")
+    parser.add_argument(
+        "--learning_factor",
+        type=float,
+        default=budget.learning_factor,
+        help="the budget of a cell still learning at --total_steps, as a multiple of it (1: none)",
+    )
     parser.add_argument("--max_minutes", type=float, default=60.0, help="a backstop: steps are the budget")
     parser.add_argument("--eval_episodes", type=int, default=10)
     parser.add_argument("--retarget_episodes", type=int, default=10, help="FR3 rollouts per cell (0: none)")
@@ -362,6 +444,11 @@ def main() -> None:
     )
     parser.add_argument(
         "--baseline_variants", default="", help="variants of --baseline to pair with (default: the same)"
+    )
+    parser.add_argument(
+        "--carry_converged",
+        default="",
+        help="earlier results JSONs: their cells that converged within the budget stand in for cells not run",
     )
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results_table1.json"))
     parser.add_argument("--figure", type=Path, default=Path("docs/table1.png"))

@@ -3,6 +3,7 @@ at a time, run once, resumed where a run stopped, refused when made with other f
 
 import json
 import os
+import sys
 from pathlib import Path
 
 from cli import run_cli
@@ -10,6 +11,8 @@ from cli import run_cli
 from lerobot_ag2manip.fileio import advisory_lock
 
 SCRIPT = Path(__file__).parents[1] / "benchmarks" / "experiment_proxy.py"
+sys.path.insert(0, str(SCRIPT.parent))
+from experiment_proxy import carry_converged  # noqa: E402  the script's tabulation, on rows made here
 
 
 def test_table1_cells_are_claimed_run_once_resumed_and_tabulated(tmp_path, run_cache, monkeypatch):
@@ -17,7 +20,8 @@ def test_table1_cells_are_claimed_run_once_resumed_and_tabulated(tmp_path, run_c
     runs = tmp_path / "runs"
     tiny = [
         "python", str(SCRIPT), f"--runs_dir={runs}", "--variants=oracle", "--seeds=0", "--total_steps=160",
-        "--eval_episodes=1", "--retarget_episodes=0", "--cell_flags=--ppo.n_envs=4 --proxy.episode_steps=20",
+        "--learning_factor=1", "--eval_episodes=1", "--retarget_episodes=0",
+        "--cell_flags=--ppo.n_envs=4 --proxy.episode_steps=20",
         f"--output={tmp_path / 'table1.json'}", f"--figure={tmp_path / 'table1.png'}",
         f"--rollouts={tmp_path / 'rollouts.png'}",
     ]  # fmt: skip
@@ -53,3 +57,42 @@ def test_table1_cells_are_claimed_run_once_resumed_and_tabulated(tmp_path, run_c
         [*tiny, "--collect_only", f"--baseline={tmp_path / 'table1.json'}", f"--output={vs}"], cwd=tmp_path
     )
     assert "| oracle | left | +0 (1) | — | — | — |" in json.loads(vs.read_text())["table_vs_baseline"]
+
+    # Cells of an earlier table stand in only where they converged within this budget (none did here).
+    carry = tmp_path / "carry.json"
+    run_cli(
+        [*tiny, "--collect_only", f"--carry_converged={tmp_path / 'table1.json'}", f"--output={carry}"],
+        cwd=tmp_path,
+    )
+    assert json.loads(carry.read_text())["carry_check"] == {
+        "compared": 0, "reproduced": 0, "differ": [], "carried": 0,
+    }  # fmt: skip
+
+
+def _cell(task: str, seed: int, stopped_by: str, steps: int, budget: int, reward: str = "shaped") -> dict:
+    flags = [f"--reward={reward}", f"--total_steps={budget}", "--learning_factor=1.0", "--eval_episodes=10"]
+    return {
+        "variant": "ours:shaped", "task": task, "camera": "left", "seed": seed, "flags": flags,
+        "stopped_by": stopped_by, "steps": steps, "eval_success_rate": 0.9,
+    }  # fmt: skip
+
+
+def test_a_larger_budget_carries_only_the_earlier_cells_that_converged_within_it():
+    here = [_cell("PushDrawer", 0, "success", 10_800, budget=108_000)]
+    earlier = [
+        _cell("PushDrawer", 0, "success", 10_800, budget=54_000),  # run here too: reproduced
+        _cell("CloseCabinet", 0, "success", 9_600, budget=54_000),  # carried
+        _cell("MoveBasket", 0, "steps", 54_000, budget=54_000),  # out of budget there: may differ here
+        _cell("MoveBasket", 1, "success", 120_000, budget=150_000),  # converged beyond this budget
+        _cell("PickBag", 0, "success", 8_400, budget=54_000, reward="authors"),  # another reward
+    ]
+    carried, check = carry_converged(here, earlier)
+    assert [(r["task"], r["seed"], r["carried"]) for r in carried] == [("CloseCabinet", 0, True)]
+    assert check == {"compared": 1, "reproduced": 1, "differ": [], "carried": 1}
+
+    # One converged cell that ran differently here: the premise fails, so nothing is carried.
+    earlier[0] = _cell("PushDrawer", 0, "success", 12_000, budget=54_000)
+    carried, check = carry_converged(here, earlier)
+    assert carried == [] and check["differ"] == ["ours:shaped/PushDrawer/left/0"]
+    # Nothing to compare: nothing is carried either.
+    assert carry_converged(here, earlier[1:])[0] == []
