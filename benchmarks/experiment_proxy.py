@@ -149,22 +149,25 @@ def _budget(row: dict) -> int:
 
 
 def carry_converged(rows: list[dict], earlier: list[dict]) -> tuple[list[dict], dict]:
-    """The cells of ``earlier`` (other results JSONs' rows) that this runs dir lacks and that stopped on a
-    confirmed success within its budget, with its variant's flags otherwise: a larger budget runs such a cell
+    """The cells of ``earlier`` (other results JSONs' rows) that this runs dir lacks, of a variant and camera
+    it has, and that stopped on a confirmed success within its budget, with its variant's flags otherwise
+    (a camera not run here is left out, not half carried): a larger budget runs such a cell
     the same way (PPO, the envs and the evaluation are seeded; threads and precision are fixed), so it stops
     at the same step with the same policy. Checked on the cells both have: each must have reproduced (the
-    same stop, steps and evaluation), and with none to compare or one that differs nothing is carried.
+    same stop, steps and evaluation), and with none to compare or one that differs nothing is carried. The
+    flags name an encoder by its path: one retrained there in between is caught only by that check.
 
     Returns the carried rows (marked ``carried``) and the check: compared, reproduced, the cells that
     differ, carried."""
     flags = {r["variant"]: _run_flags(r) for r in rows}
     budget = {r["variant"]: _budget(r) for r in rows}
     here = {_key(r): r for r in rows}
+    groups = {(r["variant"], r["camera"]) for r in rows}
 
     def converged(old: dict) -> bool:
         variant = old["variant"]
         return (
-            variant in flags
+            (variant, old["camera"]) in groups
             and _run_flags(old) == flags[variant]
             and old["stopped_by"] == "success"
             and old["steps"] <= budget[variant]

@@ -69,10 +69,10 @@ def test_table1_cells_are_claimed_run_once_resumed_and_tabulated(tmp_path, run_c
     }  # fmt: skip
 
 
-def _cell(task: str, seed: int, stopped_by: str, steps: int, budget: int, reward: str = "shaped") -> dict:
+def _cell(task: str, seed: int, stopped_by: str, steps: int, budget: int, reward="shaped", camera="left"):
     flags = [f"--reward={reward}", f"--total_steps={budget}", "--learning_factor=1.0", "--eval_episodes=10"]
     return {
-        "variant": "ours:shaped", "task": task, "camera": "left", "seed": seed, "flags": flags,
+        "variant": "ours:shaped", "task": task, "camera": camera, "seed": seed, "flags": flags,
         "stopped_by": stopped_by, "steps": steps, "eval_success_rate": 0.9,
     }  # fmt: skip
 
@@ -85,6 +85,7 @@ def test_a_larger_budget_carries_only_the_earlier_cells_that_converged_within_it
         _cell("MoveBasket", 0, "steps", 54_000, budget=54_000),  # out of budget there: may differ here
         _cell("MoveBasket", 1, "success", 120_000, budget=150_000),  # converged beyond this budget
         _cell("PickBag", 0, "success", 8_400, budget=54_000, reward="authors"),  # another reward
+        _cell("PushDrawer", 0, "success", 9_600, budget=54_000, camera="front"),  # a camera not run here
     ]
     carried, check = carry_converged(here, earlier)
     assert [(r["task"], r["seed"], r["carried"]) for r in carried] == [("CloseCabinet", 0, True)]
