@@ -173,7 +173,8 @@ def carry_converged(rows: list[dict], earlier: list[dict]) -> tuple[list[dict], 
             and old["steps"] <= budget[variant]
         )
 
-    compared = [(old, here[_key(old)]) for old in earlier if converged(old) and _key(old) in here]
+    candidates = [old for old in earlier if converged(old)]
+    compared = [(old, here[_key(old)]) for old in candidates if _key(old) in here]
     outcome = ("stopped_by", "steps", "eval_success_rate")
     differ = [
         "/".join(map(str, _key(old))) for old, new in compared if any(old[k] != new[k] for k in outcome)
@@ -181,7 +182,7 @@ def carry_converged(rows: list[dict], earlier: list[dict]) -> tuple[list[dict], 
     check = {"compared": len(compared), "reproduced": len(compared) - len(differ), "differ": differ}
     carried = []
     if compared and not differ:
-        carried = [{**old, "carried": True} for old in earlier if converged(old) and _key(old) not in here]
+        carried = [{**old, "carried": True} for old in candidates if _key(old) not in here]
     return carried, {**check, "carried": len(carried)}
 
 
@@ -234,7 +235,7 @@ def paired_table(
     """Each variant of ``rows`` minus ``against_variant``'s cells in ``against`` (None: the same variant's),
     paired by camera, task and seed (the same scene, PPO seed and evaluation seeds): mean ± std of the
     per-seed differences in points, number of pairs."""
-    base = {(r["variant"], r["camera"], r["task"], r["seed"]): _rate(r, metric) for r in against}
+    base = {_key(r): _rate(r, metric) for r in against}
     label = f"variant − {against_variant}" if against_variant else "variant − itself there"
     lines = [f"| {label} | camera | " + " | ".join(TASKS) + " |", "|---|---|" + "---|" * len(TASKS)]
     for variant, camera in _groups(rows, variants):
@@ -244,7 +245,7 @@ def paired_table(
             for r in rows:
                 if (r["variant"], r["camera"], r["task"]) != (variant, camera, task):
                     continue
-                other = base.get((against_variant or variant, camera, task, r["seed"]))
+                other = base.get((against_variant or variant, task, camera, r["seed"]))
                 if other is not None and _rate(r, metric) is not None:
                     diffs.append(100 * (_rate(r, metric) - other))
             cells.append(
